@@ -1,0 +1,54 @@
+cmake_minimum_required(VERSION 3.25)
+project(volstyle VERSION 0.1.0 LANGUAGES C CXX)
+
+# volstyle: stylize volumes by solving for emission / albedo / extinction so that
+# a single-scattering render matches painted target views (Klehm et al. 2013).
+# Every dependency comes from Debian 12 packages: docker/install-deps.sh.
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "" FORCE)
+endif()
+
+option(VOLSTYLE_BUILD_TESTS "Build the test suite" ON)
+option(VOLSTYLE_BUILD_BENCHMARKS "Build the benchmarks" ON)
+option(VOLSTYLE_WITH_JOBS "Build jobs/" OFF)
+
+# OpenVDB's package ships its find module under its own cmake folder.
+list(APPEND CMAKE_MODULE_PATH /usr/lib/x86_64-linux-gnu/cmake/OpenVDB)
+
+find_package(Vulkan REQUIRED COMPONENTS glslangValidator)
+find_package(OpenVDB REQUIRED)
+find_package(OpenImageIO CONFIG REQUIRED)
+# Debian 12's OpenImageIO package exports /usr/include/opencv4 as an include
+# directory although OpenCV is an optional, uninstalled dependency; drop it rather
+# than pull in OpenCV's headers.
+get_target_property(_oiio_inc OpenImageIO::OpenImageIO INTERFACE_INCLUDE_DIRECTORIES)
+list(FILTER _oiio_inc EXCLUDE REGEX "opencv4")
+set_target_properties(OpenImageIO::OpenImageIO PROPERTIES INTERFACE_INCLUDE_DIRECTORIES "${_oiio_inc}")
+find_package(OpenColorIO CONFIG REQUIRED PATHS /usr/share/cmake)
+find_package(nlohmann_json REQUIRED)
+find_package(valijson CONFIG REQUIRED)
+find_package(CLI11 CONFIG REQUIRED)
+find_package(spdlog CONFIG REQUIRED)
+find_package(fmt CONFIG REQUIRED)
+find_package(glm QUIET)
+find_package(Threads REQUIRED)
+
+add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+
+add_subdirectory(shaders)
+add_subdirectory(engine)
+# Until the jobs/ and solver work lands in full, their folders may be absent.
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/jobs/CMakeLists.txt AND VOLSTYLE_WITH_JOBS)
+  add_subdirectory(jobs)
+endif()
+add_subdirectory(cli)
+
+if(VOLSTYLE_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

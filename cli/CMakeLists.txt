@@ -1,0 +1,8 @@
+add_executable(volstyle main.cpp commands_engine.cpp)
+target_link_libraries(volstyle PRIVATE volstyle_engine CLI11::CLI11 spdlog::spdlog)
+if(TARGET volstyle_jobs)
+  target_sources(volstyle PRIVATE commands_jobs.cpp)
+  target_link_libraries(volstyle PRIVATE volstyle_jobs volstyle_runner)
+  target_compile_definitions(volstyle PRIVATE VOLSTYLE_HAVE_JOBS=1)
+endif()
+install(TARGETS volstyle RUNTIME DESTINATION bin)

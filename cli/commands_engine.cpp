@@ -1,0 +1,137 @@
+#include "commands_engine.hpp"
+
+#include "core/errors.hpp"
+#include "io/image_io.hpp"
+#include "operators/device_scene.hpp"
+#include "operators/ray_operator.hpp"
+#include "scene/camera.hpp"
+#include "scene/lighting.hpp"
+#include "vk/context.hpp"
+#include "volume/vdb_io.hpp"
+
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include <iostream>
+
+namespace volstyle::cli {
+
+namespace {
+
+struct DevicesArgs {
+  bool json = false;
+};
+
+void runDevices(const DevicesArgs& a) {
+  auto devices = vk::Context::listDevices();
+  if (devices.empty()) {
+    std::cout << "no Vulkan devices found (install mesa-vulkan-drivers for lavapipe, or a GPU driver)\n";
+    return;
+  }
+  for (const auto& d : devices) {
+    std::cout << fmt::format("[{}] {}\n    type: {}  uuid: {}\n    driver: {}  api: {}\n"
+                             "    maxStorageBufferRange: {} MiB  maxMemoryAllocationSize: {} MiB  subgroupSize: {}\n"
+                             "    usable: {}\n",
+                             d.index, d.name, d.type, d.uuid, d.driver, d.apiVersion, d.maxStorageBufferRange >> 20,
+                             d.maxMemoryAllocationSize >> 20, d.subgroupSize, d.usable ? "yes" : "no");
+    for (const auto& r : d.rejectReasons) std::cout << "    rejected: " << r << "\n";
+  }
+  try {
+    vk::Context ctx(vk::ContextOptions{});
+    std::cout << fmt::format("auto selects [{}] {} ({})\n", ctx.selected().index, ctx.selected().name, ctx.selectionReason());
+  } catch (const vk::NoUsableDevice& e) {
+    std::cout << "auto selects nothing: " << e.what() << "\n";
+  }
+}
+
+struct RenderArgs {
+  std::string volume, grid = "density", env, out = "render.exr", device, up = "y", basis = "trilinear";
+  double densityScale = 1.0, envIntensity = 1.0, envRotation = 0.0, fov = 40.0, stepsPerVoxel = 2.0;
+  std::vector<double> position, lookAt{0, 0, 0}, upVec;
+  std::vector<int> resolution{512, 512};
+  std::vector<float> albedo{0.8f, 0.8f, 0.8f};
+  std::vector<float> background{1, 1, 1};
+  int lights = 256;
+};
+
+void runRender(const RenderArgs& a) {
+  Medium medium = readVdb(a.volume, {.densityGrid = a.grid, .densityScale = a.densityScale,
+                                     .defaultAlbedo = glm::vec3(a.albedo[0], a.albedo[1], a.albedo[2])});
+  for (const auto& w : medium.warnings) spdlog::warn("{}", w);
+  UpAxis up = parseUpAxis(a.up);
+  EnvironmentMap env = a.env.empty() ? EnvironmentMap::constant(glm::vec3(a.background[0], a.background[1], a.background[2]), up)
+                                     : EnvironmentMap::load(a.env, float(a.envIntensity), a.envRotation, up);
+  glm::dvec3 upVec = a.upVec.size() == 3 ? glm::dvec3(a.upVec[0], a.upVec[1], a.upVec[2])
+                                         : (up == UpAxis::Y ? glm::dvec3(0, 1, 0) : glm::dvec3(0, 0, 1));
+  glm::dvec3 target(a.lookAt[0], a.lookAt[1], a.lookAt[2]);
+  glm::dvec3 eye;
+  if (a.position.size() == 3) {
+    eye = glm::dvec3(a.position[0], a.position[1], a.position[2]);
+  } else {
+    // Default: frame the volume's bounding sphere from the front.
+    glm::dvec3 lo(medium.grid.worldFromGrid() * glm::dvec4(0, 0, 0, 1));
+    glm::dvec3 hi(medium.grid.worldFromGrid() * glm::dvec4(glm::dvec3(medium.grid.dims()), 1));
+    target = (lo + hi) * 0.5;
+    double radius = glm::length(hi - lo) * 0.5;
+    glm::dvec3 front = up == UpAxis::Y ? glm::dvec3(0, 0, 1) : glm::dvec3(0, -1, 0);
+    eye = target + front * (radius / std::sin(glm::radians(a.fov * 0.5)));
+  }
+  Camera cam = Camera::lookAt(eye, target, upVec, a.fov, a.resolution[0], a.resolution[1]);
+  MarchSettings settings{.stepsPerVoxel = a.stepsPerVoxel, .basis = parseBasis(a.basis)};
+
+  vk::Context ctx({.deviceSelector = a.device, .validation = vk::validationRequestedByEnvironment()});
+  spdlog::info("device [{}] {} ({})", ctx.selected().index, ctx.selected().name, ctx.selectionReason());
+  DeviceScene scene(ctx, medium, env);
+  spdlog::info("in-scatter: {} light directions over {} voxel slots", a.lights, medium.grid.slotCount());
+  scene.computeInscatter(sampleLightDirections(env, {}, a.lights), settings);
+  std::cout << "ALF_PROGRESS 50%" << std::endl;
+  RayOperator op(scene, {cam}, settings);
+  vk::DeviceBuffer pixels(ctx, op.residualSize() * sizeof(float), "render");
+  op.render(pixels);
+  std::cout << "ALF_PROGRESS 100%" << std::endl;
+  ImageRGBA img{cam.width, cam.height, std::vector<float>(op.residualSize())};
+  pixels.download(img.rgba.data(), img.rgba.size() * sizeof(float));
+  // Alpha = 1 - transmittance (coverage), the compositing convention.
+  for (size_t i = 0; i < op.pixelCount(); ++i) img.rgba[i * 4 + 3] = 1.0f - img.rgba[i * 4 + 3];
+  writeExr(a.out, img, {{"volstyle:software", "volstyle"}, {"volstyle:volume", a.volume}});
+  spdlog::info("wrote {}", a.out);
+}
+
+}  // namespace
+
+void addEngineCommands(CLI::App& app) {
+  auto devArgs = std::make_shared<DevicesArgs>();
+  auto* dev = app.add_subcommand("devices", "List Vulkan devices, their UUIDs, limits, and whether volstyle can use each")
+                  ->fallthrough();
+  dev->footer("A device is usable when it offers Vulkan 1.2, shaderInt64, bufferDeviceAddress and\n"
+              "shaderBufferFloat32AtomicAdd. 'auto' prefers discrete, then integrated, then CPU (lavapipe).\n"
+              "Select one elsewhere with --device INDEX|UUID|NAME-SUBSTRING.");
+  dev->callback([devArgs] { runDevices(*devArgs); });
+
+  auto a = std::make_shared<RenderArgs>();
+  auto* r = app.add_subcommand("render", "Render a VDB fog volume under an environment map to a linear float EXR");
+  r->add_option("volume", a->volume, "OpenVDB file")->required();
+  r->add_option("-o,--out", a->out, "output EXR (RGBA, linear Rec.709, alpha = 1 - transmittance)");
+  r->add_option("--grid", a->grid, "density grid name")->capture_default_str();
+  r->add_option("--density-scale", a->densityScale, "sigma_t = density * scale (world units^-1)")->capture_default_str();
+  r->add_option("--albedo", a->albedo, "constant single-scattering albedo R G B")->expected(3)->capture_default_str();
+  r->add_option("--env", a->env, "lat-long HDR/EXR environment map (default: constant --background)");
+  r->add_option("--background", a->background, "constant environment radiance R G B")->expected(3);
+  r->add_option("--env-intensity", a->envIntensity, "environment multiplier")->capture_default_str();
+  r->add_option("--env-rotation", a->envRotation, "environment rotation about the up axis, degrees")->capture_default_str();
+  r->add_option("--up", a->up, "world up axis: y (Houdini, USD) or z (Blender)")->check(CLI::IsMember({"y", "z"}))->capture_default_str();
+  r->add_option("--position", a->position, "camera position X Y Z (default: frame the volume)")->expected(3);
+  r->add_option("--look-at", a->lookAt, "camera target X Y Z")->expected(3);
+  r->add_option("--camera-up", a->upVec, "camera up vector X Y Z (default: the world up axis)")->expected(3);
+  r->add_option("--fov", a->fov, "vertical field of view, degrees")->capture_default_str();
+  r->add_option("--resolution", a->resolution, "W H")->expected(2)->capture_default_str();
+  r->add_option("--steps-per-voxel", a->stepsPerVoxel, "ray-march samples per voxel length")->capture_default_str();
+  r->add_option("--basis", a->basis, "trilinear or box")->check(CLI::IsMember({"trilinear", "box"}))->capture_default_str();
+  r->add_option("--lights", a->lights, "light directions for the in-scatter field")->capture_default_str();
+  r->add_option("--device", a->device, "Vulkan device: index, UUID or name substring (default auto)");
+  r->footer("Single scattering, isotropic phase. Camera looks down -Z with +Y up; one ray per pixel centre.\n"
+            "Progress: ALF_PROGRESS n% lines on stdout; logs on stderr.");
+  r->callback([a] { runRender(*a); });
+}
+
+}  // namespace volstyle::cli

@@ -1,0 +1,56 @@
+// volstyle: the command-line front end, thin over jobs/ and engine/.
+#include "commands_engine.hpp"
+#include "core/errors.hpp"
+#include "vk/context.hpp"
+
+#ifdef VOLSTYLE_HAVE_JOBS
+#include "commands_jobs.hpp"
+#include "runner.hpp"
+#endif
+
+#include <CLI/CLI.hpp>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include <iostream>
+
+int main(int argc, char** argv) {
+  // Logs go to stderr with a level prefix; stdout carries results and progress lines.
+  auto logger = spdlog::stderr_color_mt("volstyle");
+  logger->set_pattern("[%l] %v");
+  spdlog::set_default_logger(logger);
+
+  CLI::App app{"volstyle: stylize volumes (emission, albedo, extinction) so that single-scattering renders\n"
+               "match painted target views. Runs on Vulkan: a GPU, or Mesa's lavapipe on CPU nodes."};
+  app.require_subcommand(1);
+  bool verbose = false;
+  app.add_flag("-v,--verbose", verbose, "debug logging");
+  app.footer("Exit codes: 0 done, 1 other failure, 2 invalid spec (do not retry), 3 missing or unreadable input,\n"
+             "4 no usable device. Run 'volstyle COMMAND --help' for each command.");
+  app.parse_complete_callback([&] {
+    if (verbose) spdlog::set_level(spdlog::level::debug);
+  });
+  volstyle::cli::addEngineCommands(app);
+#ifdef VOLSTYLE_HAVE_JOBS
+  volstyle::cli::addJobCommands(app, volstyle::jobs::makeEngineExecutor());
+#endif
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    int rc = app.exit(e);
+    return rc == 0 ? 0 : 2;
+  } catch (const volstyle::InputError& e) {
+    spdlog::error("{}", e.what());
+    return 3;
+  } catch (const volstyle::SettingError& e) {
+    spdlog::error("{}", e.what());
+    return 2;
+  } catch (const volstyle::vk::NoUsableDevice& e) {
+    spdlog::error("{}", e.what());
+    return 4;
+  } catch (const std::exception& e) {
+    spdlog::error("{}", e.what());
+    return 1;
+  }
+  return 0;
+}

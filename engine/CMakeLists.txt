@@ -1,0 +1,32 @@
+# The volstyle engine library: Vulkan context, sparse volume, scene, operators
+# (device W/Wᵀ and their CPU twin side by side), linear algebra, solver, I/O.
+add_subdirectory(solve)
+
+add_library(volstyle_engine STATIC
+  core/version.cpp
+  vk/context.cpp
+  vk/buffer.cpp
+  vk/kernel.cpp
+  vk/gpu_layout_checks.cpp
+  volume/sparse_grid.cpp
+  volume/medium.cpp
+  volume/vdb_io.cpp
+  volume/generate.cpp
+  scene/camera.cpp
+  scene/lighting.cpp
+  operators/march_settings.cpp
+  operators/device_scene.cpp
+  operators/ray_operator.cpp
+  operators/cpu_twin.cpp
+  linalg/device_vectors.cpp
+  io/image_io.cpp
+)
+target_include_directories(volstyle_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_definitions(volstyle_engine PUBLIC
+  VOLSTYLE_VERSION="${PROJECT_VERSION}")
+target_link_libraries(volstyle_engine PUBLIC
+  volstyle_shaders Vulkan::Vulkan OpenVDB::openvdb OpenImageIO::OpenImageIO
+  spdlog::spdlog fmt::fmt Threads::Threads)
+if(TARGET glm::glm)
+  target_link_libraries(volstyle_engine PUBLIC glm::glm)
+endif()

@@ -1,0 +1,6 @@
+#pragma once
+#include <string>
+namespace volstyle {
+// "volstyle <version>" as recorded in outputs and manifests.
+std::string softwareVersion();
+}  // namespace volstyle

@@ -1,0 +1,96 @@
+#include "linalg/device_vectors.hpp"
+
+#include <volstyle/gpu_layout.h>
+
+#include <limits>
+#include <vector>
+
+namespace volstyle {
+
+namespace {
+constexpr uint32_t kOpsGroup = 256;
+constexpr size_t kPerGroup = VS_DOT_GROUP * VS_DOT_PER_THREAD;
+}  // namespace
+
+DeviceVectors::DeviceVectors(const vk::Context& ctx)
+    : ctx_(ctx),
+      ops_(ctx, "vector_ops", {}, sizeof(gpu::VectorOpPush)),
+      reduce_(ctx, "vector_dot", {}, sizeof(gpu::ReducePush)) {}
+
+void DeviceVectors::fill(vk::Recorder& r, vk::DeviceBuffer& y, size_t n, float value) const {
+  gpu::VectorOpPush p{0, y.address(), 0, 0, value, 0.0f, uint32_t(n), VS_VOP_FILL};
+  r.dispatch1D(ops_, p, n, kOpsGroup);
+}
+
+void DeviceVectors::axpby(vk::Recorder& r, double alpha, const vk::DeviceBuffer& x, double beta, vk::DeviceBuffer& y,
+                          size_t n) const {
+  gpu::VectorOpPush p{x.address(), y.address(), 0, 0, float(alpha), float(beta), uint32_t(n), VS_VOP_AXPBY};
+  r.dispatch1D(ops_, p, n, kOpsGroup);
+}
+
+void DeviceVectors::mul(vk::Recorder& r, const vk::DeviceBuffer& d, vk::DeviceBuffer& y, size_t n) const {
+  gpu::VectorOpPush p{d.address(), y.address(), 0, 0, 0.0f, 0.0f, uint32_t(n), VS_VOP_MUL};
+  r.dispatch1D(ops_, p, n, kOpsGroup);
+}
+
+void DeviceVectors::clamp(vk::Recorder& r, vk::DeviceBuffer& y, const vk::DeviceBuffer& lower,
+                          const vk::DeviceBuffer& upper, size_t n) const {
+  gpu::VectorOpPush p{lower.address(), y.address(), upper.address(), 0, 0.0f, 0.0f, uint32_t(n), VS_VOP_CLAMP};
+  r.dispatch1D(ops_, p, n, kOpsGroup);
+}
+
+#define VS_SUBMIT(call)                                     \
+  ctx_.submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) { \
+    vk::Recorder r(cmd);                                    \
+    call;                                                   \
+    r.finish();                                             \
+  })
+
+void DeviceVectors::fill(vk::DeviceBuffer& y, size_t n, float value) const { VS_SUBMIT(fill(r, y, n, value)); }
+void DeviceVectors::axpby(double a, const vk::DeviceBuffer& x, double b, vk::DeviceBuffer& y, size_t n) const {
+  VS_SUBMIT(axpby(r, a, x, b, y, n));
+}
+void DeviceVectors::mul(const vk::DeviceBuffer& d, vk::DeviceBuffer& y, size_t n) const { VS_SUBMIT(mul(r, d, y, n)); }
+void DeviceVectors::clamp(vk::DeviceBuffer& y, const vk::DeviceBuffer& lo, const vk::DeviceBuffer& hi, size_t n) const {
+  VS_SUBMIT(clamp(r, y, lo, hi, n));
+}
+#undef VS_SUBMIT
+
+double DeviceVectors::reduce(uint32_t op, const vk::DeviceBuffer& a, const vk::DeviceBuffer& b,
+                             const vk::DeviceBuffer* lower, const vk::DeviceBuffer* upper, size_t n) const {
+  size_t groups = (n + kPerGroup - 1) / kPerGroup;
+  if (groups == 0) return op == VS_RED_DOT ? 0.0 : std::numeric_limits<double>::infinity();
+  gpu::ReducePush p{a.address(), b.address(), lower ? lower->address() : 0, upper ? upper->address() : 0,
+                    partials_.address(), uint32_t(n), op};
+  uint32_t gx = uint32_t(std::min<size_t>(groups, 65535));
+  uint32_t gy = uint32_t((groups + gx - 1) / gx);
+  // Groups past `groups` in the last row see an empty range and write a neutral value;
+  // the partials buffer is sized for gx * gy groups.
+  if (partials_.size() < size_t(gx) * gy * sizeof(float))
+    partials_ = vk::DeviceBuffer(ctx_, size_t(gx) * gy * sizeof(float), "reduction partials");
+  ctx_.submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
+    vk::Recorder r(cmd);
+    r.dispatch(reduce_, p, gx, gy, 1);
+    r.finish();
+  });
+  auto part = partials_.view<float>();
+  if (op == VS_RED_DOT) {
+    double s = 0.0;
+    for (size_t g = 0; g < groups; ++g) s += part[g];
+    return s;
+  }
+  double m = std::numeric_limits<double>::infinity();
+  for (size_t g = 0; g < groups; ++g) m = std::min(m, double(part[g]));
+  return m >= 3.0e38 ? std::numeric_limits<double>::infinity() : m;
+}
+
+double DeviceVectors::dot(const vk::DeviceBuffer& a, const vk::DeviceBuffer& b, size_t n) const {
+  return reduce(VS_RED_DOT, a, b, nullptr, nullptr, n);
+}
+
+double DeviceVectors::maxStep(const vk::DeviceBuffer& x, const vk::DeviceBuffer& d, const vk::DeviceBuffer& lower,
+                              const vk::DeviceBuffer& upper, size_t n) const {
+  return reduce(VS_RED_MAXSTEP, x, d, &lower, &upper, n);
+}
+
+}  // namespace volstyle

@@ -1,0 +1,239 @@
+#include "operators/cpu_twin.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace volstyle {
+
+namespace {
+// Slab test against [lo, hi]; same formulation as intersectBox in common.glsl.
+std::pair<double, double> intersectBox(glm::dvec3 o, glm::dvec3 d, glm::dvec3 lo, glm::dvec3 hi) {
+  double t0 = -std::numeric_limits<double>::infinity(), t1 = std::numeric_limits<double>::infinity();
+  for (int a = 0; a < 3; ++a) {
+    double inv = 1.0 / d[a];
+    double ta = (lo[a] - o[a]) * inv, tb = (hi[a] - o[a]) * inv;
+    t0 = std::max(t0, std::min(ta, tb));
+    t1 = std::min(t1, std::max(ta, tb));
+  }
+  return {t0, t1};
+}
+// Support of the basis functions (same as basisLo/basisHi in common.glsl).
+std::pair<glm::dvec3, glm::dvec3> basisSupport(Basis b, glm::ivec3 dims) {
+  double lo = b == Basis::Box ? -0.5 : -1.0, hi = b == Basis::Box ? -0.5 : 0.0;
+  return {glm::dvec3(lo), glm::dvec3(dims) + hi};
+}
+}  // namespace
+
+CpuTwin::CpuTwin(const Medium& medium, const EnvironmentMap& env, std::vector<Camera> views, MarchSettings settings)
+    : medium_(medium), env_(env), views_(std::move(views)), settings_(settings) {
+  for (const auto& v : views_) {
+    pixelOffset_.push_back(pixelCount_);
+    pixelCount_ += v.pixelCount();
+  }
+  lscat_.assign(medium_.grid.slotCount() * 3, 0.0);
+}
+
+void CpuTwin::basisTaps(glm::dvec3 p, Taps& out) const {
+  const auto& g = medium_.grid;
+  if (settings_.basis == Basis::Box) {
+    out.tap[0] = {g.slot(glm::ivec3(glm::floor(p + 0.5))), 1.0};
+    out.count = 1;
+    return;
+  }
+  glm::dvec3 fl = glm::floor(p);
+  glm::ivec3 v0(fl);
+  glm::dvec3 f = p - fl;
+  out.count = 8;
+  for (int c = 0; c < 8; ++c) {
+    glm::ivec3 o(c & 1, (c >> 1) & 1, (c >> 2) & 1);
+    double w = (o.x ? f.x : 1 - f.x) * (o.y ? f.y : 1 - f.y) * (o.z ? f.z : 1 - f.z);
+    out.tap[c] = {g.slot(v0 + o), w};
+  }
+}
+
+double CpuTwin::sampleScalar(const VoxelField& f, const Taps& t) const {
+  double s = 0;
+  for (int i = 0; i < t.count; ++i)
+    if (t.tap[i].slot != kInvalidSlot) s += t.tap[i].weight * f.at(t.tap[i].slot);
+  return s;
+}
+
+glm::dvec3 CpuTwin::sampleRGB(const std::vector<double>& f, size_t base, const Taps& t) const {
+  glm::dvec3 s(0.0);
+  for (int i = 0; i < t.count; ++i) {
+    if (t.tap[i].slot == kInvalidSlot) continue;
+    size_t k = base + size_t(t.tap[i].slot) * 3;
+    s += t.tap[i].weight * glm::dvec3(f[k], f[k + 1], f[k + 2]);
+  }
+  return s;
+}
+
+glm::dvec3 CpuTwin::sampleRGB(const VoxelField& f, const Taps& t) const {
+  glm::dvec3 s(0.0);
+  for (int i = 0; i < t.count; ++i) {
+    if (t.tap[i].slot == kInvalidSlot) continue;
+    uint32_t k = t.tap[i].slot;
+    s += t.tap[i].weight * glm::dvec3(f.at(k, 0), f.at(k, 1), f.at(k, 2));
+  }
+  return s;
+}
+
+template <class Visit>
+double CpuTwin::marchPixel(size_t view, int px, int py, bool needsTransmittance, Visit&& visit) const {
+  const Camera& cam = views_[view];
+  glm::dmat4 gridFromCamera = medium_.grid.gridFromWorld() * cam.worldFromCamera;
+  glm::dvec3 dirCam = cam.directionCamera(px, py);
+  glm::dvec3 origin(gridFromCamera[3]);
+  glm::dvec3 dir = glm::dmat3(gridFromCamera) * dirCam;
+  double worldPerT = glm::length(dirCam);
+  double indexPerT = glm::length(dir);
+  auto [lo, hi] = basisSupport(settings_.basis, medium_.grid.dims());
+  auto [t0, t1] = intersectBox(origin, dir, lo, hi);
+  t0 = std::max(t0, 0.0);
+  double T = 1.0, tau = 0.0;
+  if (!(t1 > t0)) return T;
+  int n = std::max(1, int(std::ceil((t1 - t0) * indexPerT / settings_.stepIndex())));
+  double dt = (t1 - t0) / n;
+  double ds = dt * worldPerT;
+  Taps taps;
+  for (int j = 0; j < n; ++j) {
+    basisTaps(origin + dir * (t0 + (j + 0.5) * dt), taps);
+    if (!needsTransmittance) {
+      visit(taps, 0.0, ds);
+      continue;
+    }
+    // Same structure as ray_march.comp: T_j = exp(-tau_j), alpha_j = 1 - exp(-sigma_j ds).
+    double sigmaDs = sampleScalar(medium_.sigmaT, taps) * ds;
+    double wT = T * -std::expm1(-sigmaDs);
+    if (wT > 0.0) visit(taps, wT, ds);
+    tau += sigmaDs;
+    T = std::exp(-tau);
+    if (T < settings_.minTransmittance) return 0.0;
+  }
+  return T;
+}
+
+const std::vector<double>& CpuTwin::computeInscatter(const std::vector<LightDirection>& lights) {
+  const auto& g = medium_.grid;
+  glm::dmat3 gridFromWorldLin(g.gridFromWorld());
+  lscat_.assign(g.slotCount() * 3, 0.0);
+  Taps taps;
+  for (uint32_t s = 0; s < g.slotCount(); ++s) {
+    glm::dvec3 x(g.voxelOfSlot(s));
+    glm::dvec3 L(0.0);
+    for (const auto& light : lights) {
+      glm::dvec3 dir = gridFromWorldLin * light.direction;  // world length per t = 1 (unit direction)
+      auto [lo, hi] = basisSupport(settings_.basis, g.dims());
+      auto [t0, t1] = intersectBox(x, dir, lo, hi);
+      double tau = 0.0;
+      if (t1 > 0.0) {
+        int n = std::max(1, int(std::ceil(t1 * glm::length(dir) / settings_.stepIndex())));
+        double dt = t1 / n;
+        for (int j = 0; j < n; ++j) {
+          basisTaps(x + dir * ((j + 0.5) * dt), taps);
+          tau += sampleScalar(medium_.sigmaT, taps) * dt;
+        }
+      }
+      L += light.weight * std::exp(-tau);
+    }
+    for (int c = 0; c < 3; ++c) lscat_[size_t(s) * 3 + c] = L[c];
+  }
+  return lscat_;
+}
+
+std::vector<double> CpuTwin::render() const {
+  std::vector<double> out(residualSize(), 0.0);
+  for (size_t v = 0; v < views_.size(); ++v) {
+    const Camera& cam = views_[v];
+    for (int py = 0; py < cam.height; ++py)
+      for (int px = 0; px < cam.width; ++px) {
+        glm::dvec3 acc(0.0);
+        double T = marchPixel(v, px, py, true, [&](const Taps& t, double wT, double) {
+          acc += wT * (sampleRGB(medium_.emission, t) + sampleRGB(medium_.albedo, t) * sampleRGB(lscat_, 0, t));
+        });
+        glm::dvec3 bg = env_.radiance(glm::dmat3(cam.worldFromCamera) * cam.directionCamera(px, py));
+        size_t k = (pixelOffset_[v] + size_t(py) * cam.width + px) * kPixelComponents;
+        for (int c = 0; c < 3; ++c) out[k + c] = acc[c] + T * bg[c];
+        out[k + 3] = T;
+      }
+  }
+  return out;
+}
+
+std::vector<double> CpuTwin::applyW(Linearisation l, const std::vector<double>& x) const {
+  std::vector<double> y(residualSize(), 0.0);
+  const size_t albedoBase = l == Linearisation::Joint ? medium_.grid.slotCount() * 3 : 0;
+  const bool needsT = l != Linearisation::Extinction;
+  for (size_t v = 0; v < views_.size(); ++v) {
+    const Camera& cam = views_[v];
+    for (int py = 0; py < cam.height; ++py)
+      for (int px = 0; px < cam.width; ++px) {
+        glm::dvec3 acc(0.0);
+        marchPixel(v, px, py, needsT, [&](const Taps& t, double wT, double ds) {
+          switch (l) {
+            case Linearisation::Extinction: acc += ds * sampleRGB(x, 0, t); break;
+            case Linearisation::Emission: acc += wT * sampleRGB(x, 0, t); break;
+            case Linearisation::Albedo: acc += wT * sampleRGB(lscat_, 0, t) * sampleRGB(x, 0, t); break;
+            case Linearisation::Joint:
+              acc += wT * sampleRGB(x, 0, t) + wT * sampleRGB(lscat_, 0, t) * sampleRGB(x, albedoBase, t);
+              break;
+          }
+        });
+        size_t k = (pixelOffset_[v] + size_t(py) * cam.width + px) * kPixelComponents;
+        for (int c = 0; c < 3; ++c) y[k + c] = acc[c];
+      }
+  }
+  return y;
+}
+
+std::vector<double> CpuTwin::applyWt(Linearisation l, const std::vector<double>& y) const {
+  std::vector<double> x(unknownSize(l), 0.0);
+  const size_t albedoBase = l == Linearisation::Joint ? medium_.grid.slotCount() * 3 : 0;
+  const bool needsT = l != Linearisation::Extinction;
+  auto scatter = [&](const Taps& t, size_t base, glm::dvec3 yw) {
+    for (int i = 0; i < t.count; ++i) {
+      if (t.tap[i].slot == kInvalidSlot) continue;
+      size_t k = base + size_t(t.tap[i].slot) * 3;
+      for (int c = 0; c < 3; ++c) x[k + c] += yw[c] * t.tap[i].weight;
+    }
+  };
+  for (size_t v = 0; v < views_.size(); ++v) {
+    const Camera& cam = views_[v];
+    for (int py = 0; py < cam.height; ++py)
+      for (int px = 0; px < cam.width; ++px) {
+        size_t k = (pixelOffset_[v] + size_t(py) * cam.width + px) * kPixelComponents;
+        glm::dvec3 yk(y[k], y[k + 1], y[k + 2]);
+        if (yk == glm::dvec3(0.0)) continue;
+        marchPixel(v, px, py, needsT, [&](const Taps& t, double wT, double ds) {
+          switch (l) {
+            case Linearisation::Extinction: scatter(t, 0, yk * ds); break;
+            case Linearisation::Emission: scatter(t, 0, yk * wT); break;
+            case Linearisation::Albedo: scatter(t, 0, yk * wT * sampleRGB(lscat_, 0, t)); break;
+            case Linearisation::Joint:
+              scatter(t, 0, yk * wT);
+              scatter(t, albedoBase, yk * wT * sampleRGB(lscat_, 0, t));
+              break;
+          }
+        });
+      }
+  }
+  return x;
+}
+
+std::vector<double> CpuTwin::explicitMatrix(Linearisation l) const {
+  // Row k of W is Wᵀ e_k: one adjoint march per residual entry (small problems only).
+  const size_t rows = residualSize(), cols = unknownSize(l);
+  std::vector<double> W(rows * cols, 0.0);
+  std::vector<double> e(rows, 0.0);
+  for (size_t k = 0; k < rows; ++k) {
+    if (k % kPixelComponents == 3) continue;  // the 4th component is not part of W's range
+    e[k] = 1.0;
+    auto row = applyWt(l, e);
+    std::copy(row.begin(), row.end(), W.begin() + k * cols);
+    e[k] = 0.0;
+  }
+  return W;
+}
+
+}  // namespace volstyle

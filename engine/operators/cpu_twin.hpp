@@ -1,0 +1,71 @@
+// The double-precision CPU twin of the device operators: the same model, the
+// same quadrature, the same basis functions, written for clarity. Tests hold the
+// device kernels (shaders/ray_march.comp, shaders/inscatter.comp) against it, and
+// accuracy charts use it as the reference.
+//
+// Forward (W, render) and adjoint (Wᵀ) share one march, `marchPixel`, exactly as
+// the two shader variants share one source.
+#pragma once
+
+#include "operators/march_settings.hpp"
+#include "scene/camera.hpp"
+#include "scene/lighting.hpp"
+#include "volume/medium.hpp"
+
+#include <array>
+#include <vector>
+
+namespace volstyle {
+
+class CpuTwin {
+ public:
+  CpuTwin(const Medium& medium, const EnvironmentMap& env, std::vector<Camera> views, MarchSettings settings);
+
+  size_t pixelCount() const { return pixelCount_; }
+  size_t residualSize() const { return pixelCount_ * kPixelComponents; }
+  size_t unknownSize(Linearisation l) const { return medium_.grid.slotCount() * 3 * unknownBlocks(l); }
+  const std::vector<Camera>& views() const { return views_; }
+
+  // Lscat per slot (RGB) from the given light directions; also kept for later calls.
+  const std::vector<double>& computeInscatter(const std::vector<LightDirection>& lights);
+  void setInscatter(std::vector<double> lscat) { lscat_ = std::move(lscat); }
+  const std::vector<double>& inscatter() const { return lscat_; }
+
+  // Full render of every view: RGB radiance and transmittance per pixel.
+  std::vector<double> render() const;
+  // y = W x and x = Wᵀ y for one linearisation (sizes: residualSize / unknownSize).
+  std::vector<double> applyW(Linearisation l, const std::vector<double>& x) const;
+  std::vector<double> applyWt(Linearisation l, const std::vector<double>& y) const;
+
+  // Explicit rows of W (for small problems: optimality certificates in tests).
+  // Column j of the result is W e_j; returned row-major [residualSize][unknownSize].
+  std::vector<double> explicitMatrix(Linearisation l) const;
+
+ private:
+  struct Tap {
+    uint32_t slot;
+    double weight;
+  };
+  struct Taps {
+    std::array<Tap, 8> tap;
+    int count = 0;
+  };
+  // Visits every sample of pixel `pixel`'s ray: visit(taps, wT, ds) where wT = T_j alpha_j.
+  // Returns the final transmittance.
+  template <class Visit>
+  double marchPixel(size_t view, int px, int py, bool needsTransmittance, Visit&& visit) const;
+  void basisTaps(glm::dvec3 p, Taps& out) const;
+  double sampleScalar(const VoxelField& f, const Taps& t) const;
+  glm::dvec3 sampleRGB(const std::vector<double>& f, size_t base, const Taps& t) const;
+  glm::dvec3 sampleRGB(const VoxelField& f, const Taps& t) const;
+
+  const Medium& medium_;
+  const EnvironmentMap& env_;
+  std::vector<Camera> views_;
+  std::vector<size_t> pixelOffset_;
+  size_t pixelCount_ = 0;
+  MarchSettings settings_;
+  std::vector<double> lscat_;
+};
+
+}  // namespace volstyle

@@ -1,0 +1,90 @@
+#include "operators/device_scene.hpp"
+
+#include <volstyle/gpu_layout.h>
+
+#include <fmt/format.h>
+
+#include <stdexcept>
+
+namespace volstyle {
+
+namespace {
+template <class T>
+vk::DeviceBuffer makeBuffer(const vk::Context& ctx, const std::vector<T>& data, const char* label) {
+  vk::DeviceBuffer b(ctx, data.size() * sizeof(T), label);
+  if (!data.empty()) b.upload(data.data(), data.size() * sizeof(T));
+  return b;
+}
+}  // namespace
+
+DeviceScene::DeviceScene(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env)
+    : ctx_(ctx), grid_(medium.grid), env_(env) {
+  if (grid_.slotCount() >= (size_t(1) << 32) / 6)
+    throw std::runtime_error(fmt::format("volume has {} voxel slots; at most {} are addressable", grid_.slotCount(),
+                                         (size_t(1) << 32) / 6));
+  brickTable = makeBuffer(ctx, grid_.brickTable(), "brick table");
+  brickCoords = makeBuffer(ctx, grid_.brickCoords(), "brick coordinates");
+  sigmaT = makeBuffer(ctx, medium.sigmaT.values, "sigma_t");
+  emission = makeBuffer(ctx, medium.emission.values, "emission");
+  albedo = makeBuffer(ctx, medium.albedo.values, "albedo");
+  lscat = vk::DeviceBuffer(ctx, grid_.slotCount() * 3 * sizeof(float), "in-scatter");
+  lscat.fillZero();
+  std::vector<gpu::vec4> texels;
+  for (const auto& p : env_.pixels()) texels.push_back({p.r, p.g, p.b, 0.0f});
+  envMap = makeBuffer(ctx, texels, "environment map");
+}
+
+void DeviceScene::uploadAlbedo(const VoxelField& rho) { albedo.upload(rho.values.data(), rho.values.size() * 4); }
+void DeviceScene::uploadEmission(const VoxelField& le) { emission.upload(le.values.data(), le.values.size() * 4); }
+void DeviceScene::uploadSigmaT(const VoxelField& s) { sigmaT.upload(s.values.data(), s.values.size() * 4); }
+
+void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, const MarchSettings& settings) {
+  glm::dmat3 gridFromWorld(grid_.gridFromWorld());
+  std::vector<gpu::LightSample> samples;
+  for (const auto& l : lights) {
+    glm::dvec3 d = gridFromWorld * l.direction;
+    samples.push_back({{float(d.x), float(d.y), float(d.z), 1.0f},
+                       {float(l.weight.x), float(l.weight.y), float(l.weight.z), 0.0f}});
+  }
+  vk::DeviceBuffer lightBuf = makeBuffer(ctx_, samples, "light samples");
+  gpu::InscatterParams p{};
+  p.brickTable = brickTable.address();
+  p.brickCoords = brickCoords.address();
+  p.sigmaT = sigmaT.address();
+  p.lscatOut = lscat.address();
+  p.lights = lightBuf.address();
+  glm::ivec3 d = grid_.dims(), b = grid_.brickDims();
+  p.gridDims = {d.x, d.y, d.z, 0};
+  p.brickDims = {b.x, b.y, b.z, 0};
+  p.lightCount = uint32_t(samples.size());
+  p.slotCount = uint32_t(grid_.slotCount());
+  p.stepIndex = float(settings.stepIndex());
+  vk::DeviceBuffer paramBuf(ctx_, sizeof(p), "inscatter params");
+  paramBuf.upload(&p, sizeof(p));
+  vk::Kernel kernel(ctx_, "inscatter", {0, int32_t(settings.basis)}, sizeof(gpu::InscatterPush));
+  // Chunks of lights per dispatch keep each invocation short (GPU watchdogs; and
+  // lavapipe was seen to return too small sums for one dispatch with thousands of
+  // lights per thread, while chunked dispatches agree with the CPU twin).
+  constexpr uint32_t kLightsPerDispatch = 128;
+  ctx_.submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
+    vk::Recorder r(cmd);
+    if (samples.empty()) {
+      gpu::InscatterPush push{paramBuf.address(), 0, 0, 0, 0};
+      r.dispatch1D(kernel, push, grid_.slotCount(), 64);
+    }
+    for (uint32_t first = 0; first < samples.size(); first += kLightsPerDispatch) {
+      uint32_t count = std::min<uint32_t>(kLightsPerDispatch, uint32_t(samples.size()) - first);
+      gpu::InscatterPush push{paramBuf.address(), first, count, first > 0 ? 1u : 0u, 0};
+      r.dispatch1D(kernel, push, grid_.slotCount(), 64);
+    }
+    r.finish();
+  });
+}
+
+std::vector<float> DeviceScene::downloadInscatter() const {
+  std::vector<float> out(grid_.slotCount() * 3);
+  lscat.download(out.data(), out.size() * sizeof(float));
+  return out;
+}
+
+}  // namespace volstyle

@@ -1,0 +1,40 @@
+// The medium and its lighting on the device: sparse topology, per-voxel fields
+// and the environment map, in buffers the operators address directly.
+#pragma once
+
+#include "operators/march_settings.hpp"
+#include "scene/lighting.hpp"
+#include "vk/buffer.hpp"
+#include "vk/kernel.hpp"
+#include "volume/medium.hpp"
+
+#include <vector>
+
+namespace volstyle {
+
+class DeviceScene {
+ public:
+  DeviceScene(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env);
+
+  const vk::Context& context() const { return ctx_; }
+  const SparseGrid& grid() const { return grid_; }
+  const EnvironmentMap& environment() const { return env_; }
+  size_t slotCount() const { return grid_.slotCount(); }
+
+  void uploadAlbedo(const VoxelField& rho);
+  void uploadEmission(const VoxelField& le);
+  void uploadSigmaT(const VoxelField& sigma);
+
+  // Lscat for every stored voxel from `lights` (isotropic phase), on the device.
+  void computeInscatter(const std::vector<LightDirection>& lights, const MarchSettings& settings);
+  std::vector<float> downloadInscatter() const;
+
+  vk::DeviceBuffer brickTable, brickCoords, sigmaT, lscat, emission, albedo, envMap;
+
+ private:
+  const vk::Context& ctx_;
+  SparseGrid grid_;
+  EnvironmentMap env_;
+};
+
+}  // namespace volstyle

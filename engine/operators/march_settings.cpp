@@ -1,0 +1,31 @@
+#include "operators/march_settings.hpp"
+
+#include "core/errors.hpp"
+
+namespace volstyle {
+
+const char* name(Linearisation l) {
+  switch (l) {
+    case Linearisation::Emission: return "emission";
+    case Linearisation::Albedo: return "albedo";
+    case Linearisation::Joint: return "emission+albedo";
+    case Linearisation::Extinction: return "extinction";
+  }
+  return "?";
+}
+
+Linearisation parseLinearisation(const std::string& s) {
+  if (s == "emission") return Linearisation::Emission;
+  if (s == "albedo") return Linearisation::Albedo;
+  if (s == "emission+albedo" || s == "joint") return Linearisation::Joint;
+  if (s == "extinction") return Linearisation::Extinction;
+  throw SettingError("unknowns must be emission, albedo, emission+albedo or extinction, got \"" + s + "\"");
+}
+
+Basis parseBasis(const std::string& s) {
+  if (s == "trilinear") return Basis::Trilinear;
+  if (s == "box") return Basis::Box;
+  throw SettingError("basis must be trilinear or box, got \"" + s + "\"");
+}
+
+}  // namespace volstyle

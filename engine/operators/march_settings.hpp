@@ -1,0 +1,36 @@
+// Settings and enums shared by the device operators and their CPU twin.
+#pragma once
+
+#include <volstyle/gpu_layout.h>
+
+#include <cstddef>
+#include <string>
+
+namespace volstyle {
+
+// Which linear system W describes (DESIGN.md "The model").
+enum class Linearisation {
+  Emission = VS_MODE_EMISSION,      // unknown Le (RGB per voxel)
+  Albedo = VS_MODE_ALBEDO,          // unknown rho (RGB per voxel)
+  Joint = VS_MODE_JOINT,            // unknown [Le ; rho], two stacked RGB blocks
+  Extinction = VS_MODE_EXTINCTION,  // unknown sigma_t per channel; W x = optical depth
+};
+const char* name(Linearisation l);
+Linearisation parseLinearisation(const std::string& s);  // "emission", "albedo", "emission+albedo", "extinction"
+inline int unknownBlocks(Linearisation l) { return l == Linearisation::Joint ? 2 : 1; }
+
+enum class Basis { Trilinear = VS_BASIS_TRILINEAR, Box = VS_BASIS_BOX };
+Basis parseBasis(const std::string& s);  // "trilinear" | "box"
+
+struct MarchSettings {
+  double stepsPerVoxel = 2.0;     // ray-march samples per voxel length (index space)
+  Basis basis = Basis::Trilinear;
+  double minTransmittance = 0.0;  // stop a ray once T falls below (0 = never)
+  double stepIndex() const { return 1.0 / stepsPerVoxel; }
+};
+
+// Residual (pixel) vectors hold 4 floats per pixel: RGB and, for full renders,
+// the transmittance; views are concatenated in order.
+inline constexpr int kPixelComponents = 4;
+
+}  // namespace volstyle

@@ -1,0 +1,121 @@
+#include "operators/ray_operator.hpp"
+
+#include "linalg/device_vectors.hpp"
+
+#include <cmath>
+
+namespace volstyle {
+
+namespace {
+gpu::vec4 row(const glm::dmat4& m, int r) { return {float(m[0][r]), float(m[1][r]), float(m[2][r]), float(m[3][r])}; }
+gpu::vec4 row3(const glm::dmat3& m, int r) { return {float(m[0][r]), float(m[1][r]), float(m[2][r]), 0.0f}; }
+}  // namespace
+
+RayOperator::RayOperator(DeviceScene& scene, std::vector<Camera> views, MarchSettings settings)
+    : scene_(scene), views_(std::move(views)), settings_(settings),
+      vectors_(std::make_unique<DeviceVectors>(scene.context())) {
+  const SparseGrid& g = scene_.grid();
+  const EnvironmentMap& env = scene_.environment();
+  for (const auto& cam : views_) {
+    pixelOffset_.push_back(pixelCount_);
+    gpu::MarchParams p{};
+    p.brickTable = scene_.brickTable.address();
+    p.sigmaT = scene_.sigmaT.address();
+    p.lscat = scene_.lscat.address();
+    p.emission = scene_.emission.address();
+    p.albedo = scene_.albedo.address();
+    p.envMap = scene_.envMap.address();
+    glm::dmat4 gridFromCamera = g.gridFromWorld() * cam.worldFromCamera;
+    glm::dmat3 envFromCamera = env.mapFromWorld() * glm::dmat3(cam.worldFromCamera);
+    for (int r = 0; r < 3; ++r) {
+      p.indexFromCamera[r] = row(gridFromCamera, r);
+      p.envFromCamera[r] = row3(envFromCamera, r);
+    }
+    glm::vec3 c = env.constantRadiance();
+    p.constantBackground = {c.r, c.g, c.b, 0.0f};
+    p.gridDims = {g.dims().x, g.dims().y, g.dims().z, 0};
+    p.brickDims = {g.brickDims().x, g.brickDims().y, g.brickDims().z, 0};
+    p.width = uint32_t(cam.width);
+    p.height = uint32_t(cam.height);
+    p.pixelOffset = uint32_t(pixelCount_);
+    p.slotCount = uint32_t(g.slotCount());
+    p.tanHalfFovY = float(std::tan(glm::radians(cam.fovYDegrees) * 0.5));
+    p.aspect = float(cam.width) / float(cam.height);
+    p.stepIndex = float(settings_.stepIndex());
+    p.envWidth = uint32_t(env.width());
+    p.envHeight = uint32_t(env.height());
+    p.minTransmittance = float(settings_.minTransmittance);
+    baseParams_.push_back(p);
+    pixelCount_ += cam.pixelCount();
+  }
+}
+
+RayOperator::~RayOperator() = default;
+
+const vk::Kernel& RayOperator::kernel(bool adjoint, int mode) {
+  auto& k = kernels_[{adjoint, mode}];
+  if (!k)
+    k = std::make_unique<vk::Kernel>(scene_.context(), adjoint ? "ray_march_adjoint" : "ray_march_forward",
+                                     std::vector<int32_t>{mode, int32_t(settings_.basis)}, sizeof(gpu::MarchPush));
+  return *k;
+}
+
+vk::DeviceBuffer& RayOperator::params(Pass pass, int mode, uint64_t unknownAddr, uint64_t pixelAddr) {
+  auto& buf = paramBuffers_[pass];
+  if (!buf.valid()) buf = vk::DeviceBuffer(scene_.context(), baseParams_.size() * sizeof(gpu::MarchParams), "march params");
+  auto p = buf.view<gpu::MarchParams>();
+  for (size_t v = 0; v < baseParams_.size(); ++v) {
+    p[v] = baseParams_[v];
+    p[v].unknown = unknownAddr;
+    p[v].pixels = pixelAddr;
+  }
+  return buf;
+}
+
+void RayOperator::recordMarch(vk::Recorder& r, Pass pass, int mode, uint64_t unknownAddr, uint64_t pixelAddr) {
+  vk::DeviceBuffer& buf = params(pass, mode, unknownAddr, pixelAddr);
+  const vk::Kernel& k = kernel(pass == Pass::Adjoint, mode);
+  for (size_t v = 0; v < views_.size(); ++v) {
+    gpu::MarchPush push{buf.address() + v * sizeof(gpu::MarchParams)};
+    r.dispatch(k, push, (views_[v].width + 7) / 8, (views_[v].height + 7) / 8, 1);
+  }
+}
+
+void RayOperator::recordRender(vk::Recorder& r, vk::DeviceBuffer& pixels) {
+  recordMarch(r, Pass::Render, VS_MODE_RENDER, 0, pixels.address());
+}
+
+void RayOperator::recordW(vk::Recorder& r, Linearisation l, const vk::DeviceBuffer& x, vk::DeviceBuffer& y) {
+  recordMarch(r, Pass::Forward, int(l), x.address(), y.address());
+}
+
+void RayOperator::recordWt(vk::Recorder& r, Linearisation l, const vk::DeviceBuffer& y, vk::DeviceBuffer& x) {
+  vectors_->fill(r, x, unknownSize(l), 0.0f);
+  recordMarch(r, Pass::Adjoint, int(l), x.address(), y.address());
+}
+
+void RayOperator::render(vk::DeviceBuffer& pixels) {
+  scene_.context().submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
+    vk::Recorder r(cmd);
+    recordRender(r, pixels);
+    r.finish();
+  });
+}
+
+void RayOperator::applyW(Linearisation l, const vk::DeviceBuffer& x, vk::DeviceBuffer& y) {
+  scene_.context().submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
+    vk::Recorder r(cmd);
+    recordW(r, l, x, y);
+    r.finish();
+  });
+}
+
+void RayOperator::applyWt(Linearisation l, const vk::DeviceBuffer& y, vk::DeviceBuffer& x) {
+  scene_.context().submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
+    vk::Recorder r(cmd);
+    recordWt(r, l, y, x);
+    r.finish();
+  });
+}
+
+}  // namespace volstyle

@@ -1,0 +1,68 @@
+// The forward operator W and its adjoint Wᵀ on the device, plus the full render.
+// Both run shaders/ray_march.comp (two variants of one source); the CPU twin of
+// this class is cpu_twin.hpp, beside it.
+//
+// Vector layouts:
+//  - residual space ("pixels"): 4 floats per pixel (RGB + transmittance for
+//    renders, RGB + 0 for W x), views concatenated in order;
+//  - unknown space: 3 floats per voxel slot (RGB), two stacked blocks for Joint.
+#pragma once
+
+#include "operators/device_scene.hpp"
+#include "operators/march_settings.hpp"
+#include "scene/camera.hpp"
+#include "vk/buffer.hpp"
+#include "vk/kernel.hpp"
+
+#include <map>
+#include <memory>
+#include <vector>
+
+namespace volstyle {
+
+class DeviceVectors;
+
+class RayOperator {
+ public:
+  RayOperator(DeviceScene& scene, std::vector<Camera> views, MarchSettings settings);
+  ~RayOperator();
+
+  size_t pixelCount() const { return pixelCount_; }
+  size_t residualSize() const { return pixelCount_ * kPixelComponents; }
+  size_t unknownSize(Linearisation l) const { return scene_.slotCount() * 3 * unknownBlocks(l); }
+  const std::vector<Camera>& views() const { return views_; }
+  size_t pixelOffset(size_t view) const { return pixelOffset_[view]; }
+  const MarchSettings& settings() const { return settings_; }
+  DeviceScene& scene() { return scene_; }
+
+  // Full single-scattering render of every view into `pixels` (residualSize floats).
+  void render(vk::DeviceBuffer& pixels);
+  // y = W x.
+  void applyW(Linearisation l, const vk::DeviceBuffer& x, vk::DeviceBuffer& y);
+  // x = Wᵀ y (x is overwritten).
+  void applyWt(Linearisation l, const vk::DeviceBuffer& y, vk::DeviceBuffer& x);
+
+  // Recording variants, for callers that batch several steps in one submission.
+  void recordRender(vk::Recorder& r, vk::DeviceBuffer& pixels);
+  void recordW(vk::Recorder& r, Linearisation l, const vk::DeviceBuffer& x, vk::DeviceBuffer& y);
+  void recordWt(vk::Recorder& r, Linearisation l, const vk::DeviceBuffer& y, vk::DeviceBuffer& x);
+
+ private:
+  enum class Pass { Render, Forward, Adjoint };
+  const vk::Kernel& kernel(bool adjoint, int mode);
+  // Writes this pass's per-view parameter blocks and returns their buffer.
+  vk::DeviceBuffer& params(Pass pass, int mode, uint64_t unknownAddr, uint64_t pixelAddr);
+  void recordMarch(vk::Recorder& r, Pass pass, int mode, uint64_t unknownAddr, uint64_t pixelAddr);
+
+  DeviceScene& scene_;
+  std::vector<Camera> views_;
+  std::vector<size_t> pixelOffset_;
+  size_t pixelCount_ = 0;
+  MarchSettings settings_;
+  std::vector<gpu::MarchParams> baseParams_;  // per view, addresses of the scene filled in
+  std::map<std::pair<bool, int>, std::unique_ptr<vk::Kernel>> kernels_;
+  std::map<Pass, vk::DeviceBuffer> paramBuffers_;
+  std::unique_ptr<DeviceVectors> vectors_;
+};
+
+}  // namespace volstyle

@@ -1,0 +1,56 @@
+// A storage buffer with host-mapped memory and a device address.
+//
+// Every volstyle buffer is addressed from shaders through its device address
+// (see shaders/include/volstyle/gpu_layout.h for why). Memory is host-visible and
+// coherent so uploads and downloads are memcpy; device-local host-visible memory
+// is preferred (all memory on lavapipe; resizable BAR on GPUs), plain host memory
+// is the fallback.
+#pragma once
+
+#include "vk/context.hpp"
+
+#include <atomic>
+#include <cstddef>
+#include <cstdint>
+#include <span>
+#include <string>
+
+namespace volstyle::vk {
+
+class DeviceBuffer {
+ public:
+  DeviceBuffer() = default;
+  DeviceBuffer(const Context& ctx, size_t bytes, std::string label);
+  DeviceBuffer(DeviceBuffer&&) noexcept;
+  DeviceBuffer& operator=(DeviceBuffer&&) noexcept;
+  ~DeviceBuffer();
+
+  size_t size() const { return bytes_; }
+  uint64_t address() const { return address_; }
+  const std::string& label() const { return label_; }
+  bool valid() const { return address_ != 0; }
+
+  template <class T>
+  std::span<T> view() { return {static_cast<T*>(mapped_), bytes_ / sizeof(T)}; }
+  template <class T>
+  std::span<const T> view() const { return {static_cast<const T*>(mapped_), bytes_ / sizeof(T)}; }
+
+  void upload(const void* src, size_t bytes, size_t offset = 0);
+  void download(void* dst, size_t bytes, size_t offset = 0) const;
+  void fillZero();
+
+  // Bytes held by all live DeviceBuffers, and the peak since start (benchmarks).
+  static size_t liveBytes();
+  static size_t peakBytes();
+
+ private:
+  void release();
+  ::vk::raii::Buffer buffer_{nullptr};
+  ::vk::raii::DeviceMemory memory_{nullptr};
+  void* mapped_ = nullptr;
+  size_t bytes_ = 0;
+  uint64_t address_ = 0;
+  std::string label_;
+};
+
+}  // namespace volstyle::vk

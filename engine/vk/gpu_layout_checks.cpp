@@ -1,0 +1,26 @@
+// Compile-time checks that the C++ view of gpu_layout.h matches GLSL std430.
+#include <volstyle/gpu_layout.h>
+
+#include <cstddef>
+
+namespace volstyle::gpu {
+static_assert(sizeof(vec4) == 16 && sizeof(ivec4) == 16);
+static_assert(offsetof(MarchParams, indexFromCamera) == 64, "8 addresses precede the matrices");
+static_assert(offsetof(MarchParams, envFromCamera) == 112);
+static_assert(offsetof(MarchParams, constantBackground) == 160);
+static_assert(offsetof(MarchParams, gridDims) == 176);
+static_assert(offsetof(MarchParams, width) == 208);
+static_assert(offsetof(MarchParams, tanHalfFovY) == 224);
+static_assert(offsetof(MarchParams, envWidth) == 240);
+static_assert(sizeof(MarchParams) == 256, "std430 size of MarchParams (16-byte aligned)");
+static_assert(sizeof(MarchPush) == 8);
+static_assert(offsetof(InscatterParams, gridDims) == 48);
+static_assert(offsetof(InscatterParams, lightCount) == 80);
+static_assert(sizeof(InscatterParams) == 96);
+static_assert(sizeof(LightSample) == 32);
+static_assert(sizeof(InscatterPush) == 24);
+static_assert(offsetof(VectorOpPush, alpha) == 32 && sizeof(VectorOpPush) == 48);
+static_assert(offsetof(ReducePush, count) == 40 && sizeof(ReducePush) == 48);
+static_assert(offsetof(LaplacianPush, gridDims) == 32 && offsetof(LaplacianPush, slotCount) == 64);
+static_assert(sizeof(LaplacianPush) == 80);
+}  // namespace volstyle::gpu

@@ -1,0 +1,25 @@
+// The participating medium: sparse topology plus the per-voxel properties of the
+// single-scattering model (DESIGN.md "The model").
+#pragma once
+
+#include "volume/sparse_grid.hpp"
+
+#include <string>
+#include <vector>
+
+namespace volstyle {
+
+struct Medium {
+  SparseGrid grid;
+  VoxelField sigmaT;    // extinction, 1 component, world units^-1 (density * density_scale)
+  VoxelField albedo;    // single-scattering albedo rho, 3 components (RGB), in [0, 1]
+  VoxelField emission;  // emitted radiance Le, 3 components (RGB); the medium emits sigmaT * Le per unit length
+  std::vector<std::string> warnings;  // things the loader changed (clamped negatives, ...)
+
+  // A medium on `grid` with sigma_t from `sigma`, constant albedo and emission.
+  static Medium withConstants(SparseGrid grid, VoxelField sigma, glm::vec3 albedo, glm::vec3 emission);
+  void setConstantAlbedo(glm::vec3 rho);
+  void setConstantEmission(glm::vec3 le);
+};
+
+}  // namespace volstyle

@@ -1,0 +1,118 @@
+// Common GLSL: extensions, buffer-reference types and sparse-grid addressing.
+#extension GL_EXT_buffer_reference : require
+#extension GL_EXT_buffer_reference2 : require
+#extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
+
+#include "gpu_layout.h"
+
+layout(buffer_reference, std430, buffer_reference_align = 4) buffer FloatRef { float v[]; };
+layout(buffer_reference, std430, buffer_reference_align = 4) buffer UintRef { uint v[]; };
+layout(buffer_reference, std430, buffer_reference_align = 16) buffer Vec4Ref { vec4 v[]; };
+layout(buffer_reference, std430, buffer_reference_align = 16) buffer IVec4Ref { ivec4 v[]; };
+
+// Storage slot of voxel v (index space relative to the grid origin), or VS_INVALID
+// when v lies outside the grid or in a brick that is not stored (value 0 there).
+uint voxelSlot(UintRef brickTable, ivec3 gridDims, ivec3 brickDims, ivec3 v) {
+  if (any(lessThan(v, ivec3(0))) || any(greaterThanEqual(v, gridDims))) return VS_INVALID;
+  ivec3 b = v >> VS_BRICK_SHIFT;
+  uint brick = brickTable.v[b.x + brickDims.x * (b.y + brickDims.y * b.z)];
+  if (brick == VS_INVALID) return VS_INVALID;
+  ivec3 l = v & (VS_BRICK_SIZE - 1);
+  return brick * VS_BRICK_VOXELS + uint(l.x + VS_BRICK_SIZE * (l.y + VS_BRICK_SIZE * l.z));
+}
+
+// Basis functions at index-space point p: up to 8 (slot, weight) pairs.
+// Trilinear: the 8 voxel centres around p, weights = tent products (triangle basis).
+// Box: the nearest voxel centre, weight 1.
+struct BasisTaps {
+  uint slot[8];
+  float weight[8];
+  int count;
+};
+
+void basisTaps(UintRef brickTable, ivec3 gridDims, ivec3 brickDims, vec3 p, int basis, out BasisTaps taps) {
+  if (basis == VS_BASIS_BOX) {
+    ivec3 v = ivec3(floor(p + 0.5));
+    taps.slot[0] = voxelSlot(brickTable, gridDims, brickDims, v);
+    taps.weight[0] = 1.0;
+    taps.count = 1;
+    return;
+  }
+  vec3 fl = floor(p);
+  ivec3 v0 = ivec3(fl);
+  vec3 f = p - fl;
+  taps.count = 8;
+  for (int c = 0; c < 8; ++c) {
+    ivec3 o = ivec3(c & 1, (c >> 1) & 1, (c >> 2) & 1);
+    vec3 w3 = mix(1.0 - f, f, vec3(o));
+    taps.slot[c] = voxelSlot(brickTable, gridDims, brickDims, v0 + o);
+    taps.weight[c] = w3.x * w3.y * w3.z;
+  }
+}
+
+float sampleScalar(FloatRef field, BasisTaps taps) {
+  float s = 0.0;
+  for (int c = 0; c < taps.count; ++c)
+    if (taps.slot[c] != VS_INVALID) s += taps.weight[c] * field.v[taps.slot[c]];
+  return s;
+}
+
+vec3 sampleRGB(FloatRef field, BasisTaps taps, uint base) {
+  vec3 s = vec3(0.0);
+  for (int c = 0; c < taps.count; ++c) {
+    uint slot = taps.slot[c];
+    if (slot != VS_INVALID) {
+      uint i = base + slot * 3u;
+      s += taps.weight[c] * vec3(field.v[i], field.v[i + 1u], field.v[i + 2u]);
+    }
+  }
+  return s;
+}
+
+// Support of the basis functions of voxels 0..dims-1 along each axis:
+// [basisLo, dims + basisHi]. Box samples then land on voxel centres for
+// axis-aligned rays instead of on the box boundaries.
+float basisLo(int basis) { return basis == VS_BASIS_BOX ? -0.5 : -1.0; }
+float basisHi(int basis) { return basis == VS_BASIS_BOX ? -0.5 : 0.0; }
+
+// Slab test of a ray against the axis-aligned box [lo, hi]; returns (tNear, tFar).
+vec2 intersectBox(vec3 origin, vec3 dir, vec3 lo, vec3 hi) {
+  vec3 inv = 1.0 / dir;
+  vec3 t0 = (lo - origin) * inv;
+  vec3 t1 = (hi - origin) * inv;
+  vec3 tmin = min(t0, t1), tmax = max(t0, t1);
+  return vec2(max(max(tmin.x, tmin.y), tmin.z), min(min(tmax.x, tmax.y), tmax.z));
+}
+
+// Environment map lookup, lat-long, map frame: Z up, image centre = +X,
+// s = 0.5 - atan(y, x) / 2pi, t = acos(z) / pi; bilinear between texel centres,
+// wrapping in s and clamping in t.
+vec3 envLookup(Vec4Ref env, uint w, uint h, vec3 d) {
+  d = normalize(d);
+  float s = 0.5 - atan(d.y, d.x) * (0.5 / 3.14159265358979);
+  float t = acos(clamp(d.z, -1.0, 1.0)) * (1.0 / 3.14159265358979);
+  float x = s * float(w) - 0.5;
+  float y = t * float(h) - 0.5;
+  float fx = floor(x), fy = floor(y);
+  float ax = x - fx, ay = y - fy;
+  int x0 = int(fx), y0 = int(fy);
+  int iw = int(w), ih = int(h);
+  int xa = ((x0 % iw) + iw) % iw, xb = (xa + 1) % iw;
+  int ya = clamp(y0, 0, ih - 1), yb = clamp(y0 + 1, 0, ih - 1);
+  vec3 c00 = env.v[ya * iw + xa].rgb, c10 = env.v[ya * iw + xb].rgb;
+  vec3 c01 = env.v[yb * iw + xa].rgb, c11 = env.v[yb * iw + xb].rgb;
+  return mix(mix(c00, c10, ax), mix(c01, c11, ax), ay);
+}
+
+// Linear thread index of a 1-D workload dispatched as a 2-D grid of workgroups
+// (maxComputeWorkGroupCount[0] may be as small as 65535; see vk/kernel.hpp).
+uint linearInvocation() {
+  return gl_GlobalInvocationID.x + gl_NumWorkGroups.x * gl_WorkGroupSize.x * gl_GlobalInvocationID.y;
+}
+
+// 1 - exp(-x) without the cancellation of the direct form for small x (a ray
+// step's opacity is often ~1e-3, where the direct form loses 4 digits in float).
+float oneMinusExpNeg(float x) {
+  if (x < 0.03) return x * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0 - x * (1.0 / 120.0)))));
+  return 1.0 - exp(-x);
+}

@@ -1,0 +1,171 @@
+// Layouts shared by GLSL and C++: push constants, parameter blocks read through
+// buffer device addresses, specialization-constant ids and mode enums.
+// Every struct is std430 on the GLSL side; the C++ side static_asserts sizes and
+// offsets in engine/vk/gpu_layout_checks.cpp, so a change here that breaks one side
+// fails the build.
+//
+// Why buffer device addresses and not descriptor bindings: lavapipe limits one
+// storage-buffer binding to 128 MiB (maxStorageBufferRange) and offers no
+// non-uniform descriptor indexing, while a buffer itself may be up to 2 GiB.
+// Addresses are not subject to maxStorageBufferRange, so a volume larger than one
+// binding needs no special path at all.
+#ifndef VOLSTYLE_GPU_LAYOUT_H
+#define VOLSTYLE_GPU_LAYOUT_H
+
+#ifdef __cplusplus
+#include <cstdint>
+namespace volstyle::gpu {
+using uint = uint32_t;
+using DeviceAddress = uint64_t;
+struct vec4 { float x, y, z, w; };
+struct ivec4 { int32_t x, y, z, w; };
+#define VS_ADDR DeviceAddress
+#else
+#define VS_ADDR uint64_t
+#endif
+
+// Sparse grid: the index-space box [0, gridDims) is split into bricks of 8^3
+// voxels; brickTable[bx + by*brickDims.x + bz*brickDims.x*brickDims.y] holds the
+// brick's storage index or VS_INVALID. A voxel's storage "slot" is
+// brick*512 + (x + 8y + 64z); a field with C components stores slot*C + c.
+#define VS_BRICK_SHIFT 3
+#define VS_BRICK_SIZE 8
+#define VS_BRICK_VOXELS 512
+#define VS_INVALID 0xFFFFFFFFu
+
+// Specialization constants of ray_march.comp
+#define VS_SC_MODE 0
+#define VS_SC_BASIS 1
+
+// What the march computes (forward) or accumulates (adjoint).
+#define VS_MODE_RENDER 0      // full single-scattering render (forward only)
+#define VS_MODE_EMISSION 1    // unknown: emitted radiance Le (RGB)
+#define VS_MODE_ALBEDO 2      // unknown: single-scattering albedo rho (RGB)
+#define VS_MODE_JOINT 3       // unknowns: [Le ; rho] stacked, one march
+#define VS_MODE_EXTINCTION 4  // unknown: sigma_t per channel; W x = optical depth
+
+#define VS_BASIS_TRILINEAR 0  // triangle basis (trilinear interpolation of voxel centres)
+#define VS_BASIS_BOX 1        // box basis (nearest voxel centre)
+
+// Parameters of one camera view for ray_march.comp (read via the address in
+// MarchPush). Matrices are 3x4 row-major, rows stored as vec4.
+struct MarchParams {
+  VS_ADDR brickTable;   // uint[]
+  VS_ADDR sigmaT;       // float[slot]        extinction, world units^-1
+  VS_ADDR lscat;        // float[slot*3]      in-scattered radiance (isotropic)
+  VS_ADDR emission;     // float[slot*3]      Le (used by RENDER)
+  VS_ADDR albedo;       // float[slot*3]      rho (used by RENDER)
+  VS_ADDR unknown;      // float[slot*3 (+ slotCount*3 for JOINT)]: x (forward) or Wᵀy (adjoint)
+  VS_ADDR pixels;       // vec4[pixel]: W x / render (forward) or y (adjoint)
+  VS_ADDR envMap;       // vec4[envWidth*envHeight], lat-long, already scaled by intensity
+  vec4 indexFromCamera[3];  // camera space (looks down -Z) -> grid index space
+  vec4 envFromCamera[3];    // camera space -> environment-map frame (Z up, +X centre)
+  vec4 constantBackground;  // radiance when envWidth == 0
+  ivec4 gridDims;           // voxels (multiple of 8); w unused
+  ivec4 brickDims;          // bricks; w unused
+  uint width;               // pixels of this view
+  uint height;
+  uint pixelOffset;         // first pixel of this view in the residual vector
+  uint slotCount;           // voxel slots (bricks*512): offset of the 2nd JOINT block / 3
+  float tanHalfFovY;
+  float aspect;             // width / height
+  float stepIndex;          // ray-march step, index-space length
+  float worldPerIndexHint;  // unused by shaders; keeps 16-byte alignment explicit
+  uint envWidth;
+  uint envHeight;
+  float minTransmittance;   // early termination threshold (0 = march to the end)
+  uint pad0;
+};
+
+struct MarchPush {
+  VS_ADDR params;  // MarchParams
+};
+
+// In-scatter precompute: one thread per voxel slot.
+struct InscatterParams {
+  VS_ADDR brickTable;
+  VS_ADDR brickCoords;  // ivec4[brick]: brick origin in voxels
+  VS_ADDR sigmaT;
+  VS_ADDR lscatOut;     // float[slot*3]
+  VS_ADDR lights;       // LightSample[lightCount]
+  VS_ADDR pad0;
+  ivec4 gridDims;
+  ivec4 brickDims;
+  uint lightCount;
+  uint slotCount;
+  float stepIndex;
+  uint pad1;
+};
+
+// One direction of incident light, already in grid index space.
+struct LightSample {
+  vec4 dirIndex;  // xyz: direction toward the light in index space (any length);
+                  // w: world length per unit of the ray parameter along dirIndex
+  vec4 weight;    // rgb: radiance/pdf/N * phase (1/4pi) for env samples, irradiance/4pi for directional
+};
+
+// The light loop is split over several dispatches of at most kLightsPerDispatch
+// lights each (see DeviceScene::computeInscatter): the first chunk writes Lscat,
+// later chunks add to it.
+struct InscatterPush {
+  VS_ADDR params;
+  uint firstLight;
+  uint lightCount;
+  uint accumulate;  // 0: write, 1: add to the existing value
+  uint pad0;
+};
+
+// Elementwise vector ops (vector_ops.comp): one op per dispatch.
+#define VS_VOP_AXPBY 0     // y = alpha*x + beta*y
+#define VS_VOP_MUL 1       // y = x ⊙ y
+#define VS_VOP_FILL 2      // y = alpha
+#define VS_VOP_CLAMP 3     // y = clamp(y, x, z)   (x = lower, z = upper vectors)
+#define VS_VOP_FREEMASK 4  // z = free-variable mask of point y with gradient x within bounds [w-lower, w-upper]: see shader
+#define VS_VOP_MAXSTEP 5   // reduction placeholder id (handled by vector_dot.comp)
+
+struct VectorOpPush {
+  VS_ADDR x;
+  VS_ADDR y;
+  VS_ADDR z;
+  VS_ADDR w;
+  float alpha;
+  float beta;
+  uint count;
+  uint op;
+};
+
+// Partial reductions (vector_dot.comp): partials[group] = sum over its chunk.
+#define VS_DOT_GROUP 256
+#define VS_DOT_PER_THREAD 16
+#define VS_RED_DOT 0       // sum a*b
+#define VS_RED_MAXSTEP 1   // min over i of largest t keeping lower <= a + t b <= upper
+
+struct ReducePush {
+  VS_ADDR a;
+  VS_ADDR b;
+  VS_ADDR lower;
+  VS_ADDR upper;
+  VS_ADDR partials;
+  uint count;
+  uint op;
+};
+
+// Graph Laplacian over the sparse grid's 6-neighbourhood (laplacian.comp):
+// y_i = sum_{j in N(i), j stored} (x_i - x_j), per component, per block.
+struct LaplacianPush {
+  VS_ADDR brickTable;
+  VS_ADDR brickCoords;
+  VS_ADDR x;
+  VS_ADDR y;
+  ivec4 gridDims;
+  ivec4 brickDims;
+  uint slotCount;
+  uint components;  // floats per voxel per block (3 for RGB)
+  uint blocks;      // 2 for JOINT
+  uint pad0;
+};
+
+#ifdef __cplusplus
+}  // namespace volstyle::gpu
+#endif
+#endif

@@ -1,0 +1,56 @@
+#version 460
+#extension GL_GOOGLE_include_directive : require
+// Single-scattering in-scatter field, isotropic phase: for every stored voxel
+// centre x, Lscat(x) = sum_l weight_l * Tr(x -> out of the grid, along omega_l).
+// The light samples (importance-sampled environment directions and directional
+// lights, with the 1/4pi phase folded into their weights) come from the host, so
+// the CPU twin (engine/operators/cpu_twin.cpp) integrates exactly the same set.
+// Shadow rays use the camera march's quadrature: equal steps <= stepIndex,
+// midpoint samples, from the voxel centre to the exit of the basis support (see ray_march.comp).
+#include "volstyle/common.glsl"
+
+layout(local_size_x = 64) in;
+layout(constant_id = VS_SC_BASIS) const int BASIS = VS_BASIS_TRILINEAR;
+layout(buffer_reference, std430, buffer_reference_align = 16) readonly buffer InscatterParamsRef { InscatterParams p; };
+layout(buffer_reference, std430, buffer_reference_align = 16) readonly buffer LightRef { LightSample v[]; };
+layout(push_constant) uniform Push { InscatterPush pc; };
+
+void main() {
+  InscatterParams P = InscatterParamsRef(pc.params).p;
+  uint slot = linearInvocation();
+  if (slot >= P.slotCount) return;
+  uint brick = slot / VS_BRICK_VOXELS;
+  uint local = slot % VS_BRICK_VOXELS;
+  ivec3 v = IVec4Ref(P.brickCoords).v[brick].xyz +
+            ivec3(local & 7u, (local >> 3) & 7u, local >> 6);
+  vec3 x = vec3(v);
+  UintRef brickTable = UintRef(P.brickTable);
+  FloatRef sigmaT = FloatRef(P.sigmaT);
+  ivec3 gridDims = P.gridDims.xyz, brickDims = P.brickDims.xyz;
+  LightRef lights = LightRef(P.lights);
+
+  vec3 L = vec3(0.0);
+  for (uint l = pc.firstLight; l < pc.firstLight + pc.lightCount; ++l) {
+    LightSample ls = lights.v[l];
+    vec3 dir = ls.dirIndex.xyz;
+    float indexPerT = length(dir);
+    vec2 span = intersectBox(x, dir, vec3(basisLo(BASIS)), vec3(gridDims) + basisHi(BASIS));
+    float tau = 0.0;
+    if (span.y > 0.0) {
+      int n = max(1, int(ceil(span.y * indexPerT / P.stepIndex)));
+      float dt = span.y / float(n);
+      float ds = dt * ls.dirIndex.w;
+      for (int j = 0; j < n; ++j) {
+        BasisTaps taps;
+        basisTaps(brickTable, gridDims, brickDims, x + dir * ((float(j) + 0.5) * dt), BASIS, taps);
+        tau += sampleScalar(sigmaT, taps) * ds;
+      }
+    }
+    L += ls.weight.rgb * exp(-tau);
+  }
+  FloatRef out3 = FloatRef(P.lscatOut);
+  if (pc.accumulate != 0u) L += vec3(out3.v[slot * 3u], out3.v[slot * 3u + 1u], out3.v[slot * 3u + 2u]);
+  out3.v[slot * 3u] = L.x;
+  out3.v[slot * 3u + 1u] = L.y;
+  out3.v[slot * 3u + 2u] = L.z;
+}

@@ -1,0 +1,147 @@
+#version 460
+#extension GL_GOOGLE_include_directive : require
+// The ray march behind the forward operator W (VS_ADJOINT=0) and its adjoint Wᵀ
+// (VS_ADJOINT=1). Both variants come from this one source: the sample positions,
+// transmittance and basis weights are computed by the same lines, and the only
+// difference is at the marked places, where the forward variant READS the basis
+// coefficient and the adjoint variant ATOMICALLY ADDS y_k * weight into it. This is
+// what makes the implemented Wᵀ the exact transpose of the implemented W.
+//
+// Quadrature (the CPU twin, engine/operators/cpu_twin.cpp, does the same in double):
+// the ray's overlap with the support of the basis functions (index space, voxel
+// centres at integers: [-1, dims] for trilinear, [-0.5, dims - 0.5] for box) is split into n = ceil(length / stepIndex) equal steps of world length
+// ds; sample j sits at the midpoint of step j. With sigma_j the extinction there,
+// alpha_j = 1 - exp(-sigma_j ds) and T_j the transmittance before step j,
+//   render   L = T_n Lbg + sum_j T_j alpha_j (Le(x_j) + rho(x_j) Lscat(x_j))
+//   emission (W a)_k = sum_j T_j alpha_j a(x_j)
+//   albedo   (W a)_k = sum_j T_j alpha_j Lscat(x_j) a(x_j)
+//   extinct. (W a)_k = sum_j ds a(x_j)           (optical depth, per channel)
+// where a(x) = sum_i a_i basis_i(x). T_j = exp(-tau_j) from the optical depth
+// tau_j accumulated with compensated summation: a running product of per-step
+// transmittances drifts by ~1e-4 over a thousand steps in float. sum_j T_j alpha_j = 1 - T_n exactly, so a
+// constant emitter gives Le (1 - T) without quadrature error in the weights.
+#if VS_ADJOINT
+#extension GL_EXT_shader_atomic_float : require
+#endif
+#include "volstyle/common.glsl"
+
+layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
+layout(constant_id = VS_SC_MODE) const int MODE = VS_MODE_RENDER;
+layout(constant_id = VS_SC_BASIS) const int BASIS = VS_BASIS_TRILINEAR;
+
+layout(buffer_reference, std430, buffer_reference_align = 16) readonly buffer MarchParamsRef { MarchParams p; };
+layout(push_constant) uniform Push { MarchPush pc; };
+
+#if VS_ADJOINT
+// Scatter y (RGB) * w into the coefficients of every basis tap, at block `base`.
+void scatterRGB(FloatRef g, BasisTaps taps, uint base, vec3 yw) {
+  for (int c = 0; c < taps.count; ++c) {
+    uint slot = taps.slot[c];
+    if (slot == VS_INVALID) continue;
+    vec3 v = yw * taps.weight[c];
+    uint i = base + slot * 3u;
+    atomicAdd(g.v[i], v.x);
+    atomicAdd(g.v[i + 1u], v.y);
+    atomicAdd(g.v[i + 2u], v.z);
+  }
+}
+#endif
+
+void main() {
+  MarchParams P = MarchParamsRef(pc.params).p;
+  uvec2 px = gl_GlobalInvocationID.xy;
+  if (px.x >= P.width || px.y >= P.height) return;
+  uint pixel = P.pixelOffset + px.y * P.width + px.x;
+  Vec4Ref pixels = Vec4Ref(P.pixels);
+
+#if VS_ADJOINT
+  vec3 y = pixels.v[pixel].rgb;
+  if (all(equal(y, vec3(0.0)))) return;  // masked or exactly matched pixel: nothing to scatter
+#endif
+
+  // Ray through the pixel centre; camera looks down -Z, +Y up, row 0 at the top.
+  vec2 ndc = vec2((float(px.x) + 0.5) / float(P.width) * 2.0 - 1.0,
+                  1.0 - (float(px.y) + 0.5) / float(P.height) * 2.0);
+  vec3 dirCam = vec3(ndc.x * P.tanHalfFovY * P.aspect, ndc.y * P.tanHalfFovY, -1.0);
+  mat3x4 M = mat3x4(P.indexFromCamera[0], P.indexFromCamera[1], P.indexFromCamera[2]);
+  vec3 origin = vec3(M[0].w, M[1].w, M[2].w);
+  vec3 dir = vec3(dot(M[0].xyz, dirCam), dot(M[1].xyz, dirCam), dot(M[2].xyz, dirCam));
+  float worldPerT = length(dirCam);  // camera-to-world is rigid (checked on the host)
+  float indexPerT = length(dir);
+
+  UintRef brickTable = UintRef(P.brickTable);
+  ivec3 gridDims = P.gridDims.xyz, brickDims = P.brickDims.xyz;
+  FloatRef unknown = FloatRef(P.unknown);
+  uint albedoBase = (MODE == VS_MODE_JOINT) ? P.slotCount * 3u : 0u;
+
+  vec3 acc = vec3(0.0);
+  float T = 1.0;
+  float tau = 0.0, tauCarry = 0.0;  // Kahan summation of the optical depth
+  vec2 span = intersectBox(origin, dir, vec3(basisLo(BASIS)), vec3(gridDims) + basisHi(BASIS));
+  span.x = max(span.x, 0.0);
+  if (span.y > span.x) {
+    int n = max(1, int(ceil((span.y - span.x) * indexPerT / P.stepIndex)));
+    float dt = (span.y - span.x) / float(n);
+    float ds = dt * worldPerT;
+    for (int j = 0; j < n; ++j) {
+      vec3 p = origin + dir * (span.x + (float(j) + 0.5) * dt);
+      BasisTaps taps;
+      basisTaps(brickTable, gridDims, brickDims, p, BASIS, taps);
+      if (MODE == VS_MODE_EXTINCTION) {
+#if VS_ADJOINT
+        scatterRGB(unknown, taps, 0u, y * ds);
+#else
+        acc += ds * sampleRGB(unknown, taps, 0u);
+#endif
+        continue;
+      }
+      float sigma = sampleScalar(FloatRef(P.sigmaT), taps);
+      float wT = T * oneMinusExpNeg(sigma * ds);
+      if (wT > 0.0) {
+        if (MODE == VS_MODE_RENDER) {
+#if !VS_ADJOINT
+          vec3 le = sampleRGB(FloatRef(P.emission), taps, 0u);
+          vec3 rho = sampleRGB(FloatRef(P.albedo), taps, 0u);
+          vec3 ls = sampleRGB(FloatRef(P.lscat), taps, 0u);
+          acc += wT * (le + rho * ls);
+#endif
+        }
+        if (MODE == VS_MODE_EMISSION || MODE == VS_MODE_JOINT) {
+#if VS_ADJOINT
+          scatterRGB(unknown, taps, 0u, y * wT);
+#else
+          acc += wT * sampleRGB(unknown, taps, 0u);
+#endif
+        }
+        if (MODE == VS_MODE_ALBEDO || MODE == VS_MODE_JOINT) {
+          vec3 ls = sampleRGB(FloatRef(P.lscat), taps, 0u);
+#if VS_ADJOINT
+          scatterRGB(unknown, taps, albedoBase, y * wT * ls);
+#else
+          acc += wT * ls * sampleRGB(unknown, taps, albedoBase);
+#endif
+        }
+      }
+      float term = sigma * ds - tauCarry;
+      float sum = tau + term;
+      tauCarry = (sum - tau) - term;
+      tau = sum;
+      T = exp(-tau);
+      if (T < P.minTransmittance) { T = 0.0; break; }
+    }
+  }
+
+#if !VS_ADJOINT
+  if (MODE == VS_MODE_RENDER) {
+    vec3 bg = P.constantBackground.rgb;
+    if (P.envWidth > 0u) {
+      mat3x4 E = mat3x4(P.envFromCamera[0], P.envFromCamera[1], P.envFromCamera[2]);
+      vec3 dEnv = vec3(dot(E[0].xyz, dirCam), dot(E[1].xyz, dirCam), dot(E[2].xyz, dirCam));
+      bg = envLookup(Vec4Ref(P.envMap), P.envWidth, P.envHeight, dEnv);
+    }
+    pixels.v[pixel] = vec4(acc + T * bg, T);
+  } else {
+    pixels.v[pixel] = vec4(acc, 0.0);
+  }
+#endif
+}

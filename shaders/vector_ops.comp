@@ -1,0 +1,23 @@
+#version 460
+#extension GL_GOOGLE_include_directive : require
+// Elementwise vector operations of the solver, one op per dispatch (push constant).
+#include "volstyle/common.glsl"
+layout(local_size_x = 256) in;
+layout(push_constant) uniform Push { VectorOpPush pc; };
+
+void main() {
+  uint i = linearInvocation();
+  if (i >= pc.count) return;
+  FloatRef y = FloatRef(pc.y);
+  if (pc.op == VS_VOP_AXPBY) {
+    float xv = pc.alpha == 0.0 ? 0.0 : FloatRef(pc.x).v[i];
+    float yv = pc.beta == 0.0 ? 0.0 : y.v[i];  // beta == 0 overwrites, even NaN
+    y.v[i] = pc.alpha * xv + pc.beta * yv;
+  } else if (pc.op == VS_VOP_MUL) {
+    y.v[i] = FloatRef(pc.x).v[i] * y.v[i];
+  } else if (pc.op == VS_VOP_FILL) {
+    y.v[i] = pc.alpha;
+  } else if (pc.op == VS_VOP_CLAMP) {
+    y.v[i] = clamp(y.v[i], FloatRef(pc.x).v[i], FloatRef(pc.z).v[i]);
+  }
+}

@@ -1,0 +1,15 @@
+add_executable(test_engine
+  device_fixture.cpp
+  test_forward_vs_twin.cpp
+  test_adjoint.cpp
+  test_analytic.cpp
+  test_large_volume.cpp
+  test_inputs.cpp
+)
+target_link_libraries(test_engine PRIVATE volstyle_engine GTest::gtest_main)
+target_compile_definitions(test_engine PRIVATE
+  VOLSTYLE_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data"
+  VOLSTYLE_CLI="$<TARGET_FILE:volstyle>")
+add_dependencies(test_engine volstyle)
+# Every device test runs with the Khronos validation layer and fails on any message.
+gtest_discover_tests(test_engine PROPERTIES ENVIRONMENT "VOLSTYLE_VALIDATION=1" DISCOVERY_TIMEOUT 60)

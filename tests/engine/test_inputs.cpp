@@ -1,0 +1,143 @@
+// Bad input: each case gives a one-line error naming the file and the problem
+// (the library's InputError) and, through the CLI, a non-zero exit code.
+#include "device_fixture.hpp"
+
+#include "core/errors.hpp"
+#include "volume/vdb_io.hpp"
+
+#include <openvdb/openvdb.h>
+#include <openvdb/tools/LevelSetSphere.h>
+
+#include <array>
+#include <cstdio>
+#include <fstream>
+
+namespace volstyle::test {
+namespace {
+namespace fs = std::filesystem;
+
+fs::path tempDir() {
+  fs::path d = fs::temp_directory_path() / ("volstyle_inputs_" + std::to_string(::getpid()));
+  fs::create_directories(d);
+  return d;
+}
+
+std::string readError(const fs::path& file, const VdbReadOptions& opt = {}) {
+  try {
+    readVdb(file, opt);
+  } catch (const InputError& e) {
+    std::string msg = e.what();
+    EXPECT_EQ(msg.find('\n'), std::string::npos) << "one line: " << msg;
+    EXPECT_NE(msg.find(file.string()), std::string::npos) << "names the file: " << msg;
+    return msg;
+  }
+  ADD_FAILURE() << "no InputError for " << file;
+  return {};
+}
+
+TEST(VdbInput, MissingFile) {
+  EXPECT_NE(readError("/nonexistent/cloud.vdb").find("file not found"), std::string::npos);
+}
+
+TEST(VdbInput, MissingGridListsTheGridsPresent) {
+  VOLSTYLE_REQUIRE_SHARED(f, "usd_densityAndHeat.vdb");
+  auto msg = readError(f, {.densityGrid = "smoke"});
+  EXPECT_NE(msg.find("no grid named 'smoke'"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("'heat'"), std::string::npos) << msg;
+}
+
+TEST(VdbInput, AmbiguousGridNameListsCandidates) {
+  VOLSTYLE_REQUIRE_SHARED(f, "arnold_grids_3xdensity.vdb");
+  auto msg = readError(f);
+  EXPECT_NE(msg.find("3 grids are named 'density'"), std::string::npos) << msg;
+}
+
+TEST(VdbInput, LevelSetIsRefused) {
+  openvdb::initialize();
+  auto sdf = openvdb::tools::createLevelSetSphere<openvdb::FloatGrid>(1.0f, openvdb::Vec3f(0), 0.1f);
+  sdf->setName("density");
+  fs::path f = tempDir() / "sphere_sdf.vdb";
+  openvdb::io::File(f.string()).write({sdf});
+  EXPECT_NE(readError(f).find("level set"), std::string::npos);
+}
+
+TEST(VdbInput, CorruptFileIsRefused) {
+  fs::path f = tempDir() / "corrupt.vdb";
+  {
+    std::ofstream o(f, std::ios::binary);
+    o << "this is not an OpenVDB file, just bytes\x01\x02\x03";
+  }
+  EXPECT_NE(readError(f).find("not a readable OpenVDB file"), std::string::npos);
+}
+
+TEST(VdbInput, TruncatedRealFileIsRefused) {
+  VOLSTYLE_REQUIRE_SHARED(src, "usd_smoke_000002.vdb");
+  fs::path f = tempDir() / "truncated.vdb";
+  std::ifstream in(src, std::ios::binary);
+  std::string bytes((std::istreambuf_iterator<char>(in)), {});
+  std::ofstream(f, std::ios::binary).write(bytes.data(), std::streamsize(bytes.size() / 2));
+  EXPECT_NE(readError(f).find("not a readable OpenVDB file"), std::string::npos);
+}
+
+TEST(VdbInput, NonScalarDensityIsRefused) {
+  openvdb::initialize();
+  auto v = openvdb::Vec3SGrid::create();
+  v->tree().setValue(openvdb::Coord(0), openvdb::Vec3s(1));
+  v->setName("density");
+  fs::path f = tempDir() / "vector_density.vdb";
+  openvdb::io::File(f.string()).write({v});
+  EXPECT_NE(readError(f).find("must be a float, double or half scalar grid"), std::string::npos);
+}
+
+TEST(VdbInput, NegativeDensitiesAreClampedWithAWarning) {
+  VOLSTYLE_REQUIRE_SHARED(f, "scivis_hydrogen_posdensity.vdb");
+  Medium m = readVdb(f, {.densityGrid = "posdensity"});
+  ASSERT_GE(m.warnings.size(), 1u);
+  EXPECT_NE(m.warnings[0].find("negative densities"), std::string::npos);
+  for (const auto& w : m.warnings) std::cout << "warning: " << w << "\n";
+  for (float s : m.sigmaT.values) ASSERT_GE(s, 0.0f);
+}
+
+// The CLI turns the same errors into one stderr line and exit code 3.
+struct CliResult {
+  int exitCode;
+  std::string stderrText;
+};
+CliResult runCli(const std::string& args) {
+  fs::path err = tempDir() / "stderr.txt";
+  std::string cmd = std::string(VOLSTYLE_CLI) + " " + args + " >/dev/null 2>" + err.string();
+  int status = std::system(cmd.c_str());
+  std::ifstream in(err);
+  std::string text((std::istreambuf_iterator<char>(in)), {});
+  return {WEXITSTATUS(status), text};
+}
+
+TEST(CliInput, MissingVolumeExitsWithInputCode) {
+  auto r = runCli("render /nonexistent/cloud.vdb -o /tmp/never.exr");
+  EXPECT_EQ(r.exitCode, 3);
+  EXPECT_EQ(std::count(r.stderrText.begin(), r.stderrText.end(), '\n'), 1) << r.stderrText;
+  EXPECT_NE(r.stderrText.find("/nonexistent/cloud.vdb: file not found"), std::string::npos) << r.stderrText;
+}
+
+TEST(CliInput, CorruptVolumeExitsWithInputCode) {
+  fs::path f = tempDir() / "corrupt_cli.vdb";
+  std::ofstream(f) << "garbage";
+  auto r = runCli("render " + f.string());
+  EXPECT_EQ(r.exitCode, 3);
+  EXPECT_NE(r.stderrText.find("not a readable OpenVDB file"), std::string::npos) << r.stderrText;
+}
+
+TEST(CliInput, MissingGridExitsWithInputCode) {
+  VOLSTYLE_REQUIRE_SHARED(f, "usd_densityAndHeat.vdb");
+  auto r = runCli("render " + f.string() + " --grid nope");
+  EXPECT_EQ(r.exitCode, 3);
+  EXPECT_NE(r.stderrText.find("no grid named 'nope'"), std::string::npos) << r.stderrText;
+}
+
+TEST(CliInput, BadOptionExitsWithSpecCode) {
+  auto r = runCli("render x.vdb --basis cubic");
+  EXPECT_EQ(r.exitCode, 2);
+}
+
+}  // namespace
+}  // namespace volstyle::test
