@@ -15,7 +15,6 @@ endif()
 
 option(VOLSTYLE_BUILD_TESTS "Build the test suite" ON)
 option(VOLSTYLE_BUILD_BENCHMARKS "Build the benchmarks" ON)
-option(VOLSTYLE_WITH_JOBS "Build jobs/" OFF)
 
 # OpenVDB's package ships its find module under its own cmake folder.
 list(APPEND CMAKE_MODULE_PATH /usr/lib/x86_64-linux-gnu/cmake/OpenVDB)
@@ -42,10 +41,7 @@ add_compile_options(-Wall -Wextra -Wno-unused-parameter)
 
 add_subdirectory(shaders)
 add_subdirectory(engine)
-# Until the jobs/ and solver work lands in full, their folders may be absent.
-if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/jobs/CMakeLists.txt AND VOLSTYLE_WITH_JOBS)
-  add_subdirectory(jobs)
-endif()
+add_subdirectory(jobs)
 add_subdirectory(cli)
 
 if(VOLSTYLE_BUILD_TESTS)

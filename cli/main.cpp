@@ -3,10 +3,9 @@
 #include "core/errors.hpp"
 #include "vk/context.hpp"
 
-#ifdef VOLSTYLE_HAVE_JOBS
+#include "commands_demo.hpp"
 #include "commands_jobs.hpp"
-#include "runner.hpp"
-#endif
+#include "jobs/runner.hpp"
 
 #include <CLI/CLI.hpp>
 #include <spdlog/sinks/stdout_color_sinks.h>
@@ -31,14 +30,15 @@ int main(int argc, char** argv) {
     if (verbose) spdlog::set_level(spdlog::level::debug);
   });
   volstyle::cli::addEngineCommands(app);
-#ifdef VOLSTYLE_HAVE_JOBS
   volstyle::cli::addJobCommands(app, volstyle::jobs::makeEngineExecutor());
-#endif
+  volstyle::cli::addDemoCommand(app);
   try {
     app.parse(argc, argv);
+  } catch (const CLI::RuntimeError& e) {
+    return e.get_exit_code();  // a job command's own exit code (already reported)
   } catch (const CLI::ParseError& e) {
-    int rc = app.exit(e);
-    return rc == 0 ? 0 : 2;
+    int rc = app.exit(e);    // prints help or the usage error
+    return rc == 0 ? 0 : 2;  // usage errors count as an invalid spec
   } catch (const volstyle::InputError& e) {
     spdlog::error("{}", e.what());
     return 3;

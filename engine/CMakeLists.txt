@@ -19,6 +19,8 @@ add_library(volstyle_engine STATIC
   operators/ray_operator.cpp
   operators/cpu_twin.cpp
   linalg/device_vectors.cpp
+  solve/device_space.cpp
+  stylize/stylize.cpp
   io/image_io.cpp
 )
 target_include_directories(volstyle_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
@@ -26,7 +28,7 @@ target_compile_definitions(volstyle_engine PUBLIC
   VOLSTYLE_VERSION="${PROJECT_VERSION}")
 target_link_libraries(volstyle_engine PUBLIC
   volstyle_shaders Vulkan::Vulkan OpenVDB::openvdb OpenImageIO::OpenImageIO
-  spdlog::spdlog fmt::fmt Threads::Threads)
+  volstyle_solve spdlog::spdlog fmt::fmt Threads::Threads)
 if(TARGET glm::glm)
   target_link_libraries(volstyle_engine PUBLIC glm::glm)
 endif()

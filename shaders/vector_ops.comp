@@ -18,6 +18,14 @@ void main() {
   } else if (pc.op == VS_VOP_FILL) {
     y.v[i] = pc.alpha;
   } else if (pc.op == VS_VOP_CLAMP) {
-    y.v[i] = clamp(y.v[i], FloatRef(pc.x).v[i], FloatRef(pc.z).v[i]);
+    y.v[i] = clamp(y.v[i], FloatRef(pc.lower).v[i], FloatRef(pc.upper).v[i]);
+  } else if (pc.op == VS_VOP_FREE) {
+    float xv = FloatRef(pc.x).v[i], g = y.v[i];
+    bool heldBelow = xv <= FloatRef(pc.lower).v[i] && g > 0.0;
+    bool heldAbove = xv >= FloatRef(pc.upper).v[i] && g < 0.0;
+    FloatRef(pc.z).v[i] = (heldBelow || heldAbove) ? 0.0 : 1.0;
+  } else if (pc.op == VS_VOP_INTERIOR) {
+    float xv = FloatRef(pc.x).v[i];
+    y.v[i] = (xv > FloatRef(pc.lower).v[i] && xv < FloatRef(pc.upper).v[i]) ? 1.0 : 0.0;
   }
 }

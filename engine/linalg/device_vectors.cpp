@@ -18,24 +18,39 @@ DeviceVectors::DeviceVectors(const vk::Context& ctx)
       reduce_(ctx, "vector_dot", {}, sizeof(gpu::ReducePush)) {}
 
 void DeviceVectors::fill(vk::Recorder& r, vk::DeviceBuffer& y, size_t n, float value) const {
-  gpu::VectorOpPush p{0, y.address(), 0, 0, value, 0.0f, uint32_t(n), VS_VOP_FILL};
+  gpu::VectorOpPush p{0, y.address(), 0, 0, 0, value, 0.0f, uint32_t(n), VS_VOP_FILL};
   r.dispatch1D(ops_, p, n, kOpsGroup);
 }
 
 void DeviceVectors::axpby(vk::Recorder& r, double alpha, const vk::DeviceBuffer& x, double beta, vk::DeviceBuffer& y,
                           size_t n) const {
-  gpu::VectorOpPush p{x.address(), y.address(), 0, 0, float(alpha), float(beta), uint32_t(n), VS_VOP_AXPBY};
+  gpu::VectorOpPush p{x.address(), y.address(), 0, 0, 0, float(alpha), float(beta), uint32_t(n), VS_VOP_AXPBY};
   r.dispatch1D(ops_, p, n, kOpsGroup);
 }
 
 void DeviceVectors::mul(vk::Recorder& r, const vk::DeviceBuffer& d, vk::DeviceBuffer& y, size_t n) const {
-  gpu::VectorOpPush p{d.address(), y.address(), 0, 0, 0.0f, 0.0f, uint32_t(n), VS_VOP_MUL};
+  gpu::VectorOpPush p{d.address(), y.address(), 0, 0, 0, 0.0f, 0.0f, uint32_t(n), VS_VOP_MUL};
   r.dispatch1D(ops_, p, n, kOpsGroup);
 }
 
 void DeviceVectors::clamp(vk::Recorder& r, vk::DeviceBuffer& y, const vk::DeviceBuffer& lower,
                           const vk::DeviceBuffer& upper, size_t n) const {
-  gpu::VectorOpPush p{lower.address(), y.address(), upper.address(), 0, 0.0f, 0.0f, uint32_t(n), VS_VOP_CLAMP};
+  gpu::VectorOpPush p{0, y.address(), 0, lower.address(), upper.address(), 0.0f, 0.0f, uint32_t(n), VS_VOP_CLAMP};
+  r.dispatch1D(ops_, p, n, kOpsGroup);
+}
+
+void DeviceVectors::freeVariables(vk::Recorder& r, const vk::DeviceBuffer& x, const vk::DeviceBuffer& g,
+                                  vk::DeviceBuffer& isFree, const vk::DeviceBuffer& lower, const vk::DeviceBuffer& upper,
+                                  size_t n) const {
+  gpu::VectorOpPush p{x.address(), g.address(), isFree.address(), lower.address(), upper.address(), 0.0f, 0.0f,
+                      uint32_t(n), VS_VOP_FREE};
+  r.dispatch1D(ops_, p, n, kOpsGroup);
+}
+
+void DeviceVectors::interiorVariables(vk::Recorder& r, const vk::DeviceBuffer& x, vk::DeviceBuffer& isInterior,
+                                      const vk::DeviceBuffer& lower, const vk::DeviceBuffer& upper, size_t n) const {
+  gpu::VectorOpPush p{x.address(), isInterior.address(), 0, lower.address(), upper.address(), 0.0f, 0.0f, uint32_t(n),
+                      VS_VOP_INTERIOR};
   r.dispatch1D(ops_, p, n, kOpsGroup);
 }
 
@@ -60,14 +75,14 @@ double DeviceVectors::reduce(uint32_t op, const vk::DeviceBuffer& a, const vk::D
                              const vk::DeviceBuffer* lower, const vk::DeviceBuffer* upper, size_t n) const {
   size_t groups = (n + kPerGroup - 1) / kPerGroup;
   if (groups == 0) return op == VS_RED_DOT ? 0.0 : std::numeric_limits<double>::infinity();
-  gpu::ReducePush p{a.address(), b.address(), lower ? lower->address() : 0, upper ? upper->address() : 0,
-                    partials_.address(), uint32_t(n), op};
   uint32_t gx = uint32_t(std::min<size_t>(groups, 65535));
   uint32_t gy = uint32_t((groups + gx - 1) / gx);
   // Groups past `groups` in the last row see an empty range and write a neutral value;
   // the partials buffer is sized for gx * gy groups.
   if (partials_.size() < size_t(gx) * gy * sizeof(float))
     partials_ = vk::DeviceBuffer(ctx_, size_t(gx) * gy * sizeof(float), "reduction partials");
+  gpu::ReducePush p{a.address(), b.address(), lower ? lower->address() : 0, upper ? upper->address() : 0,
+                    partials_.address(), uint32_t(n), op};
   ctx_.submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
     vk::Recorder r(cmd);
     r.dispatch(reduce_, p, gx, gy, 1);
@@ -86,6 +101,36 @@ double DeviceVectors::reduce(uint32_t op, const vk::DeviceBuffer& a, const vk::D
 
 double DeviceVectors::dot(const vk::DeviceBuffer& a, const vk::DeviceBuffer& b, size_t n) const {
   return reduce(VS_RED_DOT, a, b, nullptr, nullptr, n);
+}
+
+void DeviceVectors::dots(std::span<const DotPair> pairs, std::span<double> results) const {
+  // Each pair reduces into its own range of the partials buffer.
+  std::vector<size_t> first(pairs.size() + 1, 0);
+  std::vector<std::pair<uint32_t, uint32_t>> grid(pairs.size());
+  for (size_t k = 0; k < pairs.size(); ++k) {
+    size_t groups = std::max<size_t>(1, (pairs[k].n + kPerGroup - 1) / kPerGroup);
+    uint32_t gx = uint32_t(std::min<size_t>(groups, 65535));
+    uint32_t gy = uint32_t((groups + gx - 1) / gx);
+    grid[k] = {gx, gy};
+    first[k + 1] = first[k] + size_t(gx) * gy;
+  }
+  if (partials_.size() < first.back() * sizeof(float))
+    partials_ = vk::DeviceBuffer(ctx_, first.back() * sizeof(float), "reduction partials");
+  ctx_.submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
+    vk::Recorder r(cmd);
+    for (size_t k = 0; k < pairs.size(); ++k) {
+      gpu::ReducePush p{pairs[k].a->address(), pairs[k].b->address(), 0, 0, partials_.address() + first[k] * sizeof(float),
+                        uint32_t(pairs[k].n), VS_RED_DOT};
+      r.dispatch(reduce_, p, grid[k].first, grid[k].second, 1);
+    }
+    r.finish();
+  });
+  auto part = partials_.view<float>();
+  for (size_t k = 0; k < pairs.size(); ++k) {
+    double s = 0.0;
+    for (size_t g = first[k]; g < first[k + 1]; ++g) s += part[g];
+    results[k] = s;
+  }
 }
 
 double DeviceVectors::maxStep(const vk::DeviceBuffer& x, const vk::DeviceBuffer& d, const vk::DeviceBuffer& lower,

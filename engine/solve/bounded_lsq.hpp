@@ -67,6 +67,52 @@
 //   ‖P g‖ <= 1e-10 ‖P g_0‖; SPG2 (Birgin–Martínez–Raydan, memory 10) 135,
 //   24007 and more than 1e5 for the rest.
 //
+// Diagonal (Jacobi) preconditioning, LeastSquaresProblem::preconditioner
+//
+// When W's columns scale with something that spans decades (a ray march's
+// columns scale with the local extinction), A's diagonal does too and CG
+// converges slowly (κ(A) grows with the square of the column scale range).
+// The caller may pass M⁻¹ > 0 elementwise, M ≈ diag(A). The recommended M is
+// the row-sum bound of A for a nonnegative W,
+//   M = Wᵀ D² W 1 + λ_0 + λ_p + λ_L c      (one W and one Wᵀ, once per solve),
+// c ≈ the diagonal of L L (deg² + deg of the stencil; the row sums of L L
+// vanish), or the exact Jacobi M = diag(A) where that is at hand. For a
+// nonnegative W, diag(Wᵀ D² W 1) − Wᵀ D² W is diagonally dominant, hence PSD
+// (the SIRT / Gershgorin argument), so M^-½ A M^-½ has no eigenvalue above 1
+// from the data and identity parts (c >= λ_max(L L) would bound the Laplacian
+// part too; CG does not need that bound, only the clustering). Both methods are
+// then the same iterations in the variables M^½ a; diag(A) undoes a diagonal
+// scaling W = W₀ S of the columns exactly, the row-sum bound to the extent that
+// columns sharing rows have similar scales (as a smooth extinction gives):
+//   - solveCgls becomes PCG on the normal equations: z = M⁻¹ φ,
+//     d = −z + β d with β = φᵀz / φ_prevᵀz_prev, t = −gᵀd / dᵀAd;
+//   - solveBounded preconditions in the face only (the "preconditioning in
+//     face" variant of MPRGP, P-MPRGP; Dostál, "Optimal Quadratic Programming
+//     Algorithms", 2009): the face CG step uses z = M⁻¹ φ and the same β;
+//     the release step goes along d = −M⁻¹ ρ; the release test compares the
+//     M⁻¹-norms, ρᵀM⁻¹ρ > Γ² φᵀM⁻¹φ. Everything else (maxStep, the projected
+//     search, the step to the first breakpoint, the restarts) is unchanged.
+//   Why this is sound: M is diagonal, so M⁻¹ maps the face onto itself
+//   (M⁻¹φ is zero off the face) and M⁻¹ restricted to the face is exactly
+//   (M_FF)⁻¹: the face CG is PCG for the reduced problem on the face with an
+//   SPD preconditioner, no coupling to the variables at a bound (this is what
+//   goes wrong with a general M, which is why P-MPRGP needs its restriction).
+//   M⁻¹ρ has the signs of ρ, so the release step still moves only variables
+//   at a bound, and only inward. Every direction stays a descent direction
+//   (gᵀd = −φᵀM⁻¹φ or −ρᵀM⁻¹ρ < 0 at a restart, and φᵀd = −φᵀz after an exact
+//   line minimum), each step is an exact line minimum, a projected step with
+//   sufficient decrease, or a step to the first bound along a descent
+//   direction, so f decreases monotonically for any M > 0; M only chooses the
+//   directions. Measuring ρ and φ in the same M⁻¹-norm makes the release
+//   test invariant under the diagonal rescaling too (the Euclidean test would
+//   be dominated by the large-column variables). The stopping rules stay in
+//   the Euclidean ‖P g‖ and ‖D(W a − o)‖, so tolerances mean the same with or
+//   without M. M⁻¹ > 0 is the caller's duty (an unknown no ray sees has a zero
+//   row sum: give it λ > 0 or M⁻¹ = 1); a bad M⁻¹ that shows as φᵀM⁻¹φ <= 0
+//   or ρᵀM⁻¹ρ <= 0 with φ, ρ != 0 stops the solve (ZeroCurvature, with a
+//   message), one that does not show is not detected (the steps remain exact
+//   line minima or sufficient-decrease steps, so f still cannot rise).
+//
 // Cost of one solveBounded iteration: 1 W (of d), 1 Wᵀ (the gradient), 3
 // Laplacians (L a, L L a, L d; none when λ_L = 0), ~25 elementwise ops and 3
 // host/device synchronisations: one dots batch at the iterate (f's terms,
@@ -74,6 +120,11 @@
 // ‖L d‖², ‖d‖²: 2–4 dots) and maxStep. A projected-search trial adds 1 W, 1
 // Laplacian and a batch of 2–4 dots. CGLS: the same without maxStep, ‖ρ‖² and
 // the free count (2 synchronisations).
+// With a preconditioner: no extra W, Wᵀ, Laplacian or synchronisation; per
+// iterate + 2 copies and 2 muls (z = M⁻¹φ, M⁻¹ρ) and 2 dots in the iterate's
+// batch (φᵀz, ρᵀM⁻¹ρ) for solveBounded, + 1 copy, 1 mul and 1 dot (φᵀz) for
+// solveCgls; one allFinite on M⁻¹ at the start; 1 (CGLS) or 2 extra unknown
+// vectors of storage.
 //
 // Stopping rules, checked at every iterate in this order:
 //   projected gradient  ‖P g‖ <= max(rel · ‖P g_0‖, abs), P g = g on the
@@ -133,6 +184,12 @@ struct LeastSquaresProblem {
   Regularisation regularisation{};
   const Vec* prior = nullptr;     // p, unknown vector; required when regularisation.prior > 0
   const Vec* freeMask = nullptr;  // unknown vector: 1 = solve for, 0 = keep the start value; null = all free
+  // M⁻¹, unknown vector, elementwise, every entry > 0 and finite: the inverse of
+  // a diagonal (Jacobi) preconditioner M ≈ diag(A), e.g. the row-sum bound
+  // 1 / (Wᵀ D² W 1 + λ_0 + λ_p + λ_L c) for a nonnegative W (see the top of
+  // this file). null = no preconditioning (the iteration and its cost are
+  // exactly those without this member).
+  const Vec* preconditioner = nullptr;
 };
 
 struct ObjectiveTerms {
@@ -264,7 +321,7 @@ class DotBatch {
   }
 
  private:
-  static constexpr size_t kCapacity = 8;
+  static constexpr size_t kCapacity = 10;
   std::array<DotPair<Vec>, kCapacity> pairs_{};
   std::array<double, kCapacity> values_{};
   size_t size_ = 0;
@@ -431,6 +488,10 @@ class LeastSquaresSolver {
       laplacianOfDirection_ = space_.unknown();
     }
     if (weights_.prior > 0.0) aMinusPrior_ = space_.unknown();
+    if (problem.preconditioner != nullptr) {
+      preconditionedFaceGradient_ = space_.unknown();
+      if (method_ == Method::Bounded) preconditionedReleaseGradient_ = space_.unknown();
+    }
     if (method_ != Method::Cgls) {
       step_ = space_.unknown();
       stepImage_ = space_.residual();
@@ -470,32 +531,40 @@ class LeastSquaresSolver {
     double lowestObjective = current.record.objective.total();
     const double startObjective = lowestObjective;
     const double releaseRatio2 = settings_.releaseRatio * settings_.releaseRatio;
-    double previousFaceGradientNorm2 = 0.0;
+    double previousFaceMeasure = 0.0;
     Direction previousDirection = Direction::None;
     StepKind previousKind = StepKind::Start;
     for (int iteration = 1;; ++iteration) {
       if (auto stop = convergedOrExhausted(report, current.record)) {
         return finish(report, current.record, stop->first, stop->second);
       }
+      if (problem_.preconditioner != nullptr &&
+          (current.faceMeasure < 0.0 || current.releaseMeasure < 0.0 ||
+           (current.faceMeasure == 0.0 && current.faceGradientNorm2 > 0.0) ||
+           (current.releaseMeasure == 0.0 && current.releaseGradientNorm2 > 0.0)))
+        return finish(report, current.record, StopReason::ZeroCurvature,
+                      fmt::format("the preconditioner is not positive on the free variables (φᵀM⁻¹φ = {:g}, "
+                                  "ρᵀM⁻¹ρ = {:g})",
+                                  current.faceMeasure, current.releaseMeasure));
 
       Direction direction = Direction::Conjugate;
       double beta = 0.0;
       Curvature curvature;
-      if (method_ == Method::Bounded && current.releaseGradientNorm2 > releaseRatio2 * current.faceGradientNorm2) {
+      if (method_ == Method::Bounded && current.releaseMeasure > releaseRatio2 * current.faceMeasure) {
         direction = Direction::Release;
-        curvature = setDirection(*releaseGradient_, 0.0);
+        curvature = setDirection(*releaseDescent_, 0.0);
       } else {
         // solveBounded continues CG only across exact line minima on the same
         // face; the CGLS methods never restart.
         const bool continues = method_ == Method::Bounded
                                    ? previousDirection == Direction::Conjugate && previousKind == StepKind::Interior
                                    : iteration > 1;
-        beta = continues ? current.faceGradientNorm2 / previousFaceGradientNorm2 : 0.0;
-        curvature = setDirection(*workingGradient_, beta);
+        beta = continues ? current.faceMeasure / previousFaceMeasure : 0.0;
+        curvature = setDirection(*faceDescent_, beta);
         if (method_ == Method::Bounded && beta != 0.0 && curvature.finite && !(curvature.slope < 0.0)) {
           // Rounding cost the CG direction its descent property: restart.
           beta = 0.0;
-          curvature = setDirection(*workingGradient_, beta);
+          curvature = setDirection(*faceDescent_, beta);
         }
       }
       if (!curvature.finite)
@@ -512,7 +581,7 @@ class LeastSquaresSolver {
         return finish(report, current.record, StopReason::NonFinite,
                       fmt::format("W produced NaN/Inf in the projected search of step {}", iteration));
 
-      previousFaceGradientNorm2 = current.faceGradientNorm2;
+      previousFaceMeasure = current.faceMeasure;
       previousDirection = direction;
       previousKind = step->kind;
       Evaluation next = evaluate(iteration, direction, step->kind, step->length, beta);
@@ -540,6 +609,10 @@ class LeastSquaresSolver {
     IterationRecord record;
     double faceGradientNorm2 = 0.0;     // ‖φ‖²
     double releaseGradientNorm2 = 0.0;  // ‖ρ‖²
+    // What β and the release test use: φᵀz and ρᵀM⁻¹ρ with a preconditioner
+    // (z = M⁻¹φ), ‖φ‖² and ‖ρ‖² without.
+    double faceMeasure = 0.0;
+    double releaseMeasure = 0.0;
     bool finite = false;
   };
   struct Curvature {
@@ -562,7 +635,8 @@ class LeastSquaresSolver {
     const bool finite = check(a_, "start point") && check(problem_.observations, "observations") &&
                         check(problem_.residualWeights, "residual weights") &&
                         (weights_.prior == 0.0 || check(*problem_.prior, "prior")) &&
-                        (problem_.freeMask == nullptr || check(*problem_.freeMask, "free mask"));
+                        (problem_.freeMask == nullptr || check(*problem_.freeMask, "free mask")) &&
+                        (problem_.preconditioner == nullptr || check(*problem_.preconditioner, "preconditioner"));
     if (!finite) collectCosts(report);
     return finite;
   }
@@ -616,16 +690,33 @@ class LeastSquaresSolver {
       space_.mul(*freeSet_, *releaseGradient_);
       space_.axpby(-1.0, *faceGradient_, 1.0, *releaseGradient_);
     }
+    // The (preconditioned) descent vectors: d = −faceDescent + β d, d = −releaseDescent.
+    faceDescent_ = workingGradient_;
+    releaseDescent_ = releaseGradient_ ? &*releaseGradient_ : nullptr;
+    if (problem_.preconditioner != nullptr) {
+      space_.copy(*workingGradient_, *preconditionedFaceGradient_);
+      space_.mul(*problem_.preconditioner, *preconditionedFaceGradient_);
+      faceDescent_ = &*preconditionedFaceGradient_;
+      if (method_ == Method::Bounded) {
+        space_.copy(*releaseGradient_, *preconditionedReleaseGradient_);
+        space_.mul(*problem_.preconditioner, *preconditionedReleaseGradient_);
+        releaseDescent_ = &*preconditionedReleaseGradient_;
+      }
+    }
 
     DotBatch<Vec> batch;
     const ObjectiveDotIndices objective =
         addObjectiveDots(batch, weights_, residual_, weightedResidual_, a_,
                          laplacianOfA_ ? &*laplacianOfA_ : nullptr, aMinusPrior_ ? &*aMinusPrior_ : nullptr);
     const size_t faceIndex = batch.add(*workingGradient_, *workingGradient_);
-    std::optional<size_t> releaseIndex, freeCountIndex;
+    std::optional<size_t> releaseIndex, freeCountIndex, faceMeasureIndex, releaseMeasureIndex;
     if (method_ == Method::Bounded) {
       releaseIndex = batch.add(*releaseGradient_, *releaseGradient_);
       freeCountIndex = batch.add(*freeSet_, *freeSet_);
+    }
+    if (problem_.preconditioner != nullptr) {
+      faceMeasureIndex = batch.add(*workingGradient_, *faceDescent_);
+      if (method_ == Method::Bounded) releaseMeasureIndex = batch.add(*releaseGradient_, *releaseDescent_);
     }
     space_.dots(batch);
 
@@ -633,6 +724,8 @@ class LeastSquaresSolver {
     evaluation.finite = batch.allFinite();
     evaluation.faceGradientNorm2 = batch[faceIndex];
     evaluation.releaseGradientNorm2 = releaseIndex ? batch[*releaseIndex] : 0.0;
+    evaluation.faceMeasure = faceMeasureIndex ? batch[*faceMeasureIndex] : evaluation.faceGradientNorm2;
+    evaluation.releaseMeasure = releaseMeasureIndex ? batch[*releaseMeasureIndex] : evaluation.releaseGradientNorm2;
     IterationRecord& record = evaluation.record;
     record.iteration = iteration;
     record.objective = objectiveFromDots(batch, weights_, objective);
@@ -843,7 +936,11 @@ class LeastSquaresSolver {
   std::optional<Vec> stepImage_;             // W s
   std::optional<Vec> weightedStepImage_;     // D² ⊙ W s
   std::optional<Vec> laplacianOfStep_;       // L s
+  std::optional<Vec> preconditionedFaceGradient_;     // z = M⁻¹ φ, with a preconditioner
+  std::optional<Vec> preconditionedReleaseGradient_;  // M⁻¹ ρ, solveBounded with a preconditioner
   const Vec* workingGradient_ = nullptr;  // φ: faceGradient_, or gradient_ when every variable is free
+  const Vec* faceDescent_ = nullptr;      // z: M⁻¹ φ, or φ without a preconditioner
+  const Vec* releaseDescent_ = nullptr;   // M⁻¹ ρ, or ρ without a preconditioner (solveBounded)
   std::optional<double> lastStepAlongDirection_;  // the last step was a += t d (CGLS); else a += s
   int64_t constantFreeCount_ = -1;
   OperatorSeconds secondsAtLastRecord_;

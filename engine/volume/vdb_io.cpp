@@ -5,6 +5,7 @@
 #include <fmt/format.h>
 #include <openvdb/io/File.h>
 #include <openvdb/openvdb.h>
+#include <openvdb/tools/GridTransformer.h>
 #include <openvdb/tools/Interpolation.h>
 
 #include <filesystem>
@@ -153,6 +154,23 @@ Medium readVdb(const fs::path& file, const VdbReadOptions& opt) {
     throw InputError(file, fmt::format("grid '{}' is a level set, not a fog volume; convert it first "
                                        "(e.g. openvdb::tools::sdfToFogVolume or Houdini's Convert VDB to Fog)",
                                        opt.densityGrid));
+  if (opt.maxResolution > 0) {
+    // Resample onto a uniform grid with voxel = longest world side / maxResolution.
+    auto src = openvdb::GridBase::grid<openvdb::FloatGrid>(densityBase);
+    if (!src) throw InputError(file, "resampling needs a float density grid");
+    auto bbox = src->evalActiveVoxelBoundingBox();
+    openvdb::BBoxd world = src->transform().indexToWorld(bbox);
+    double longest = std::max({world.extents().x(), world.extents().y(), world.extents().z()});
+    double voxel = longest / opt.maxResolution;
+    if (voxel > src->voxelSize().x()) {
+      auto dst = openvdb::FloatGrid::create(0.0f);
+      dst->setTransform(openvdb::math::Transform::createLinearTransform(voxel));
+      dst->setName(src->getName());
+      dst->setGridClass(src->getGridClass());
+      openvdb::tools::resampleToMatch<openvdb::tools::BoxSampler>(*src, *dst);
+      densityBase = dst;
+    }
+  }
   Medium m;
   if (auto g = openvdb::GridBase::grid<openvdb::FloatGrid>(densityBase))
     m = buildMedium(file, *g, opt);

@@ -18,6 +18,9 @@ struct VdbReadOptions {
   glm::vec3 defaultAlbedo{0.8f};
   glm::vec3 defaultEmission{0.0f};
   bool dense = false;                    // store every brick of the bounding box (benchmark reference)
+  // When > 0: resample the density (trilinear) onto a coarser grid whose longest
+  // active-box side has at most this many voxels (e.g. the paper's 128^3 case).
+  int maxResolution = 0;
 };
 
 // Throws InputError (one line, naming the file) for: a missing or corrupt file,

@@ -8,12 +8,16 @@
 #include <Eigen/Dense>
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <iostream>
 #include <limits>
+#include <numbers>
 #include <optional>
 #include <random>
+#include <string>
+#include <vector>
 
 namespace volstyle::solve {
 namespace {
@@ -108,6 +112,7 @@ struct DenseProblem {
   VectorXd prior;
   VectorXd lower, upper;
   std::optional<VectorXd> freeMask;
+  std::optional<VectorXd> preconditioner;  // M⁻¹, handed to the solver when set
 
   Eigen::Index unknowns() const { return w.cols(); }
 
@@ -176,7 +181,8 @@ struct DenseProblem {
             .residualWeights = residualWeights,
             .regularisation = regularisation,
             .prior = regularisation.prior > 0.0 ? &prior : nullptr,
-            .freeMask = freeMask ? &*freeMask : nullptr};
+            .freeMask = freeMask ? &*freeMask : nullptr,
+            .preconditioner = preconditioner ? &*preconditioner : nullptr};
   }
 };
 
@@ -750,6 +756,307 @@ TEST(Solvers, ZeroTolerancesEndByStagnationNotIterationLimit) {
   EXPECT_LT(report.solution.iteration, 200);
   std::cout << "  zero tolerances: " << name(report.stopReason) << " after " << report.solution.iteration
             << " iterations: " << report.stopMessage << "\n";
+}
+
+// ---------------------------------------------------------------------------
+// Diagonal (Jacobi) preconditioning.
+
+// M⁻¹ as the device forms it: 1 / (Wᵀ D² W 1 + λ_0 + λ_p + λ_L c), the row-sum
+// bound of A's diagonal for a nonnegative W; c = the largest diagonal entry of L L.
+VectorXd rowSumPreconditioner(const DenseProblem& p) {
+  VectorXd m = p.w.transpose() * p.residualWeights.cwiseProduct(p.w * VectorXd::Ones(p.unknowns()));
+  m.array() += p.regularisation.magnitude + p.regularisation.prior;
+  if (p.regularisation.laplacian > 0.0)
+    m.array() += p.regularisation.laplacian * (p.laplacian * p.laplacian).diagonal().maxCoeff();
+  return m.cwiseInverse();
+}
+
+// Log-spaced factors from `smallest` to 1, in random order (columns of one
+// scale are not neighbours, the hard case for the row-sum bound).
+VectorXd shuffledColumnScales(Eigen::Index n, double smallest, std::mt19937_64& rng) {
+  std::vector<double> scales(static_cast<size_t>(n));
+  for (Eigen::Index i = 0; i < n; ++i) scales[size_t(i)] = std::pow(smallest, double(i) / double(n - 1));
+  std::shuffle(scales.begin(), scales.end(), rng);
+  return Eigen::Map<VectorXd>(scales.data(), n);
+}
+
+// Iterations to stop for the tolerance in `settings`, and the report.
+SolveReport solveWith(bool bounded, const DenseProblem& p, VectorXd& a, const SolveSettings& settings) {
+  HostSpace space = p.space();
+  return bounded ? solveBounded(space, p.view(), a, settings) : solveCgls(space, p.view(), a, settings);
+}
+
+void expectMonotone(const SolveReport& report) {
+  for (size_t k = 1; k < report.log.size(); ++k)
+    EXPECT_LE(report.log[k].objective.total(), report.log[k - 1].objective.total() * (1.0 + 1e-12) + 1e-300)
+        << "iteration " << k;
+}
+
+// Like a ray through neighbouring voxels: every row touches `perRow` unknowns
+// within a window of `window` consecutive indices (periodic).
+MatrixXd bandedRayMatrix(Eigen::Index rows, Eigen::Index cols, int perRow, int window, std::mt19937_64& rng) {
+  std::uniform_int_distribution<Eigen::Index> first(0, cols - 1);
+  std::uniform_int_distribution<int> offset(0, window - 1);
+  std::uniform_real_distribution<double> weight(0.1, 1.0);
+  MatrixXd m = MatrixXd::Zero(rows, cols);
+  for (Eigen::Index i = 0; i < rows; ++i) {
+    const Eigen::Index start = first(rng);
+    for (int k = 0; k < perRow; ++k) m(i, (start + offset(rng)) % cols) += weight(rng);
+  }
+  return m;
+}
+
+// W = W₀ diag(s), s over three decades (what extinction does to a ray march's
+// columns), consistent targets: both methods reach ‖D(W a − o)‖ <= 1e-6 ‖D o‖
+// in at most half the iterations with the preconditioner, and run on to the
+// Eigen solution. Two layouts of the scales: smooth along the band of a
+// banded W (columns that share rows have similar scales, as a smooth
+// extinction gives: the row-sum bound is as good as the exact diagonal), and
+// shuffled over a W with no locality (the worst case for the row-sum bound,
+// which over-weights small columns that share rows with large ones).
+TEST(Preconditioned, ScaledColumnsConvergeInFarFewerIterations) {
+  const uint64_t seed = 10001;
+  SCOPED_TRACE("seed " + std::to_string(seed));
+  std::mt19937_64 rng = seededGenerator(seed);
+  const int n = 200;
+  const int rows = 400;
+  for (const bool smooth : {true, false}) {
+    const char* layout = smooth ? "smooth scales, banded W" : "shuffled scales, unstructured W";
+    SCOPED_TRACE(layout);
+    VectorXd scales(n);
+    for (int i = 0; i < n; ++i)  // periodic like the band, 1e-3 .. 1
+      scales[i] = std::pow(1e-3, 0.5 * (1.0 - std::cos(2.0 * std::numbers::pi * i / n)));
+    if (!smooth) scales = shuffledColumnScales(n, 1e-3, rng);
+    const MatrixXd w0 = smooth ? bandedRayMatrix(rows, n, 8, 12, rng) : rayLikeMatrix(rows, n, 8, rng);
+    const MatrixXd w = w0 * scales.asDiagonal();
+    ASSERT_GT(w.cwiseAbs().colwise().sum().minCoeff(), 0.0);  // every unknown seen
+    const VectorXd truth = uniformVector(n, rng, 0.1, 1.0);
+    DenseProblem p = unboundedProblem(w, w * truth, uniformVector(rows, rng, 0.5, 2.0));
+    p.lower = VectorXd::Zero(n);  // solveBounded: the box [0, 2] holds the truth inside
+    p.upper = VectorXd::Constant(n, 2.0);
+    const VectorXd direct = p.directSolution(VectorXd::Zero(n));
+    ASSERT_LE(relativeError(direct, truth), 1e-8);
+    const VectorXd rowSum = rowSumPreconditioner(p);
+    const VectorXd jacobi = p.hessian().diagonal().cwiseInverse();
+
+    for (const bool bounded : {false, true}) {
+      const char* method = bounded ? "solveBounded" : "solveCgls";
+      SCOPED_TRACE(method);
+      SolveSettings settings;
+      settings.maxIterations = 5000;
+      settings.projectedGradientRelativeTolerance = 0.0;
+      settings.residualRelativeTolerance = 1e-6;
+      settings.stagnationRelativeDecrease = -kInf;
+      const auto solveWithPreconditioner = [&](const VectorXd* preconditioner, VectorXd& a) {
+        p.preconditioner.reset();
+        if (preconditioner != nullptr) p.preconditioner = *preconditioner;
+        a = VectorXd::Zero(n);
+        const SolveReport report = solveWith(bounded, p, a, settings);
+        EXPECT_EQ(report.stopReason, StopReason::Residual) << logText(report);
+        expectMonotone(report);
+        if (bounded) {
+          EXPECT_TRUE(p.feasible(a));
+        }
+        return report;
+      };
+      // Relative residual after 20 iterations (the field criterion is 1e-3).
+      const auto residualAfter20 = [](const SolveReport& report) {
+        return report.log[std::min<size_t>(20, report.log.size() - 1)].residualNorm / report.weightedObservationNorm;
+      };
+
+      VectorXd plain, preconditioned, exactDiagonal;
+      const SolveReport plainReport = solveWithPreconditioner(nullptr, plain);
+      const SolveReport report = solveWithPreconditioner(&rowSum, preconditioned);
+      const SolveReport jacobiReport = solveWithPreconditioner(&jacobi, exactDiagonal);
+      const int plainIterations = plainReport.solution.iteration;
+      EXPECT_LE(2 * report.solution.iteration, plainIterations);
+      EXPECT_LE(2 * jacobiReport.solution.iteration, plainIterations);
+      if (smooth) {
+        EXPECT_LE(report.solution.iteration, jacobiReport.solution.iteration + 5);
+      }
+      // The same number of W / Wᵀ per iteration with and without M.
+      EXPECT_EQ(report.counts.applyWt, 1 + report.solution.iteration);
+      if (!bounded) {
+        EXPECT_EQ(report.counts.applyW, 1 + report.solution.iteration);
+      }
+
+      // Run on: the preconditioned solve reaches the Eigen solution.
+      VectorXd tight = preconditioned;
+      const SolveReport tightReport = solveWith(bounded, p, tight, tightSettings(2000));
+      EXPECT_TRUE(tightReport.converged()) << logText(tightReport);
+      EXPECT_LE(relativeError(tight, direct), 1e-7);
+
+      std::cout << "  " << method << ", " << layout << ", to relative residual 1e-6: " << plainIterations
+                << " iterations plain, " << report.solution.iteration << " with the row-sum M, "
+                << jacobiReport.solution.iteration << " with M = diag(A); relative residual after 20: "
+                << residualAfter20(plainReport) << ", " << residualAfter20(report) << ", "
+                << residualAfter20(jacobiReport) << "\n";
+    }
+  }
+}
+
+// The bounded optimum by projected gradient in the Jacobi metric,
+// x <- P(x − ω J (A x − b)), J = diag(A)⁻¹, ω = 1 / λ_max(J^½ A J^½): valid for a
+// box (J is diagonal) and well conditioned after the scaling.
+VectorXd scaledProjectedGradientOptimum(const DenseProblem& p) {
+  const MatrixXd a = p.hessian();
+  const VectorXd b = p.rhs();
+  const VectorXd j = a.diagonal().cwiseInverse();
+  const VectorXd root = j.cwiseSqrt();
+  const MatrixXd scaled = root.asDiagonal() * a * root.asDiagonal();
+  const double omega = 1.0 / Eigen::SelfAdjointEigenSolver<MatrixXd>(scaled).eigenvalues().maxCoeff();
+  VectorXd x = VectorXd::Zero(p.unknowns()).cwiseMax(p.lower).cwiseMin(p.upper);
+  for (int k = 0; k < 400000; ++k) {
+    const VectorXd next = (x - omega * j.cwiseProduct(a * x - b)).cwiseMax(p.lower).cwiseMin(p.upper);
+    const double change = (next - x).norm();
+    x = next;
+    if (change <= 1e-16 * (1.0 + x.norm())) break;
+  }
+  return x;
+}
+
+// Bounds that bind, scaled columns, the Laplacian and a free mask: the
+// preconditioned bounded method still finds the bounded optimum (KKT), as
+// exactly as the plain one, and monotonically.
+TEST(Preconditioned, BoundedMatchesTheBoundedOptimum) {
+  const uint64_t seed = 10101;
+  SCOPED_TRACE("seed " + std::to_string(seed));
+  std::mt19937_64 rng = seededGenerator(seed);
+  const int n = 4 * 4 * 4;
+  const VectorXd scales = shuffledColumnScales(n, 1e-3, rng);
+  const MatrixXd w = rayLikeMatrix(150, n, 8, rng) * scales.asDiagonal();
+  // Emission-like truth that dips below 0 and (albedo-like) above 1 in places.
+  const VectorXd truth = uniformVector(n, rng, -0.5, 1.5);
+  DenseProblem p = unboundedProblem(w, w * truth + gaussianVector(150, rng, 1e-3), uniformVector(150, rng, 0.5, 2.0));
+  p.laplacian = gridLaplacian(4, 4, 4);
+  p.regularisation = {.laplacian = 1e-6, .magnitude = 1e-7, .prior = 1e-7};
+  p.prior = uniformVector(n, rng, 0.0, 1.0);
+  p.lower = VectorXd::Zero(n);
+  p.upper = VectorXd::Constant(n, 1.0);
+  const VectorXd start = VectorXd::Zero(n);  // at the lower bound: release steps needed
+  const VectorXd reference = scaledProjectedGradientOptimum(p);
+  const double referenceKkt = p.projectedGradientNorm(reference) / p.projectedGradientNorm(start);
+  ASSERT_LE(referenceKkt, 1e-9);
+  const int64_t atBound = (reference.array() == 0.0 || reference.array() == 1.0).count();
+  EXPECT_GT(atBound, 5);
+
+  const SolveSettings settings = tightSettings(3000);
+  VectorXd plain = start;
+  const SolveReport plainReport = solveWith(true, p, plain, settings);
+  p.preconditioner = rowSumPreconditioner(p);
+  VectorXd preconditioned = start;
+  const SolveReport report = solveWith(true, p, preconditioned, settings);
+
+  EXPECT_TRUE(plainReport.converged()) << logText(plainReport);
+  EXPECT_TRUE(report.converged()) << logText(report);
+  expectMonotone(report);
+  EXPECT_TRUE(p.feasible(preconditioned));
+  EXPECT_LE(relativeDifference(p.objective(preconditioned), p.objective(reference)), 1e-6);
+  EXPECT_LE(p.projectedGradientNorm(preconditioned), 1e-6 * report.initialProjectedGradientNorm);
+  EXPECT_LE(relativeDifference(p.objective(plain), p.objective(reference)), 1e-6);
+  EXPECT_LE(report.solution.iteration, plainReport.solution.iteration);
+  int releases = 0, projected = 0;
+  for (const IterationRecord& record : report.log) {
+    releases += record.direction == Direction::Release;
+    projected += record.kind == StepKind::Projected || record.kind == StepKind::ToBreakpoint;
+  }
+  EXPECT_GT(releases, 0);
+  EXPECT_GT(projected, 0);
+  std::cout << "  bounded, scaled columns, " << atBound << " of " << n << " at a bound: " << plainReport.solution.iteration
+            << " iterations plain, " << report.solution.iteration << " preconditioned (" << releases << " release, "
+            << projected << " projected steps)\n";
+
+  // The free mask: fixed variables stay, the rest reaches KKT.
+  VectorXd mask = (uniformVector(n, rng, 0.0, 1.0).array() < 0.7).cast<double>();
+  p.freeMask = mask;
+  VectorXd masked = start;
+  const SolveReport maskedReport = solveWith(true, p, masked, settings);
+  EXPECT_TRUE(maskedReport.converged()) << logText(maskedReport);
+  for (int i = 0; i < n; ++i)
+    if (mask[i] == 0.0) {
+      EXPECT_EQ(masked[i], start[i]) << "unknown " << i;
+    }
+  EXPECT_LE(p.projectedGradientNorm(masked), 1e-6 * maskedReport.initialProjectedGradientNorm);
+}
+
+TEST(Preconditioned, TinyScaledProblemsMatchActiveSetEnumeration) {
+  for (uint64_t seed = 10201; seed <= 10208; ++seed) {
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    DenseProblem p = tinyBoundedProblem(seed);
+    std::mt19937_64 rng(seed);
+    p.w = p.w * shuffledColumnScales(p.unknowns(), 1e-3, rng).asDiagonal();
+    p.preconditioner = p.hessian().diagonal().cwiseInverse();  // W is not nonnegative here: exact Jacobi
+    const VectorXd reference = enumerateBoundedOptimum(p);
+    ASSERT_EQ(reference.size(), p.unknowns());
+    VectorXd a = VectorXd::Constant(p.unknowns(), 0.5);
+    const SolveReport report = solveWith(true, p, a, tightSettings(400));
+    EXPECT_TRUE(report.converged()) << logText(report);
+    expectMonotone(report);
+    EXPECT_TRUE(p.feasible(a));
+    EXPECT_LE(relativeDifference(p.objective(a), p.objective(reference)), 1e-6);
+    EXPECT_LE(p.projectedGradientNorm(a), 1e-6 * report.initialProjectedGradientNorm);
+  }
+}
+
+// M⁻¹ = 1 everywhere is the identity: the same iterates as without it.
+TEST(Preconditioned, UnitPreconditionerReproducesThePlainIteration) {
+  const uint64_t seed = 10301;
+  SCOPED_TRACE("seed " + std::to_string(seed));
+  std::mt19937_64 rng = seededGenerator(seed);
+  const int n = 3 * 3 * 3;
+  DenseProblem p = unboundedProblem(rayLikeMatrix(40, n, 5, rng), gaussianVector(40, rng), VectorXd::Ones(40));
+  p.laplacian = gridLaplacian(3, 3, 3);
+  p.regularisation = {.laplacian = 0.2, .magnitude = 0.01, .prior = 0.1};
+  p.prior = gaussianVector(n, rng);
+  p.lower = VectorXd::Zero(n);
+  for (const bool bounded : {false, true}) {
+    SCOPED_TRACE(bounded ? "solveBounded" : "solveCgls");
+    p.preconditioner.reset();
+    VectorXd plain = VectorXd::Zero(n);
+    const SolveReport plainReport = solveWith(bounded, p, plain, tightSettings(200));
+    p.preconditioner = VectorXd::Ones(n);
+    VectorXd unit = VectorXd::Zero(n);
+    const SolveReport unitReport = solveWith(bounded, p, unit, tightSettings(200));
+    ASSERT_EQ(plainReport.log.size(), unitReport.log.size());
+    for (size_t k = 0; k < plainReport.log.size(); ++k) {
+      EXPECT_EQ(plainReport.log[k].objective.total(), unitReport.log[k].objective.total()) << "iteration " << k;
+      EXPECT_EQ(plainReport.log[k].direction, unitReport.log[k].direction) << "iteration " << k;
+    }
+    EXPECT_EQ(plain, unit);
+    // The cost: no extra W, Wᵀ, Laplacian or synchronisation, only the
+    // preconditioner's allFinite and 1 (CGLS) / 2 (bounded) dots per iterate.
+    const int64_t iterates = int64_t(unitReport.log.size());
+    EXPECT_EQ(unitReport.counts.applyW, plainReport.counts.applyW);
+    EXPECT_EQ(unitReport.counts.applyWt, plainReport.counts.applyWt);
+    EXPECT_EQ(unitReport.counts.applyLaplacian, plainReport.counts.applyLaplacian);
+    EXPECT_EQ(unitReport.counts.reductions, plainReport.counts.reductions + 1);
+    EXPECT_EQ(unitReport.counts.dots, plainReport.counts.dots + (bounded ? 2 : 1) * iterates);
+  }
+}
+
+TEST(Preconditioned, ANonPositivePreconditionerStopsTheSolve) {
+  const uint64_t seed = 10401;
+  SCOPED_TRACE("seed " + std::to_string(seed));
+  std::mt19937_64 rng = seededGenerator(seed);
+  const int n = 20;
+  const MatrixXd w = gaussianMatrix(30, n, rng);
+  DenseProblem p = unboundedProblem(w, w * gaussianVector(n, rng), VectorXd::Ones(30));
+  p.preconditioner = -VectorXd::Ones(n);
+  for (const bool bounded : {false, true}) {
+    SCOPED_TRACE(bounded ? "solveBounded" : "solveCgls");
+    VectorXd a = VectorXd::Zero(n);
+    const SolveReport report = solveWith(bounded, p, a, tightSettings(100));
+    EXPECT_EQ(report.stopReason, StopReason::ZeroCurvature) << logText(report);
+    EXPECT_EQ(report.solution.iteration, 0);
+    EXPECT_EQ(a, VectorXd::Zero(n));
+  }
+  VectorXd broken = VectorXd::Ones(n);
+  broken[2] = std::numeric_limits<double>::quiet_NaN();
+  p.preconditioner = broken;
+  VectorXd a = VectorXd::Zero(n);
+  const SolveReport report = solveWith(false, p, a, tightSettings(100));
+  EXPECT_EQ(report.stopReason, StopReason::NonFinite);
+  EXPECT_EQ(report.counts.applyW, 0);
 }
 
 }  // namespace

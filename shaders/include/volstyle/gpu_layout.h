@@ -119,15 +119,16 @@ struct InscatterPush {
 #define VS_VOP_AXPBY 0     // y = alpha*x + beta*y
 #define VS_VOP_MUL 1       // y = x ⊙ y
 #define VS_VOP_FILL 2      // y = alpha
-#define VS_VOP_CLAMP 3     // y = clamp(y, x, z)   (x = lower, z = upper vectors)
-#define VS_VOP_FREEMASK 4  // z = free-variable mask of point y with gradient x within bounds [w-lower, w-upper]: see shader
-#define VS_VOP_MAXSTEP 5   // reduction placeholder id (handled by vector_dot.comp)
+#define VS_VOP_CLAMP 3     // y = clamp(y, lower, upper)
+#define VS_VOP_FREE 4      // z = 0 where point x is held by a bound against gradient y, else 1
+#define VS_VOP_INTERIOR 5  // y = 1 where lower < x < upper, else 0
 
 struct VectorOpPush {
   VS_ADDR x;
   VS_ADDR y;
   VS_ADDR z;
-  VS_ADDR w;
+  VS_ADDR lower;
+  VS_ADDR upper;
   float alpha;
   float beta;
   uint count;

@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# The README's first command: set up, build, generate the bundled example (a
+# procedural cloud and two painted views) and run the stylization job on it,
+# on lavapipe unless a GPU is present. Results: out/demo_cloud_stylize/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash docker/build.sh
+./build/cli/volstyle demo --job jobs/examples/stylize_cloud.json
+./build/cli/volstyle run jobs/examples/stylize_cloud.json
+echo "outputs: $(pwd)/out/demo_cloud_stylize (contact_sheet.png, volume.vdb, views/, novel/, report.json)"

@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# The README's second command (and CI's): set up, build, run the whole test
+# suite on lavapipe with the Khronos validation layer enabled.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash docker/build.sh
+cd build
+ctest --output-on-failure -j"$(nproc)" --timeout 900

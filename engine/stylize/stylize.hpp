@@ -1,0 +1,73 @@
+// Stylization: given a medium, its lighting and painted target views, solve
+// for emission, albedo (or both) or extinction so that single-scattering
+// renders match the targets in the weighted, regularised least-squares sense
+// (DESIGN.md "The model"), with bounds, on the device.
+#pragma once
+
+#include "io/image_io.hpp"
+#include "operators/march_settings.hpp"
+#include "scene/camera.hpp"
+#include "scene/lighting.hpp"
+#include "solve/bounded_lsq.hpp"
+#include "vk/context.hpp"
+#include "volume/medium.hpp"
+
+#include <functional>
+#include <string>
+#include <vector>
+
+namespace volstyle {
+
+struct TargetView {
+  std::string name;
+  Camera camera;
+  ImageRGBA target;            // scene-linear RGB; alpha is ignored here (see weight)
+  std::vector<float> weight;   // per pixel D² (e.g. the painting's alpha); empty = 1 everywhere
+};
+
+enum class SolveMethod { Bounded, Cgls, CglsClamp };
+SolveMethod parseSolveMethod(const std::string& s);  // "bounded" | "cgls" | "cgls_clamp"
+const char* name(SolveMethod m);
+
+struct StylizeSettings {
+  Linearisation unknowns = Linearisation::Joint;
+  SolveMethod method = SolveMethod::Bounded;
+  int maxIterations = 20;
+  double tolerance = 1e-3;  // relative projected-gradient tolerance
+  solve::Regularisation regularisation{0.001953125, 0.0, 0.001953125};  // 2^-9, as in the paper
+  bool priorIsOriginal = true;  // prior = the original field; else priorValue everywhere
+  float priorValue = 1.0f;
+  glm::vec3 qo{0.0f};           // extinction: the constant medium radiance assumed
+  // Jacobi preconditioning with the row-sum bound of the Hessian diagonal,
+  // M = Wᵀ D² W 1 + λ_0 + λ_p + 42 λ_L (W is nonnegative for every linearisation);
+  // costs one W and one Wᵀ per solve. Column norms of W scale with the local
+  // extinction over decades, which is what makes plain CG slow here.
+  bool precondition = true;
+  MarchSettings march;
+  int lightDirections = 256;
+  uint64_t lightSeed = 1;
+  std::function<void(const solve::IterationRecord&)> onIteration;  // may throw to stop at an iteration boundary
+};
+
+struct StylizeResult {
+  Medium medium;                 // the input with the solved field(s) replaced
+  solve::SolveReport report;
+  double initialRelativeResidual = 0.0;  // ‖D(W a0 − o)‖ / ‖D o‖
+  double finalRelativeResidual = 0.0;
+  size_t freeUnknowns = 0, totalUnknowns = 0;
+  size_t maskedPixels = 0;       // pixels given weight 0 (non-finite or invalid log-domain values)
+  double qoVariation = 0.0;      // extinction: (max - min) / mean of the medium's radiance
+  std::vector<std::string> warnings;
+  double inscatterSeconds = 0.0;
+};
+
+StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
+                      const std::vector<DirectionalLight>& lights, const std::vector<TargetView>& targets,
+                      const StylizeSettings& settings);
+
+// Full single-scattering renders of `medium` from `cameras` (RGBA, alpha = 1 - T).
+std::vector<ImageRGBA> renderViews(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
+                                   const std::vector<DirectionalLight>& lights, const std::vector<Camera>& cameras,
+                                   const MarchSettings& march, int lightDirections, uint64_t lightSeed = 1);
+
+}  // namespace volstyle

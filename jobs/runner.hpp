@@ -1,0 +1,20 @@
+// The engine-backed executor: runs one resolved job (render or stylize) on the
+// Vulkan engine and writes its outputs. It is the only part of jobs/ that links
+// the engine (target volstyle_runner), so the spool and spec code stay testable
+// without a device.
+#pragma once
+
+#include "jobs/executor.hpp"
+
+namespace volstyle::jobs {
+
+// Outputs written under outDir (see jobs/README.md, "Outputs"):
+//   volume.vdb                      stylized volume (stylize; renders include "volume")
+//   views/<view>_original.exr       the input volume rendered from the view
+//   views/<view>_result.exr         the result rendered from the view
+//   novel/novel_NN.exr              a ring of novel views of the result
+//   contact_sheet.png               per view: original | target | result | error x4
+//   report.json                     settings, warnings, solver log, metrics, timings
+JobExecutor makeEngineExecutor();
+
+}  // namespace volstyle::jobs

@@ -1,0 +1,316 @@
+#pragma once
+// The job spec (schema_version 1.x): typed structs, parsing and validation.
+//
+// jobs/schema/job.schema.json is the documented source of every field; this
+// header mirrors it. Parsing runs in layers, and reports ALL errors at once:
+//
+//   1. JSON syntax (line and column), duplicate keys;
+//   2. schema_version major check (only major 1 is read);
+//   3. the JSON Schema (valijson), errors rewritten as pointer + expected + found;
+//   4. semantic checks the schema cannot express: views for stylize, unique
+//      view names, degenerate cameras, unknown colour spaces, input files that
+//      do not exist (exit code 3 rather than 2), and -- when the caller supplies
+//      the hooks -- image size vs camera resolution and cameras that cannot
+//      see the volume.
+//
+// Relative paths. Every relative path in a spec resolves against a *base
+// directory* chosen by the command, never against the spec file's location
+// (which changes when the spool moves a job around): `--base DIR` of
+// `volstyle run` / `validate` / `submit` / `serve`, default the current working
+// directory of that command. `submit` enqueues the RESOLVED spec (absolute
+// paths, defaults filled in), so a queued job no longer depends on where it was
+// submitted from. The default output directory is "<base>/out/<job_id>".
+//
+// Coordinates. All positions and directions are in the volume file's world
+// space. Camera space is +x right, +y up, looking along -z; camera_to_world is
+// row-major and maps camera-space column vectors to world space.
+
+#include <array>
+#include <filesystem>
+#include <functional>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <utility>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+namespace volstyle::jobs {
+
+using Vec3 = std::array<double, 3>;
+using Rgb = std::array<double, 3>;
+using Mat4 = std::array<double, 16>;  ///< row-major 4x4
+
+inline constexpr int kSchemaMajor = 1;
+inline constexpr int kSchemaMinor = 0;
+inline constexpr std::string_view kSchemaVersion = "1.0";
+
+enum class Task { Stylize, Render };
+enum class UpAxis { Y, Z };
+
+struct VolumeSpec {
+  std::filesystem::path file;
+  std::string densityGrid = "density";
+  std::optional<std::string> albedoGrid;
+  std::optional<std::string> emissionGrid;
+  double densityScale = 1.0;
+  UpAxis upAxis = UpAxis::Y;
+
+  bool operator==(const VolumeSpec&) const = default;
+};
+
+/// Medium properties used where the volume has no albedo / emission grid.
+struct MediumSpec {
+  Rgb albedo{0.8, 0.8, 0.8};
+  Rgb emission{0.0, 0.0, 0.0};
+
+  bool operator==(const MediumSpec&) const = default;
+};
+
+struct EnvironmentSpec {
+  std::filesystem::path file;
+  double intensity = 1.0;
+  double rotationDeg = 0.0;
+
+  bool operator==(const EnvironmentSpec&) const = default;
+};
+
+struct DirectionalLight {
+  Vec3 direction{0.0, 1.0, 0.0};  ///< from the scene toward the light; not necessarily unit length
+  Rgb irradiance{1.0, 1.0, 1.0};
+
+  bool operator==(const DirectionalLight&) const = default;
+};
+
+struct LightingSpec {
+  std::optional<EnvironmentSpec> environment;  ///< absent: constant environment
+  Rgb constantRadiance{1.0, 1.0, 1.0};
+  std::vector<DirectionalLight> directional;
+  int lightDirections = 256;
+
+  bool operator==(const LightingSpec&) const = default;
+};
+
+struct CameraSpec {
+  enum class Form { LookAt, Matrix };
+  Form form = Form::LookAt;
+  // Form::LookAt
+  Vec3 position{0.0, 0.0, 5.0};
+  Vec3 lookAt{0.0, 0.0, 0.0};
+  Vec3 up{0.0, 1.0, 0.0};  ///< resolved: defaults to the volume's up axis
+  // Form::Matrix
+  Mat4 cameraToWorld{1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+  // Both forms
+  double fovYDeg = 45.0;
+  int width = 512;
+  int height = 512;
+
+  /// Camera-to-world matrix for either form (row-major; camera looks along -z).
+  /// For Form::LookAt it is the orthonormal frame built from position/look_at/up.
+  Mat4 worldFromCamera() const;
+
+  bool operator==(const CameraSpec&) const = default;
+};
+
+struct TargetSpec {
+  std::filesystem::path file;
+  std::string colorspace;  ///< resolved: default by extension
+
+  bool operator==(const TargetSpec&) const = default;
+};
+
+struct WeightSpec {
+  enum class Kind { Alpha, None, Image };
+  Kind kind = Kind::Alpha;
+  std::filesystem::path file;  ///< Kind::Image only
+
+  bool operator==(const WeightSpec&) const = default;
+};
+
+struct ViewSpec {
+  std::string name;
+  CameraSpec camera;
+  std::optional<TargetSpec> target;  ///< required for Task::Stylize
+  WeightSpec weight;
+
+  bool operator==(const ViewSpec&) const = default;
+};
+
+enum class Unknowns { Emission, Albedo, EmissionAlbedo, Extinction };
+enum class SolveMethod { Bounded, Cgls, CglsClamp };
+
+struct RegularizationSpec {
+  double laplacian = 0.001953125;  ///< 2^-9
+  double magnitude = 0.0;
+  double prior = 0.001953125;      ///< 2^-9
+  std::optional<double> priorValue;  ///< nullopt = "original" (the input volume's values)
+
+  bool operator==(const RegularizationSpec&) const = default;
+};
+
+struct MaskSpec {
+  CameraSpec camera;
+  std::filesystem::path file;
+
+  bool operator==(const MaskSpec&) const = default;
+};
+
+struct SolveSpec {
+  Unknowns unknowns = Unknowns::EmissionAlbedo;
+  SolveMethod method = SolveMethod::Bounded;
+  int maxIterations = 20;
+  double tolerance = 1e-3;
+  RegularizationSpec regularization;
+  std::vector<MaskSpec> masks;
+  Rgb qo{0.0, 0.0, 0.0};  ///< constant medium radiance for Unknowns::Extinction
+
+  bool operator==(const SolveSpec&) const = default;
+};
+
+enum class Basis { Trilinear, Box };
+enum class Precision { Fp32, Fp16 };
+
+struct RenderSettings {
+  double stepsPerVoxel = 2.0;
+  Basis basis = Basis::Trilinear;
+  Precision precision = Precision::Fp32;
+  double earlyTerminationTransmittance = 0.0;  ///< 0 = off
+
+  bool operator==(const RenderSettings&) const = default;
+};
+
+enum class RenderKind { Targets, Novel, Volume };
+
+struct NovelViewsSpec {
+  int count = 8;
+  double elevationDeg = 20.0;
+  double distanceScale = 1.0;
+
+  bool operator==(const NovelViewsSpec&) const = default;
+};
+
+struct OutputsSpec {
+  std::filesystem::path directory;  ///< resolved: absolute; default <base>/out/<job_id>
+  std::vector<RenderKind> renders{RenderKind::Targets, RenderKind::Novel, RenderKind::Volume};
+  NovelViewsSpec novelViews;
+
+  bool wants(RenderKind k) const;
+
+  bool operator==(const OutputsSpec&) const = default;
+};
+
+/// A resolved job: defaults filled in, every path absolute.
+struct JobSpec {
+  std::string schemaVersion{kSchemaVersion};  ///< resolved: always kSchemaVersion
+  std::string jobId;
+  Task task = Task::Stylize;
+  std::optional<int> frame;
+  std::string device = "auto";
+  bool allowCpuFallback = true;
+  VolumeSpec volume;
+  MediumSpec medium;
+  LightingSpec lighting;
+  std::vector<ViewSpec> views;
+  std::optional<SolveSpec> solve;  ///< present exactly for Task::Stylize
+  RenderSettings render;
+  OutputsSpec outputs;
+
+  bool operator==(const JobSpec&) const = default;
+};
+
+// ----- diagnostics -------------------------------------------------------------
+
+struct Diagnostic {
+  enum class Severity { Error, Warning };
+  /// Which exit code an error maps to: Invalid -> 2, MissingInput -> 3.
+  enum class Kind { Invalid, MissingInput };
+
+  Severity severity = Severity::Error;
+  Kind kind = Kind::Invalid;
+  std::string file;      ///< display name of the spec, e.g. "cloud.json"
+  std::string pointer;   ///< JSON pointer of the field; "" = the whole document
+  std::string expected;  ///< what was expected ("" if not applicable)
+  std::string found;     ///< what was found ("" if not applicable)
+  std::string message;   ///< full text, e.g. "file not found: shots/v1.exr"
+
+  /// "cloud.json: /views/1/target/file: file not found: shots/v1.exr"
+  /// (warnings get "warning: " before the message; an empty pointer is omitted).
+  std::string format() const;
+  nlohmann::json toJson() const;
+};
+
+struct ValidationReport {
+  std::vector<Diagnostic> diagnostics;  ///< errors and warnings, in document order
+
+  bool ok() const;  ///< no errors (warnings allowed)
+  std::size_t errorCount() const;
+  /// 0 if ok, 2 if any Invalid error, else 3 (only missing inputs).
+  int exitCode() const;
+  /// One diagnostic per line.
+  std::string format() const;
+  nlohmann::json toJson() const;
+};
+
+// ----- hooks for checks that need the engine -----------------------------------
+
+struct Bounds3 {
+  Vec3 min;
+  Vec3 max;
+};
+
+/// Optional callbacks for semantic checks that need to read images or volumes.
+/// Each may return std::nullopt when it cannot tell (the check is then skipped).
+struct SemanticHooks {
+  /// Pixel size {width, height} of an image file.
+  std::function<std::optional<std::pair<int, int>>(const std::filesystem::path&)> imageSize;
+  /// World-space bounding box of the volume's active voxels.
+  std::function<std::optional<Bounds3>(const VolumeSpec&)> volumeBounds;
+};
+
+struct ParseOptions {
+  /// Base directory for relative paths; empty = the current working directory.
+  std::filesystem::path base;
+  /// Check that input files exist (off for specs that name files produced later).
+  bool checkFiles = true;
+  SemanticHooks hooks;
+};
+
+struct ParseResult {
+  std::optional<JobSpec> spec;  ///< set iff report.ok()
+  ValidationReport report;
+};
+
+/// Parse and validate a spec file. The display name in diagnostics is the
+/// path as given.
+ParseResult parseJobFile(const std::filesystem::path& file, const ParseOptions& options = {});
+/// Parse and validate JSON text; `displayName` prefixes every diagnostic.
+ParseResult parseJobText(std::string_view text, const std::string& displayName, const ParseOptions& options = {});
+/// Validate an already parsed document.
+ParseResult parseJobJson(const nlohmann::json& document, const std::string& displayName,
+                         const ParseOptions& options = {});
+
+/// The resolved spec as JSON (every field, defaults filled in, absolute paths).
+/// It validates against the schema and parses back to an equal JobSpec.
+nlohmann::json toJson(const JobSpec& spec);
+
+/// The embedded job schema (draft-07).
+const nlohmann::json& jobSchema();
+
+/// Colour-space names accepted in views[].target.colorspace (compared
+/// case-insensitively). One function on purpose: it will be replaced by the
+/// OpenColorIO config's list.
+const std::vector<std::string>& knownColorSpaces();
+/// "scene_linear" for .exr/.hdr, "srgb_texture" for .png/.jpg/.jpeg/.tif/.tiff,
+/// std::nullopt for anything else.
+std::optional<std::string> defaultColorSpaceFor(const std::filesystem::path& file);
+
+std::string_view toString(Task);
+std::string_view toString(UpAxis);
+std::string_view toString(Unknowns);
+std::string_view toString(SolveMethod);
+std::string_view toString(Basis);
+std::string_view toString(Precision);
+std::string_view toString(RenderKind);
+
+}  // namespace volstyle::jobs

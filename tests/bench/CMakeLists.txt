@@ -1,0 +1,5 @@
+# Benchmarks: built with the project, never run by ctest (machines are shared
+# and noisy; benchmarks print figures and ratios measured in the same run).
+add_executable(volstyle_bench bench_solver.cpp)
+target_link_libraries(volstyle_bench PRIVATE volstyle_engine CLI11::CLI11)
+target_compile_definitions(volstyle_bench PRIVATE VOLSTYLE_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")

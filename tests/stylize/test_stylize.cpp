@@ -1,0 +1,384 @@
+// Stylization on the device: recovery of known fields, optimality against a
+// double-precision reference with an explicit W, inconsistent targets and
+// weights, bounds, and what emission / albedo alone cannot do (paper §6).
+#include "../engine/device_fixture.hpp"
+
+#include "operators/cpu_twin.hpp"
+#include "operators/device_scene.hpp"
+#include "operators/ray_operator.hpp"
+#include "solve/bounded_lsq.hpp"
+#include "solve/device_space.hpp"
+#include "solve/host_space.hpp"
+#include "stylize/stylize.hpp"
+#include "volume/generate.hpp"
+
+#include <cmath>
+#include <random>
+
+namespace volstyle::test {
+namespace {
+
+EnvironmentMap skyMap() {
+  const int w = 32, h = 16;
+  std::vector<glm::vec3> px(w * h);
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x)
+      px[y * w + x] = y < h / 2 ? glm::vec3(0.9f, 0.95f, 1.2f) * (1.0f + 2.0f * (x > 10 && x < 14 && y < 4))
+                                : glm::vec3(0.3f, 0.25f, 0.2f);
+  return EnvironmentMap::fromPixels(w, h, px, 1.0f, 0.0, UpAxis::Y);
+}
+
+std::vector<Camera> views(int count, int res, double elevation = 15.0) {
+  return ringCameras({0, 0, 0}, 3.2, elevation, count, {0, 1, 0}, 42.0, res, res, 25.0);
+}
+
+std::vector<TargetView> targetsFrom(const std::vector<ImageRGBA>& imgs, const std::vector<Camera>& cams) {
+  std::vector<TargetView> t;
+  for (size_t i = 0; i < cams.size(); ++i) t.push_back({"view" + std::to_string(i), cams[i], imgs[i], {}});
+  return t;
+}
+
+// A smooth ground-truth colour field over the grid.
+void paintField(VoxelField& f, const SparseGrid& g, glm::vec3 base, glm::vec3 amp, double freq) {
+  for (uint32_t s = 0; s < g.slotCount(); ++s) {
+    glm::dvec3 v(g.voxelOfSlot(s));
+    for (int c = 0; c < 3; ++c)
+      f.at(s, c) = float(base[c] + amp[c] * std::sin(freq * v.x + c) * std::cos(freq * 0.7 * v.y - c));
+  }
+}
+
+StylizeSettings quickSettings(Linearisation lin) {
+  StylizeSettings s;
+  s.unknowns = lin;
+  s.regularisation = {0.0, 0.0, 0.0};
+  s.maxIterations = 20;
+  s.tolerance = 1e-7;
+  s.lightDirections = 32;
+  s.march.stepsPerVoxel = 1.5;
+  return s;
+}
+
+struct RecoveryCase {
+  Linearisation lin;
+};
+class Recovery : public DeviceTest, public ::testing::WithParamInterface<RecoveryCase> {};
+
+TEST_P(Recovery, ConsistentTargetsAreMatched) {
+  const Linearisation lin = GetParam().lin;
+  Medium start = proceduralCloud(20, 5.0, 5);
+  Medium truth = start;
+  EnvironmentMap env = skyMap();
+  if (lin == Linearisation::Extinction) {
+    // Constant medium radiance Qo: no albedo, constant emission; a background
+    // brighter than Qo everywhere (the log needs L_bg > Qo).
+    env = EnvironmentMap::constant(glm::vec3(1.0f, 0.9f, 0.8f));
+    start.setConstantAlbedo(glm::vec3(0.0f));
+    start.setConstantEmission(glm::vec3(0.4f));
+    truth = start;
+    for (uint32_t s = 0; s < truth.grid.slotCount(); ++s) truth.sigmaT.at(s) *= 1.6f;
+  } else {
+    if (lin != Linearisation::Albedo) paintField(truth.emission, truth.grid, {0.3f, 0.15f, 0.05f}, {0.2f, 0.1f, 0.05f}, 0.4);
+    if (lin != Linearisation::Emission) paintField(truth.albedo, truth.grid, {0.6f, 0.5f, 0.4f}, {0.3f, 0.3f, 0.3f}, 0.3);
+  }
+  auto cams = views(4, 32);
+  StylizeSettings s = quickSettings(lin);
+  if (getenv("VS_METHOD")) s.method = parseSolveMethod(getenv("VS_METHOD"));
+  if (lin == Linearisation::Extinction) s.qo = glm::vec3(0.4f);
+  auto imgs = renderViews(context(), truth, env, {}, cams, s.march, s.lightDirections, s.lightSeed);
+  auto r = stylize(context(), start, env, {}, targetsFrom(imgs, cams), s);
+  std::cout << name(lin) << ": relative residual " << r.initialRelativeResidual << " -> " << r.finalRelativeResidual
+            << " in " << r.report.solution.iteration << " iterations (" << r.report.stopMessage << "), free unknowns "
+            << r.freeUnknowns << "/" << r.totalUnknowns << "\n";
+  for (const auto& w : r.warnings) std::cout << "  warning: " << w << "\n";
+  for (const auto& rec : r.report.log) std::cout << "  " << solve::describe(rec) << "\n";
+  EXPECT_LE(r.finalRelativeResidual, 1e-3);
+  EXPECT_LE(r.report.solution.iteration, 20);
+
+  // Field error over well-observed voxels: those whose trilinear support holds
+  // extinction in the truth (the others do not change any render).
+  const VoxelField& got = lin == Linearisation::Albedo ? r.medium.albedo : r.medium.emission;
+  const VoxelField& want = lin == Linearisation::Albedo ? truth.albedo : truth.emission;
+  double num = 0, den = 0;
+  for (uint32_t i = 0; i < truth.grid.slotCount(); ++i) {
+    if (truth.sigmaT.at(i) < 2.0f) continue;
+    if (lin == Linearisation::Extinction) {
+      double d = r.medium.sigmaT.at(i) - truth.sigmaT.at(i);
+      num += d * d;
+      den += double(truth.sigmaT.at(i)) * truth.sigmaT.at(i);
+    } else {
+      for (int c = 0; c < 3; ++c) {
+        double d = got.at(i, c) - want.at(i, c);
+        num += d * d;
+        den += double(want.at(i, c)) * want.at(i, c);
+      }
+    }
+  }
+  double fieldErr = std::sqrt(num / den);
+  std::cout << "  field relative RMS error over well-observed voxels (sigma_t >= 2): " << fieldErr << "\n";
+  // Four views cannot pin down a 3-D field voxel by voxel (the problem is
+  // underdetermined): the bound says the solve moved toward the truth rather
+  // than anywhere that happens to match the pixels.
+  EXPECT_LT(fieldErr, 0.6);
+}
+
+INSTANTIATE_TEST_SUITE_P(Linearisations, Recovery,
+                         ::testing::Values(RecoveryCase{Linearisation::Emission}, RecoveryCase{Linearisation::Albedo},
+                                           RecoveryCase{Linearisation::Joint}, RecoveryCase{Linearisation::Extinction}),
+                         [](const auto& i) {
+                           std::string n = name(i.param.lin);
+                           for (auto& c : n)
+                             if (c == '+') c = '_';
+                           return n;
+                         });
+
+// ----- Optimality certificate: device solve vs an explicit double-precision reference.
+
+using SpMat = Eigen::SparseMatrix<double>;
+
+SpMat explicitW(const CpuTwin& twin, Linearisation lin) {
+  std::vector<Eigen::Triplet<double>> trip;
+  std::vector<double> e(twin.residualSize(), 0.0);
+  for (size_t k = 0; k < twin.residualSize(); ++k) {
+    if (k % kPixelComponents == 3) continue;
+    e[k] = 1.0;
+    auto row = twin.applyWt(lin, e);
+    for (size_t j = 0; j < row.size(); ++j)
+      if (row[j] != 0.0) trip.emplace_back(int(k), int(j), row[j]);
+    e[k] = 0.0;
+  }
+  SpMat W(int(twin.residualSize()), int(twin.unknownSize(lin)));
+  W.setFromTriplets(trip.begin(), trip.end());
+  return W;
+}
+
+// The graph Laplacian laplacian.comp applies: y_i = sum over stored 6-neighbours (x_i - x_j).
+SpMat explicitLaplacian(const SparseGrid& g, int blocks) {
+  std::vector<Eigen::Triplet<double>> trip;
+  const size_t slots = g.slotCount();
+  const glm::ivec3 nb[6] = {{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
+  for (int b = 0; b < blocks; ++b)
+    for (uint32_t s = 0; s < slots; ++s)
+      for (const auto& d : nb) {
+        uint32_t n = g.slot(g.voxelOfSlot(s) + d);
+        if (n == kInvalidSlot) continue;
+        for (int c = 0; c < 3; ++c) {
+          int i = int(b * slots * 3 + s * 3 + c), j = int(b * slots * 3 + n * 3 + c);
+          trip.emplace_back(i, i, 1.0);
+          trip.emplace_back(i, j, -1.0);
+        }
+      }
+  SpMat L(int(slots * 3 * blocks), int(slots * 3 * blocks));
+  L.setFromTriplets(trip.begin(), trip.end());
+  return L;
+}
+
+TEST_F(DeviceTest, BoundedSolveMatchesDoublePrecisionOptimum) {
+  const Linearisation lin = Linearisation::Joint;
+  Medium m = proceduralCloud(12, 6.0, 8);
+  EnvironmentMap env = skyMap();
+  MarchSettings march{.stepsPerVoxel = 1.5};
+  auto cams = views(2, 24);
+  DeviceScene scene(context(), m, env);
+  scene.computeInscatter(sampleLightDirections(env, {}, 32, 1), march);
+  RayOperator op(scene, cams, march);
+  CpuTwin twin(m, env, cams, march);
+  auto ls = scene.downloadInscatter();
+  twin.setInscatter({ls.begin(), ls.end()});
+
+  const size_t nUnk = op.unknownSize(lin), nRes = op.residualSize(), slots = m.grid.slotCount();
+  // Targets that need albedo above 1 in places: the bounds bind.
+  std::mt19937_64 rng(testSeed());
+  std::cout << "seed " << testSeed() << "\n";
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  std::vector<float> obs(nRes, 0.0f), wts(nRes, 0.0f);
+  for (size_t k = 0; k < nRes; ++k)
+    if (k % 4 != 3) {
+      obs[k] = float(0.6 * u(rng) + (k % 8 < 4 ? 0.8 : 0.0));
+      wts[k] = float(0.5 + u(rng));
+    }
+  std::vector<float> lower(nUnk, 0.0f), upper(nUnk, 3.0e38f), start(nUnk, 0.0f), prior(nUnk), mask(nUnk, 0.0f);
+  for (size_t i = slots * 3; i < nUnk; ++i) upper[i] = 1.0f;
+  for (size_t i = 0; i < nUnk; ++i) {
+    prior[i] = i < slots * 3 ? 0.0f : 0.8f;
+    start[i] = prior[i];
+  }
+  // Free: voxels with extinction nearby (what the stylizer uses).
+  for (uint32_t s = 0; s < slots; ++s) {
+    bool matters = false;
+    glm::ivec3 v = m.grid.voxelOfSlot(s);
+    for (int dz = -1; dz <= 1; ++dz)
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dx = -1; dx <= 1; ++dx) {
+          uint32_t n = m.grid.slot(v + glm::ivec3(dx, dy, dz));
+          matters = matters || (n != kInvalidSlot && m.sigmaT.at(n) > 0);
+        }
+    for (int b = 0; b < 2; ++b)
+      for (int c = 0; c < 3; ++c) mask[b * slots * 3 + s * 3 + c] = matters ? 1.0f : 0.0f;
+  }
+  solve::Regularisation reg{0.01, 1e-4, 0.01};
+
+  // Reference: the same problem with W built explicitly from the twin, solved in double.
+  auto toVec = [](const std::vector<float>& v) { return Eigen::VectorXd(Eigen::Map<const Eigen::VectorXf>(v.data(), v.size()).cast<double>()); };
+  Eigen::VectorXd lo = toVec(lower), hi = Eigen::VectorXd::Constant(nUnk, std::numeric_limits<double>::infinity());
+  for (size_t i = slots * 3; i < nUnk; ++i) hi[i] = 1.0;
+  solve::HostSpace host(explicitW(twin, lin), explicitLaplacian(m.grid, 2), lo, hi);
+  Eigen::VectorXd ho = toVec(obs), hw = toVec(wts), hp = toVec(prior), hm = toVec(mask), ha = toVec(start);
+  solve::LeastSquaresProblem<Eigen::VectorXd> hproblem{ho, hw, reg, &hp, &hm};
+  solve::SolveSettings tight;
+  tight.maxIterations = 3000;
+  tight.projectedGradientRelativeTolerance = 1e-12;
+  auto href = solve::solveBounded(host, hproblem, ha, tight);
+  const double fStar = href.solution.objective.total();
+
+  // Device, float.
+  solve::DeviceSpace dev(op, lin, lower, upper);
+  auto o = dev.residualFrom(obs), w = dev.residualFrom(wts), p = dev.unknownFrom(prior), mk = dev.unknownFrom(mask);
+  auto a = dev.unknownFrom(start);
+  solve::LeastSquaresProblem<solve::DeviceSpace::Vec> problem{o, w, reg, &p, &mk};
+  solve::SolveSettings ss;
+  ss.maxIterations = 300;
+  ss.projectedGradientRelativeTolerance = 1e-5;
+  auto rep = solve::solveBounded(dev, problem, a, ss);
+  auto sol = dev.download(a);
+
+  // Certificate, evaluated in double on the explicit problem.
+  Eigen::VectorXd da = toVec(sol);
+  double fDev = solve::evaluateObjective(host, hproblem, da).total();
+  Eigen::VectorXd r = host.residualFromUnknown() * da - ho;
+  Eigen::VectorXd g = host.residualFromUnknown().transpose() * (hw.cwiseProduct(r)) +
+                      reg.laplacian * (host.laplacian() * (host.laplacian() * da)) + reg.magnitude * da +
+                      reg.prior * (da - hp);
+  Eigen::VectorXd isFree;
+  host.freeVariables(da, g, isFree);
+  double pg = g.cwiseProduct(isFree).cwiseProduct(hm).norm();
+  Eigen::VectorXd a0 = toVec(start);
+  Eigen::VectorXd r0 = host.residualFromUnknown() * a0 - ho;
+  Eigen::VectorXd g0 = host.residualFromUnknown().transpose() * (hw.cwiseProduct(r0)) +
+                       reg.laplacian * (host.laplacian() * (host.laplacian() * a0)) + reg.magnitude * a0 +
+                       reg.prior * (a0 - hp);
+  Eigen::VectorXd free0;
+  host.freeVariables(a0, g0, free0);
+  double pg0 = g0.cwiseProduct(free0).cwiseProduct(hm).norm();
+  size_t atBound = 0;
+  for (Eigen::Index i = 0; i < da.size(); ++i) atBound += hm[i] > 0 && (da[i] <= lo[i] || da[i] >= hi[i]);
+  std::cout << "reference f* = " << fStar << " (" << href.solution.iteration << " its, " << href.stopMessage
+            << "); device f = " << fDev << " (" << rep.solution.iteration << " its, " << rep.stopMessage
+            << "); relative gap " << (fDev - fStar) / fStar << "; projected gradient " << pg << " / initial " << pg0
+            << " = " << pg / pg0 << "; " << atBound << " free unknowns at a bound\n";
+  EXPECT_GT(atBound, 0u) << "the bounds must bind in this test";
+  EXPECT_LE(std::abs(fDev - fStar) / fStar, 1e-3);
+  EXPECT_LE(pg / pg0, 1e-4);
+  for (size_t i = 0; i < sol.size(); ++i) {
+    ASSERT_GE(sol[i], lower[i]);
+    ASSERT_LE(sol[i], upper[i]);
+  }
+}
+
+// ----- Inconsistent targets, weights, bounds and §6.
+
+struct Scene2 {
+  Medium m = proceduralCloud(16, 5.0, 9);
+  EnvironmentMap env = skyMap();
+  std::vector<Camera> cams = views(2, 28, 10.0);
+};
+
+double viewResidual(const ImageRGBA& a, const ImageRGBA& b) {
+  double s = 0;
+  for (size_t i = 0; i < a.rgba.size(); ++i)
+    if (i % 4 != 3) s += (a.rgba[i] - b.rgba[i]) * (a.rgba[i] - b.rgba[i]);
+  return std::sqrt(s);
+}
+
+TEST_F(DeviceTest, InconsistentTargetsGiveTheWeightedCompromise) {
+  Scene2 sc;
+  StylizeSettings s = quickSettings(Linearisation::Joint);
+  s.regularisation = {0.0, 0.0, 1e-3};
+  auto base = renderViews(context(), sc.m, sc.env, {}, sc.cams, s.march, s.lightDirections);
+  // Two paintings that disagree: view 0 wants the cloud red, view 1 wants it blue.
+  auto tint = [](ImageRGBA img, glm::vec3 f) {
+    for (size_t i = 0; i < img.rgba.size(); i += 4)
+      for (int c = 0; c < 3; ++c) img.rgba[i + c] *= f[c];
+    return img;
+  };
+  std::vector<ImageRGBA> painted = {tint(base[0], {1.4f, 0.7f, 0.7f}), tint(base[1], {0.7f, 0.7f, 1.4f})};
+  double ratio[2];
+  for (int run = 0; run < 2; ++run) {
+    auto targets = targetsFrom(painted, sc.cams);
+    float w0 = run == 0 ? 1.0f : 8.0f;  // second run: view 0 weighs 8x
+    targets[0].weight.assign(sc.cams[0].pixelCount(), w0);
+    auto r = stylize(context(), sc.m, sc.env, {}, targets, s);
+    auto out = renderViews(context(), r.medium, sc.env, {}, sc.cams, s.march, s.lightDirections);
+    double e0 = viewResidual(out[0], painted[0]), e1 = viewResidual(out[1], painted[1]);
+    ratio[run] = e0 / e1;
+    std::cout << "weight " << w0 << ": residual view0 " << e0 << ", view1 " << e1 << ", objective "
+              << r.report.solution.objective.total() << " (start " << r.report.log.front().objective.total() << ")\n";
+    EXPECT_TRUE(std::isfinite(e0) && std::isfinite(e1));
+    EXPECT_LT(r.report.solution.objective.total(), r.report.log.front().objective.total());
+    EXPECT_GT(r.finalRelativeResidual, 1e-3) << "disagreeing views cannot both be matched";
+    for (uint32_t i = 0; i < r.medium.grid.slotCount(); ++i)
+      for (int c = 0; c < 3; ++c) {
+        ASSERT_GE(r.medium.albedo.at(i, c), 0.0f);
+        ASSERT_LE(r.medium.albedo.at(i, c), 1.0f);
+        ASSERT_GE(r.medium.emission.at(i, c), 0.0f);
+      }
+  }
+  EXPECT_LT(ratio[1], 0.7 * ratio[0]) << "weighting view 0 moves the compromise toward it";
+}
+
+TEST_F(DeviceTest, BoundedSolverBeatsClampedCgWhenTargetsNeedOutOfBoundValues) {
+  Scene2 sc;
+  StylizeSettings s = quickSettings(Linearisation::Albedo);
+  auto base = renderViews(context(), sc.m, sc.env, {}, sc.cams, s.march, s.lightDirections);
+  // Much brighter than albedo 1 allows in the upper half, much darker (negative emission) nowhere reachable.
+  for (auto& img : base)
+    for (int y = 0; y < img.height / 2; ++y)
+      for (int x = 0; x < img.width; ++x)
+        for (int c = 0; c < 3; ++c) img.rgba[(size_t(y) * img.width + x) * 4 + c] *= 1.8f;
+  auto targets = targetsFrom(base, sc.cams);
+  double f[3];
+  for (SolveMethod m : {SolveMethod::Bounded, SolveMethod::Cgls, SolveMethod::CglsClamp}) {
+    s.method = m;
+    auto r = stylize(context(), sc.m, sc.env, {}, targets, s);
+    // Objective of the returned (feasible) field, re-evaluated by a 0-iteration solve.
+    StylizeSettings eval = s;
+    eval.maxIterations = 0;
+    auto e = stylize(context(), r.medium, sc.env, {}, targets, eval);
+    f[int(m)] = e.report.solution.objective.total();
+    std::cout << name(m) << ": objective of the feasible result " << f[int(m)] << "\n";
+    for (float v : r.medium.albedo.values) {
+      ASSERT_GE(v, 0.0f);
+      ASSERT_LE(v, 1.0f);
+    }
+  }
+  EXPECT_LT(f[0], f[1]);
+  EXPECT_LT(f[0], f[2]);
+}
+
+TEST_F(DeviceTest, EmissionOnlyLightensAlbedoOnlyDarkens) {
+  Scene2 sc;
+  sc.m.setConstantAlbedo(glm::vec3(0.5f));
+  StylizeSettings s = quickSettings(Linearisation::Joint);
+  auto base = renderViews(context(), sc.m, sc.env, {}, sc.cams, s.march, s.lightDirections);
+  // Left half darker (needs less albedo), right half brighter than albedo 1 gives (needs emission).
+  for (auto& img : base)
+    for (int y = 0; y < img.height; ++y)
+      for (int x = 0; x < img.width; ++x) {
+        float* p = &img.rgba[(size_t(y) * img.width + x) * 4];
+        float cover = p[3];
+        for (int c = 0; c < 3; ++c) p[c] = x < img.width / 2 ? p[c] - 0.25f * cover : p[c] + 0.6f * cover;
+      }
+  auto targets = targetsFrom(base, sc.cams);
+  double res[3];
+  int i = 0;
+  for (Linearisation lin : {Linearisation::Emission, Linearisation::Albedo, Linearisation::Joint}) {
+    s.unknowns = lin;
+    auto r = stylize(context(), sc.m, sc.env, {}, targets, s);
+    res[i++] = r.finalRelativeResidual;
+    std::cout << name(lin) << " alone: relative residual " << r.finalRelativeResidual << "\n";
+  }
+  EXPECT_GT(res[0], 3 * res[2]) << "emission cannot darken";
+  EXPECT_GT(res[1], 3 * res[2]) << "albedo cannot brighten past albedo 1";
+}
+
+}  // namespace
+}  // namespace volstyle::test
