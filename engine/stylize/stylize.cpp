@@ -265,6 +265,22 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   result.finalRelativeResidual = result.report.solution.residualNorm / dNorm;
 
   Medium& out = result.medium;
+  auto targetResidual = [&](const Medium& m) {
+    std::vector<Camera> cs;
+    for (const auto& t : targets) cs.push_back(t.camera);
+    auto imgs = renderViews(ctx, m, env, lights, cs, settings.march, settings.lightDirections, settings.lightSeed);
+    double num = 0, den = 0;
+    for (size_t v = 0; v < targets.size(); ++v)
+      for (size_t p = 0; p < cs[v].pixelCount(); ++p)
+        for (int c = 0; c < 3; ++c) {
+          size_t k = (op.pixelOffset(v) + p) * kPixelComponents + c;
+          double d = imgs[v].rgba[p * 4 + c] - target[k];
+          num += weight[k] * d * d;
+          den += weight[k] * double(target[k]) * target[k];
+        }
+    return std::sqrt(num / std::max(den, 1e-300));
+  };
+  result.initialTargetResidual = targetResidual(medium);
   if (lin == Linearisation::Emission || lin == Linearisation::Joint)
     std::copy(sol.begin(), sol.begin() + slots * 3, out.emission.values.begin());
   if (lin == Linearisation::Albedo) std::copy(sol.begin(), sol.end(), out.albedo.values.begin());
@@ -272,6 +288,7 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   if (lin == Linearisation::Extinction)
     // The renderer holds one extinction; per-channel solutions are averaged (reported).
     for (size_t s = 0; s < slots; ++s) out.sigmaT.values[s] = (sol[s * 3] + sol[s * 3 + 1] + sol[s * 3 + 2]) / 3.0f;
+  result.finalTargetResidual = targetResidual(out);
   return result;
 }
 

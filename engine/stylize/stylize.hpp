@@ -52,8 +52,12 @@ struct StylizeSettings {
 struct StylizeResult {
   Medium medium;                 // the input with the solved field(s) replaced
   solve::SolveReport report;
-  double initialRelativeResidual = 0.0;  // ‖D(W a0 − o)‖ / ‖D o‖
+  double initialRelativeResidual = 0.0;  // ‖D(W a0 − o)‖ / ‖D o‖: relative to the part being solved
   double finalRelativeResidual = 0.0;
+  // Relative RMS target-view residual of the final render: ‖D(render − target)‖ / ‖D target‖
+  // (RGB, the render of the returned volume, exactly as it will be written).
+  double initialTargetResidual = 0.0;
+  double finalTargetResidual = 0.0;
   size_t freeUnknowns = 0, totalUnknowns = 0;
   size_t maskedPixels = 0;       // pixels given weight 0 (non-finite or invalid log-domain values)
   double qoVariation = 0.0;      // extinction: (max - min) / mean of the medium's radiance

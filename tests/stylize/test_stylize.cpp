@@ -82,16 +82,15 @@ TEST_P(Recovery, ConsistentTargetsAreMatched) {
   }
   auto cams = views(4, 32);
   StylizeSettings s = quickSettings(lin);
-  if (getenv("VS_METHOD")) s.method = parseSolveMethod(getenv("VS_METHOD"));
   if (lin == Linearisation::Extinction) s.qo = glm::vec3(0.4f);
   auto imgs = renderViews(context(), truth, env, {}, cams, s.march, s.lightDirections, s.lightSeed);
   auto r = stylize(context(), start, env, {}, targetsFrom(imgs, cams), s);
-  std::cout << name(lin) << ": relative residual " << r.initialRelativeResidual << " -> " << r.finalRelativeResidual
+  std::cout << name(lin) << ": relative RMS target-view residual " << r.initialTargetResidual << " -> "
+            << r.finalTargetResidual << "; relative residual of the solved part " << r.initialRelativeResidual << " -> " << r.finalRelativeResidual
             << " in " << r.report.solution.iteration << " iterations (" << r.report.stopMessage << "), free unknowns "
             << r.freeUnknowns << "/" << r.totalUnknowns << "\n";
   for (const auto& w : r.warnings) std::cout << "  warning: " << w << "\n";
-  for (const auto& rec : r.report.log) std::cout << "  " << solve::describe(rec) << "\n";
-  EXPECT_LE(r.finalRelativeResidual, 1e-3);
+  EXPECT_LE(r.finalTargetResidual, 1e-3);
   EXPECT_LE(r.report.solution.iteration, 20);
 
   // Field error over well-observed voxels: those whose trilinear support holds
@@ -290,31 +289,35 @@ double viewResidual(const ImageRGBA& a, const ImageRGBA& b) {
 }
 
 TEST_F(DeviceTest, InconsistentTargetsGiveTheWeightedCompromise) {
+  // Two paintings of the SAME view that disagree (one warmer, one cooler): no
+  // volume matches both, and the least-squares answer renders the weighted
+  // mean (w0 t0 + w1 t1) / (w0 + w1), so the residuals split as e0 / e1 = w1 / w0.
   Scene2 sc;
   StylizeSettings s = quickSettings(Linearisation::Joint);
-  s.regularisation = {0.0, 0.0, 1e-3};
-  auto base = renderViews(context(), sc.m, sc.env, {}, sc.cams, s.march, s.lightDirections);
-  // Two paintings that disagree: view 0 wants the cloud red, view 1 wants it blue.
+  s.regularisation = {0.0, 0.0, 1e-4};
+  s.maxIterations = 40;
+  std::vector<Camera> cams = {sc.cams[0], sc.cams[0]};
+  auto base = renderViews(context(), sc.m, sc.env, {}, {sc.cams[0]}, s.march, s.lightDirections);
   auto tint = [](ImageRGBA img, glm::vec3 f) {
     for (size_t i = 0; i < img.rgba.size(); i += 4)
-      for (int c = 0; c < 3; ++c) img.rgba[i + c] *= f[c];
+      for (int c = 0; c < 3; ++c) img.rgba[i + c] *= 1.0f + (f[c] - 1.0f) * img.rgba[i + 3];  // only where the cloud is
     return img;
   };
-  std::vector<ImageRGBA> painted = {tint(base[0], {1.4f, 0.7f, 0.7f}), tint(base[1], {0.7f, 0.7f, 1.4f})};
+  std::vector<ImageRGBA> painted = {tint(base[0], {1.25f, 0.9f, 0.85f}), tint(base[0], {0.85f, 0.9f, 1.25f})};
   double ratio[2];
   for (int run = 0; run < 2; ++run) {
-    auto targets = targetsFrom(painted, sc.cams);
-    float w0 = run == 0 ? 1.0f : 8.0f;  // second run: view 0 weighs 8x
-    targets[0].weight.assign(sc.cams[0].pixelCount(), w0);
+    auto targets = targetsFrom(painted, cams);
+    const float w0 = run == 0 ? 1.0f : 4.0f;
+    targets[0].weight.assign(cams[0].pixelCount(), w0);
     auto r = stylize(context(), sc.m, sc.env, {}, targets, s);
-    auto out = renderViews(context(), r.medium, sc.env, {}, sc.cams, s.march, s.lightDirections);
-    double e0 = viewResidual(out[0], painted[0]), e1 = viewResidual(out[1], painted[1]);
+    auto out = renderViews(context(), r.medium, sc.env, {}, {cams[0]}, s.march, s.lightDirections);
+    double e0 = viewResidual(out[0], painted[0]), e1 = viewResidual(out[0], painted[1]);
     ratio[run] = e0 / e1;
-    std::cout << "weight " << w0 << ": residual view0 " << e0 << ", view1 " << e1 << ", objective "
-              << r.report.solution.objective.total() << " (start " << r.report.log.front().objective.total() << ")\n";
+    std::cout << "weight " << w0 << ": residual to painting 0 " << e0 << ", to painting 1 " << e1 << ", ratio " << ratio[run]
+              << " (least squares predicts " << 1.0 / w0 << "), objective " << r.report.solution.objective.total()
+              << " (start " << r.report.log.front().objective.total() << ")\n";
     EXPECT_TRUE(std::isfinite(e0) && std::isfinite(e1));
     EXPECT_LT(r.report.solution.objective.total(), r.report.log.front().objective.total());
-    EXPECT_GT(r.finalRelativeResidual, 1e-3) << "disagreeing views cannot both be matched";
     for (uint32_t i = 0; i < r.medium.grid.slotCount(); ++i)
       for (int c = 0; c < 3; ++c) {
         ASSERT_GE(r.medium.albedo.at(i, c), 0.0f);
@@ -322,7 +325,8 @@ TEST_F(DeviceTest, InconsistentTargetsGiveTheWeightedCompromise) {
         ASSERT_GE(r.medium.emission.at(i, c), 0.0f);
       }
   }
-  EXPECT_LT(ratio[1], 0.7 * ratio[0]) << "weighting view 0 moves the compromise toward it";
+  EXPECT_NEAR(ratio[0], 1.0, 0.15) << "equal weights: the compromise sits halfway";
+  EXPECT_NEAR(ratio[1], 0.25, 0.1) << "weight 4 on painting 0: residuals split 1 : 4";
 }
 
 TEST_F(DeviceTest, BoundedSolverBeatsClampedCgWhenTargetsNeedOutOfBoundValues) {
@@ -355,26 +359,38 @@ TEST_F(DeviceTest, BoundedSolverBeatsClampedCgWhenTargetsNeedOutOfBoundValues) {
 }
 
 TEST_F(DeviceTest, EmissionOnlyLightensAlbedoOnlyDarkens) {
+  // Albedo 0.5 everywhere, emission 0. The painting scales the cloud's own light
+  // by 0.4 on the left (needs albedo 0.2: only albedo can darken) and by 2.5 on
+  // the right (needs albedo 1.25 > 1: only emission can add that much).
   Scene2 sc;
+  sc.cams.resize(1);  // one view, so the two halves never ask the same voxel for opposite things
   sc.m.setConstantAlbedo(glm::vec3(0.5f));
   StylizeSettings s = quickSettings(Linearisation::Joint);
+  s.maxIterations = 30;
   auto base = renderViews(context(), sc.m, sc.env, {}, sc.cams, s.march, s.lightDirections);
-  // Left half darker (needs less albedo), right half brighter than albedo 1 gives (needs emission).
-  for (auto& img : base)
+  Medium empty = sc.m;
+  empty.setConstantAlbedo(glm::vec3(0.0f));
+  auto background = renderViews(context(), empty, sc.env, {}, sc.cams, s.march, s.lightDirections);  // T * L_bg
+  for (size_t v = 0; v < base.size(); ++v) {
+    auto& img = base[v];
     for (int y = 0; y < img.height; ++y)
       for (int x = 0; x < img.width; ++x) {
-        float* p = &img.rgba[(size_t(y) * img.width + x) * 4];
-        float cover = p[3];
-        for (int c = 0; c < 3; ++c) p[c] = x < img.width / 2 ? p[c] - 0.25f * cover : p[c] + 0.6f * cover;
+        size_t p = (size_t(y) * img.width + x) * 4;
+        for (int c = 0; c < 3; ++c) {
+          float bg = background[v].rgba[p + c], own = img.rgba[p + c] - bg;
+          img.rgba[p + c] = bg + own * (x < img.width / 2 ? 0.4f : 2.5f);
+        }
       }
+  }
   auto targets = targetsFrom(base, sc.cams);
   double res[3];
   int i = 0;
   for (Linearisation lin : {Linearisation::Emission, Linearisation::Albedo, Linearisation::Joint}) {
     s.unknowns = lin;
     auto r = stylize(context(), sc.m, sc.env, {}, targets, s);
-    res[i++] = r.finalRelativeResidual;
-    std::cout << name(lin) << " alone: relative residual " << r.finalRelativeResidual << "\n";
+    res[i++] = r.finalTargetResidual;
+    std::cout << name(lin) << ": relative target-view residual " << r.initialTargetResidual << " -> "
+              << r.finalTargetResidual << "\n";
   }
   EXPECT_GT(res[0], 3 * res[2]) << "emission cannot darken";
   EXPECT_GT(res[1], 3 * res[2]) << "albedo cannot brighten past albedo 1";
