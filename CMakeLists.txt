@@ -37,7 +37,7 @@ find_package(fmt CONFIG REQUIRED)
 find_package(glm QUIET)
 find_package(Threads REQUIRED)
 
-add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+add_compile_options(-Wall -Wextra -Wno-unused-parameter -Wno-missing-field-initializers)
 
 add_subdirectory(shaders)
 add_subdirectory(engine)

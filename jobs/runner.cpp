@@ -207,6 +207,15 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
     ss.qo = glm::vec3(sv.qo[0], sv.qo[1], sv.qo[2]);
     ss.march = march;
     ss.lightDirections = spec.lighting.lightDirections;
+    for (const auto& mk : sv.masks) {
+      MaskView mv{toCamera(mk.camera), {}};
+      ImageRGBA img = readImage(mk.file);
+      if (img.width != mv.camera.width || img.height != mv.camera.height)
+        throw SettingError(fmt::format("mask {} is {}x{}, its camera renders {}x{}", mk.file.string(), img.width,
+                                       img.height, mv.camera.width, mv.camera.height));
+      for (size_t p = 0; p < mv.camera.pixelCount(); ++p) mv.inside.push_back(img.rgba[p * 4]);
+      ss.masks.push_back(std::move(mv));
+    }
     nlohmann::json log = nlohmann::json::array();
     ss.onIteration = [&](const solve::IterationRecord& r) {
       if (stop.load()) throw StopRequested();

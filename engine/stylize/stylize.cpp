@@ -220,6 +220,23 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
       for (int c = 0; c < 3; ++c) freeMask[s * 3 + c] = inside ? 1.0f : 0.0f;
     }
   }
+  // User masks carve every block (the paper's visual hull, §5.1).
+  if (!settings.masks.empty()) {
+    glm::dmat4 worldFromGrid = grid.worldFromGrid();
+    for (size_t s = 0; s < slots; ++s) {
+      glm::dvec3 x(worldFromGrid * glm::dvec4(glm::dvec3(grid.voxelOfSlot(uint32_t(s))), 1.0));
+      bool inside = true;
+      for (const auto& mask : settings.masks) {
+        if (mask.inside.size() != mask.camera.pixelCount())
+          throw SettingError("mask image size does not match its camera resolution");
+        auto px = project(mask.camera, x);
+        if (px && mask.inside[size_t(px->y) * mask.camera.width + px->x] < 0.5f) inside = false;
+      }
+      if (!inside)
+        for (int b = 0; b < unknownBlocks(lin); ++b)
+          for (int c = 0; c < 3; ++c) freeMask[b * slots * 3 + s * 3 + c] = 0.0f;
+    }
+  }
   result.totalUnknowns = nUnk;
   for (float f : freeMask) result.freeUnknowns += f > 0 ? 1 : 0;
 

@@ -25,6 +25,14 @@ struct TargetView {
   std::vector<float> weight;   // per pixel D² (e.g. the painting's alpha); empty = 1 everywhere
 };
 
+// A user mask: the projection of the region that may change, seen from `camera`
+// (need not be a target view). Voxels whose centre projects to a pixel with
+// inside < 0.5 are held fixed; voxels outside the mask's image are not affected.
+struct MaskView {
+  Camera camera;
+  std::vector<float> inside;  // per pixel, row-major, top row first
+};
+
 enum class SolveMethod { Bounded, Cgls, CglsClamp };
 SolveMethod parseSolveMethod(const std::string& s);  // "bounded" | "cgls" | "cgls_clamp"
 const char* name(SolveMethod m);
@@ -38,6 +46,7 @@ struct StylizeSettings {
   bool priorIsOriginal = true;  // prior = the original field; else priorValue everywhere
   float priorValue = 1.0f;
   glm::vec3 qo{0.0f};           // extinction: the constant medium radiance assumed
+  std::vector<MaskView> masks;  // visual hull: intersection of the masks' projections
   // Jacobi preconditioning with the row-sum bound of the Hessian diagonal,
   // M = Wᵀ D² W 1 + λ_0 + λ_p + 42 λ_L (W is nonnegative for every linearisation);
   // costs one W and one Wᵀ per solve. Column norms of W scale with the local

@@ -9,6 +9,7 @@
 #include <openvdb/tools/LevelSetSphere.h>
 
 #include <array>
+#include <set>
 #include <cstdio>
 #include <fstream>
 
@@ -137,6 +138,53 @@ TEST(CliInput, MissingGridExitsWithInputCode) {
 TEST(CliInput, BadOptionExitsWithSpecCode) {
   auto r = runCli("render x.vdb --basis cubic");
   EXPECT_EQ(r.exitCode, 2);
+}
+
+}  // namespace
+}  // namespace volstyle::test
+
+namespace volstyle::test {
+namespace {
+
+// writeVdb -> readVdb keeps the topology, values and the index-to-world transform
+// (non-uniform voxel sizes included), and writes the documented grids.
+TEST(VdbOutput, RoundTripKeepsValuesAndTransform) {
+  VOLSTYLE_REQUIRE_SHARED(src, "usd_smoke_000002.vdb");  // voxels 0.1326 x 0.1329 x 0.1317
+  Medium m = readVdb(src);
+  for (uint32_t s = 0; s < m.grid.slotCount(); ++s) {
+    glm::ivec3 v = m.grid.voxelOfSlot(s);
+    for (int c = 0; c < 3; ++c) {
+      m.albedo.at(s, c) = 0.1f * c + 0.001f * float(v.x % 7);
+      m.emission.at(s, c) = 0.5f + 0.01f * float(v.y % 5) + c;
+    }
+  }
+  fs::path f = tempDir() / "roundtrip.vdb";
+  writeVdb(f, m, {.metadata = {{"volstyle_job_id", "roundtrip"}}});
+  Medium back = readVdb(f, {.albedoGrid = "albedo", .emissionGrid = "emission"});
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < 4; ++j) EXPECT_NEAR(back.grid.worldFromIndex()[i][j], m.grid.worldFromIndex()[i][j], 1e-12);
+  size_t compared = 0;
+  for (uint32_t s = 0; s < m.grid.slotCount(); ++s) {
+    if (m.sigmaT.at(s) <= 0) continue;
+    glm::ivec3 index = m.grid.voxelOfSlot(s) + m.grid.indexOrigin();
+    uint32_t t = back.grid.slot(index - back.grid.indexOrigin());
+    ASSERT_NE(t, kInvalidSlot);
+    EXPECT_EQ(back.sigmaT.at(t), m.sigmaT.at(s));
+    for (int c = 0; c < 3; ++c) {
+      EXPECT_NEAR(back.albedo.at(t, c), m.albedo.at(s, c), 1e-6);
+      EXPECT_NEAR(back.emission.at(t, c), m.emission.at(s, c), 1e-6);
+    }
+    ++compared;
+  }
+  EXPECT_GT(compared, 1000u);
+  // The documented grids, as OpenVDB's own reader sees them.
+  openvdb::io::File file(f.string());
+  file.open();
+  std::set<std::string> names;
+  for (auto it = file.beginName(); it != file.endName(); ++it) names.insert(it.gridName());
+  EXPECT_EQ(names, (std::set<std::string>{"density", "albedo", "emission", "emission_sigma"}));
+  EXPECT_EQ(file.readGridMetadata("density")->getGridClass(), openvdb::GRID_FOG_VOLUME);
+  EXPECT_EQ(file.getMetadata()->metaValue<std::string>("volstyle_job_id"), "roundtrip");
 }
 
 }  // namespace

@@ -396,5 +396,33 @@ TEST_F(DeviceTest, EmissionOnlyLightensAlbedoOnlyDarkens) {
   EXPECT_GT(res[1], 3 * res[2]) << "albedo cannot brighten past albedo 1";
 }
 
+TEST_F(DeviceTest, UserMaskHoldsVoxelsOutsideItFixed) {
+  Scene2 sc;
+  StylizeSettings s = quickSettings(Linearisation::Emission);
+  auto base = renderViews(context(), sc.m, sc.env, {}, sc.cams, s.march, s.lightDirections);
+  for (auto& img : base)
+    for (size_t i = 0; i < img.rgba.size(); i += 4) img.rgba[i] += 0.3f * img.rgba[i + 3];  // redder everywhere
+  // A mask from a third camera (not a target view) that keeps only the left half.
+  Camera maskCam = Camera::lookAt({0, 3.2, 0.01}, {0, 0, 0}, {0, 0, -1}, 50.0, 32, 32);
+  MaskView mask{maskCam, std::vector<float>(maskCam.pixelCount(), 0.0f)};
+  for (int y = 0; y < 32; ++y)
+    for (int x = 0; x < 16; ++x) mask.inside[y * 32 + x] = 1.0f;
+  s.masks = {mask};
+  auto r = stylize(context(), sc.m, sc.env, {}, targetsFrom(base, sc.cams), s);
+  size_t changedInside = 0, changedOutside = 0;
+  glm::dmat4 worldFromGrid = sc.m.grid.worldFromGrid();
+  glm::dmat4 camFromWorld = glm::inverse(maskCam.worldFromCamera);
+  for (uint32_t i = 0; i < sc.m.grid.slotCount(); ++i) {
+    bool changed = r.medium.emission.at(i, 0) != sc.m.emission.at(i, 0);
+    glm::dvec3 p(camFromWorld * worldFromGrid * glm::dvec4(glm::dvec3(sc.m.grid.voxelOfSlot(i)), 1.0));
+    double nx = (p.x / -p.z) / std::tan(glm::radians(25.0));
+    bool inLeft = nx < 0.0;
+    (inLeft ? changedInside : changedOutside) += changed;
+  }
+  std::cout << "changed voxels inside the mask " << changedInside << ", outside " << changedOutside << "\n";
+  EXPECT_GT(changedInside, 100u);
+  EXPECT_EQ(changedOutside, 0u);
+}
+
 }  // namespace
 }  // namespace volstyle::test

@@ -1,0 +1,156 @@
+// End to end through the real `volstyle` binary and the real engine:
+//  - the bundled example (demo + run) produces the documented outputs and a
+//    result manifest that validates against its schema;
+//  - several `serve` workers on one spool run real (tiny) jobs, one worker is
+//    SIGKILLed mid-job and restarted, a bad job fails without stopping anyone,
+//    and every job ends exactly once in done/ or failed/ with complete outputs.
+#include "io/image_io.hpp"
+#include "jobs/result.hpp"
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include <chrono>
+#include <csignal>
+#include <filesystem>
+#include <fstream>
+#include <set>
+#include <sys/wait.h>
+#include <thread>
+#include <unistd.h>
+
+namespace {
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+
+const std::string kCli = VOLSTYLE_CLI;
+const fs::path kRepo = VOLSTYLE_REPO;
+
+fs::path freshDir(const std::string& name) {
+  fs::path d = fs::temp_directory_path() / ("volstyle_e2e_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+int run(const std::string& args) {
+  int status = std::system((kCli + " " + args).c_str());
+  return WIFEXITED(status) ? WEXITSTATUS(status) : 128;
+}
+
+pid_t spawnWorker(const fs::path& spool, const fs::path& log) {
+  pid_t pid = fork();
+  if (pid == 0) {
+    std::string cmd = kCli + " serve --spool " + spool.string() + " --lease 2 --poll 0.2 --once --max-attempts 2 >>" +
+                      log.string() + " 2>&1";
+    execl("/bin/sh", "sh", "-c", ("exec " + cmd).c_str(), (char*)nullptr);
+    _exit(127);
+  }
+  return pid;
+}
+
+nlohmann::json readJson(const fs::path& f) {
+  std::ifstream in(f);
+  return nlohmann::json::parse(in);
+}
+
+TEST(EndToEnd, BundledExampleProducesTheDocumentedOutputs) {
+  fs::path base = freshDir("example");
+  ASSERT_EQ(run("demo --job " + (kRepo / "jobs/examples/stylize_cloud.json").string() + " --base " + base.string() +
+                " --resolution 24 >/dev/null"),
+            0);
+  ASSERT_EQ(run("run " + (kRepo / "jobs/examples/stylize_cloud.json").string() + " --base " + base.string() +
+                " >/dev/null 2>" + (base / "log.txt").string()),
+            0);
+  fs::path out = base / "out/demo_cloud_stylize";
+  for (const char* f : {"volume.vdb", "views/front_original.exr", "views/front_result.exr", "views/side_result.exr",
+                        "novel/novel_00.exr", "contact_sheet.png", "report.json", "result.json"})
+    EXPECT_TRUE(fs::exists(out / f)) << f;
+  auto manifest = readJson(out / "result.json");
+  auto problems = volstyle::jobs::validateResultManifest(manifest);
+  EXPECT_TRUE(problems.empty()) << (problems.empty() ? "" : problems.front());
+  EXPECT_EQ(manifest["status"], "done");
+  auto report = readJson(out / "report.json");
+  EXPECT_GT(report["metrics"]["iterations"].get<int>(), 0);
+  EXPECT_LT(report["metrics"]["final_relative_residual"].get<double>(), report["metrics"]["initial_relative_residual"].get<double>());
+  auto img = volstyle::readImage(out / "views/front_result.exr");
+  EXPECT_EQ(img.width, 192);
+}
+
+TEST(EndToEnd, WorkersOnOneSpoolSurviveAKillAndABadJob) {
+  fs::path base = freshDir("spool");
+  fs::path spool = base / "spool";
+  // Data: the render example's cloud, small.
+  ASSERT_EQ(run("demo --job " + (kRepo / "jobs/examples/render_cloud.json").string() + " --base " + base.string() +
+                " --resolution 20 >/dev/null"),
+            0);
+  auto tmpl = readJson(kRepo / "jobs/examples/render_cloud.json");
+  tmpl["views"][0]["camera"]["resolution"] = {48, 48};
+  tmpl["lighting"]["light_directions"] = 16;
+  tmpl["outputs"]["novel_views"]["count"] = 2;
+  const int jobs = 8;
+  for (int i = 0; i < jobs; ++i) {
+    auto j = tmpl;
+    j["job_id"] = "tiny_" + std::to_string(i);
+    j["outputs"]["directory"] = "out/tiny_" + std::to_string(i);
+    fs::path f = base / ("tiny_" + std::to_string(i) + ".json");
+    std::ofstream(f) << j.dump(2);
+    ASSERT_EQ(run("submit --spool " + spool.string() + " --base " + base.string() + " " + f.string() + " >/dev/null 2>&1"), 0);
+  }
+  // A job whose volume vanishes after submission: fails (missing input) after its attempts.
+  {
+    auto j = tmpl;
+    j["job_id"] = "bad_volume";
+    j["volume"]["file"] = "demo/gone.vdb";
+    j["outputs"]["directory"] = "out/bad_volume";
+    fs::path f = base / "bad.json";
+    std::ofstream(f) << j.dump(2);
+    ASSERT_EQ(run("submit --allow-missing-inputs --spool " + spool.string() + " --base " + base.string() + " " + f.string() +
+                  " >/dev/null 2>&1"),
+              0);
+  }
+  fs::path log = base / "workers.log";
+  std::vector<pid_t> workers = {spawnWorker(spool, log), spawnWorker(spool, log), spawnWorker(spool, log)};
+  // Kill one worker as soon as it holds a claim, then start a replacement.
+  bool killed = false;
+  for (int t = 0; t < 600 && !killed; ++t) {
+    std::this_thread::sleep_for(50ms);
+    for (const auto& e : fs::directory_iterator(spool / "cur")) {
+      std::string name = e.path().filename().string();
+      std::string pidTag = "@" + std::to_string(workers[0]) + ".";
+      if (name.find(pidTag) != std::string::npos) {
+        ::kill(workers[0], SIGKILL);
+        killed = true;
+        break;
+      }
+    }
+  }
+  workers.push_back(spawnWorker(spool, log));
+  for (pid_t w : workers) {
+    int status = 0;
+    ::waitpid(w, &status, 0);
+  }
+  std::set<std::string> done, failed;
+  for (const auto& e : fs::directory_iterator(spool / "done")) done.insert(e.path().filename().string());
+  for (const auto& e : fs::directory_iterator(spool / "failed")) failed.insert(e.path().filename().string());
+  size_t leftovers = std::distance(fs::directory_iterator(spool / "cur"), fs::directory_iterator()) +
+                     std::distance(fs::directory_iterator(spool / "new"), fs::directory_iterator());
+  std::cout << "[  SPOOL   ] real engine: " << jobs + 1 << " jobs, 4 workers (1 SIGKILLed " << (killed ? "mid-job" : "never")
+            << "): " << done.size() << " done, " << failed.size() << " failed, " << leftovers << " left in new/ + cur/\n";
+  EXPECT_TRUE(killed);
+  EXPECT_EQ(done.size(), size_t(jobs));
+  EXPECT_EQ(failed.size(), 1u);
+  EXPECT_EQ(leftovers, 0u);
+  for (int i = 0; i < jobs; ++i) {
+    fs::path out = base / ("out/tiny_" + std::to_string(i));
+    ASSERT_TRUE(fs::exists(out / "result.json")) << out;
+    auto m = readJson(out / "result.json");
+    EXPECT_EQ(m["status"], "done");
+    EXPECT_TRUE(volstyle::jobs::validateResultManifest(m).empty());
+    auto img = volstyle::readImage(out / "views/front.exr");  // complete and readable
+    EXPECT_EQ(img.width, 48);
+  }
+  EXPECT_FALSE(fs::exists(base / "out/bad_volume/result.json"));
+}
+
+}  // namespace
