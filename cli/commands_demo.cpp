@@ -1,6 +1,7 @@
 #include "commands_demo.hpp"
 
 #include "io/image_io.hpp"
+#include "jobs/runner.hpp"
 #include "jobs/spec.hpp"
 #include "stylize/stylize.hpp"
 #include "vk/context.hpp"
@@ -53,13 +54,7 @@ void runDemo(const DemoArgs& a) {
   // Render each view as it is, then "paint" it: a red colour cast with more
   // contrast, plus a glowing logo (the paper's Fig. 1 in miniature).
   std::vector<Camera> cams;
-  for (const auto& v : spec.views) {
-    jobs::Mat4 m = v.camera.worldFromCamera();
-    glm::dmat4 g;
-    for (int r = 0; r < 4; ++r)
-      for (int c = 0; c < 4; ++c) g[c][r] = m[r * 4 + c];
-    cams.push_back(Camera::fromMatrix(g, v.camera.fovYDeg, v.camera.width, v.camera.height));
-  }
+  for (const auto& v : spec.views) cams.push_back(jobs::toCamera(v.camera));
   vk::Context ctx(vk::ContextOptions{.deviceSelector = spec.device == "auto" ? "" : spec.device});
   std::vector<volstyle::DirectionalLight> lights;
   for (const auto& l : spec.lighting.directional)

@@ -30,7 +30,7 @@ int main(int argc, char** argv) {
     if (verbose) spdlog::set_level(spdlog::level::debug);
   });
   volstyle::cli::addEngineCommands(app);
-  volstyle::cli::addJobCommands(app, volstyle::jobs::makeEngineExecutor());
+  volstyle::cli::addJobCommands(app, volstyle::jobs::makeEngineExecutor(), {.hooks = volstyle::jobs::engineHooks()});
   volstyle::cli::addDemoCommand(app);
   try {
     app.parse(argc, argv);

@@ -7,7 +7,10 @@
 #include "vk/context.hpp"
 #include "volume/vdb_io.hpp"
 
+#include <OpenImageIO/imageio.h>
 #include <fmt/format.h>
+#include <openvdb/io/File.h>
+#include <openvdb/openvdb.h>
 #include <spdlog/spdlog.h>
 
 #include <chrono>
@@ -24,14 +27,6 @@ struct StopRequested : std::exception {
 };
 
 glm::dvec3 vec3(const Vec3& v) { return {v[0], v[1], v[2]}; }
-
-Camera toCamera(const CameraSpec& c) {
-  Mat4 m = c.worldFromCamera();  // row-major
-  glm::dmat4 g;
-  for (int r = 0; r < 4; ++r)
-    for (int col = 0; col < 4; ++col) g[col][r] = m[r * 4 + col];
-  return Camera::fromMatrix(g, c.fovYDeg, c.width, c.height);
-}
 
 volstyle::UpAxis toUp(jobs::UpAxis u) { return u == jobs::UpAxis::Y ? volstyle::UpAxis::Y : volstyle::UpAxis::Z; }
 
@@ -303,6 +298,39 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
 }
 
 }  // namespace
+
+SemanticHooks engineHooks() {
+  SemanticHooks h;
+  h.imageSize = [](const fs::path& f) -> std::optional<std::pair<int, int>> {
+    auto in = OIIO::ImageInput::open(f.string());
+    if (!in) return std::nullopt;  // unreadable: reported when the job loads it
+    return std::make_pair(in->spec().width, in->spec().height);
+  };
+  h.volumeBounds = [](const VolumeSpec& v) -> std::optional<Bounds3> {
+    try {
+      openvdb::initialize();
+      openvdb::io::File file(v.file.string());
+      file.open(false);
+      auto grid = file.readGridMetadata(v.densityGrid);
+      auto lo = grid->metaValue<openvdb::Vec3i>("file_bbox_min");
+      auto hi = grid->metaValue<openvdb::Vec3i>("file_bbox_max");
+      openvdb::BBoxd world = grid->transform().indexToWorld(
+          openvdb::CoordBBox(openvdb::Coord(lo), openvdb::Coord(hi)));
+      return Bounds3{{world.min().x(), world.min().y(), world.min().z()}, {world.max().x(), world.max().y(), world.max().z()}};
+    } catch (const std::exception&) {
+      return std::nullopt;  // no such grid, no bbox metadata, corrupt: the run reports it precisely
+    }
+  };
+  return h;
+}
+
+Camera toCamera(const CameraSpec& c) {
+  Mat4 m = c.worldFromCamera();  // row-major
+  glm::dmat4 g;
+  for (int r = 0; r < 4; ++r)
+    for (int col = 0; col < 4; ++col) g[col][r] = m[r * 4 + col];
+  return Camera::fromMatrix(g, c.fovYDeg, c.width, c.height);
+}
 
 JobExecutor makeEngineExecutor() {
   return [](const JobSpec& spec, const fs::path& outDir, ProgressSink& progress, const std::atomic<bool>& stop) {

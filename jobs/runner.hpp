@@ -5,6 +5,7 @@
 #pragma once
 
 #include "jobs/executor.hpp"
+#include "scene/camera.hpp"
 
 namespace volstyle::jobs {
 
@@ -16,5 +17,12 @@ namespace volstyle::jobs {
 //   contact_sheet.png               per view: original | target | result | error x4
 //   report.json                     settings, warnings, solver log, metrics, timings
 JobExecutor makeEngineExecutor();
+
+// Semantic checks that need to read files: image sizes (OpenImageIO header) and
+// the volume's world bounds (OpenVDB grid metadata, no voxels read).
+SemanticHooks engineHooks();
+
+// The engine camera of a spec camera (either form; row-major camera_to_world).
+Camera toCamera(const CameraSpec& camera);
 
 }  // namespace volstyle::jobs

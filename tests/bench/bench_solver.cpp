@@ -58,14 +58,16 @@ int main(int argc, char** argv) {
                            "({} along the diagonal)\n", volume, d.x, d.y, d.z, m.grid.brickCount(), m.grid.slotCount(),
                            size_t(d.x) * d.y * d.z, march.stepsPerVoxel, stepsDiagonal);
 
-  // Targets: the original renders with a colour cast (a stylization, not a recovery).
+  // Targets: the original renders with a warm colour cast where the smoke is
+  // (weighted by coverage, so the background stays reachable): a stylization.
   auto base = renderViews(ctx, m, env, sun, cams, march, lights);
   std::vector<TargetView> targets;
   for (size_t i = 0; i < cams.size(); ++i) {
     ImageRGBA t = base[i];
     for (size_t p = 0; p < t.rgba.size(); p += 4) {
-      t.rgba[p] *= 1.3f;
-      t.rgba[p + 2] *= 0.8f;
+      float cover = t.rgba[p + 3];
+      t.rgba[p] *= 1.0f + 0.3f * cover;
+      t.rgba[p + 2] *= 1.0f - 0.2f * cover;
     }
     targets.push_back({fmt::format("view{}", i), cams[i], t, {}});
   }
@@ -104,7 +106,8 @@ int main(int argc, char** argv) {
   row("Wt / W time ratio", fmt::format("{:.2f}", perWt / perW));
   row("W ray samples/s (<=, diagonal bound) [M]", fmt::format("{:.1f}", rays * samplesPerRay / perW / 1e6));
   row("Wt ray samples/s (<=, diagonal bound) [M]", fmt::format("{:.1f}", rays * samplesPerRay / perWt / 1e6));
-  row("relative residual start -> end", fmt::format("{:.3g} -> {:.3g}", r.initialRelativeResidual, r.finalRelativeResidual));
+  row("rel. residual of solved part start->end", fmt::format("{:.3g} -> {:.3g}", r.initialRelativeResidual, r.finalRelativeResidual));
+  row("rel. target-view residual start->end", fmt::format("{:.3g} -> {:.3g}", r.initialTargetResidual, r.finalTargetResidual));
   row("solve total incl. set-up [s]", fmt::format("{:.2f}", solveTotal));
   row("peak host RSS [MiB]", fmt::format("{:.0f}", ru.ru_maxrss / 1024.0));
   row("peak device allocations [MiB]", fmt::format("{:.0f}", volstyle::vk::DeviceBuffer::peakBytes() / 1048576.0));

@@ -153,4 +153,27 @@ TEST(EndToEnd, WorkersOnOneSpoolSurviveAKillAndABadJob) {
   EXPECT_FALSE(fs::exists(base / "out/bad_volume/result.json"));
 }
 
+// The engine-backed semantic checks of validate: image size vs camera
+// resolution, and a camera that faces away from the volume.
+TEST(EndToEnd, ValidateChecksImageSizesAndCamerasAgainstTheVolume) {
+  fs::path base = freshDir("validate");
+  ASSERT_EQ(run("demo --job " + (kRepo / "jobs/examples/stylize_cloud.json").string() + " --base " + base.string() +
+                " --resolution 16 >/dev/null"),
+            0);
+  auto spec = readJson(kRepo / "jobs/examples/stylize_cloud.json");
+  spec["views"][0]["camera"]["resolution"] = {100, 80};            // the painting is 192x192
+  spec["views"][1]["camera"]["look_at"] = {6.0, 0.9, 2.0};         // looks away from the cloud
+  fs::path f = base / "broken.json";
+  std::ofstream(f) << spec.dump(2);
+  fs::path err = base / "err.txt";
+  int rc = run("validate " + f.string() + " --base " + base.string() + " >" + err.string() + " 2>&1");
+  std::ifstream in(err);
+  std::string text((std::istreambuf_iterator<char>(in)), {});
+  std::cout << text;
+  EXPECT_EQ(rc, 2);
+  EXPECT_NE(text.find("/views/0/target/file: image is 192x192 pixels but /views/0/camera/resolution is [100, 80]"),
+            std::string::npos);
+  EXPECT_NE(text.find("/views/1/camera"), std::string::npos);
+}
+
 }  // namespace

@@ -243,21 +243,17 @@ TEST_F(DeviceTest, BoundedSolveMatchesDoublePrecisionOptimum) {
   // Certificate, evaluated in double on the explicit problem.
   Eigen::VectorXd da = toVec(sol);
   double fDev = solve::evaluateObjective(host, hproblem, da).total();
-  Eigen::VectorXd r = host.residualFromUnknown() * da - ho;
-  Eigen::VectorXd g = host.residualFromUnknown().transpose() * (hw.cwiseProduct(r)) +
-                      reg.laplacian * (host.laplacian() * (host.laplacian() * da)) + reg.magnitude * da +
-                      reg.prior * (da - hp);
-  Eigen::VectorXd isFree;
-  host.freeVariables(da, g, isFree);
-  double pg = g.cwiseProduct(isFree).cwiseProduct(hm).norm();
-  Eigen::VectorXd a0 = toVec(start);
-  Eigen::VectorXd r0 = host.residualFromUnknown() * a0 - ho;
-  Eigen::VectorXd g0 = host.residualFromUnknown().transpose() * (hw.cwiseProduct(r0)) +
-                       reg.laplacian * (host.laplacian() * (host.laplacian() * a0)) + reg.magnitude * a0 +
-                       reg.prior * (a0 - hp);
-  Eigen::VectorXd free0;
-  host.freeVariables(a0, g0, free0);
-  double pg0 = g0.cwiseProduct(free0).cwiseProduct(hm).norm();
+  // ‖P g‖ of the explicit problem at a: g on free variables not held by a bound.
+  auto projectedGradient = [&](const Eigen::VectorXd& a) {
+    Eigen::VectorXd r = host.residualFromUnknown() * a - ho;
+    Eigen::VectorXd g = host.residualFromUnknown().transpose() * (hw.cwiseProduct(r)) +
+                        reg.laplacian * (host.laplacian() * (host.laplacian() * a)) + reg.magnitude * a +
+                        reg.prior * (a - hp);
+    Eigen::VectorXd isFree;
+    host.freeVariables(a, g, isFree);
+    return g.cwiseProduct(isFree).cwiseProduct(hm).norm();
+  };
+  double pg = projectedGradient(da), pg0 = projectedGradient(toVec(start));
   size_t atBound = 0;
   for (Eigen::Index i = 0; i < da.size(); ++i) atBound += hm[i] > 0 && (da[i] <= lo[i] || da[i] >= hi[i]);
   std::cout << "reference f* = " << fStar << " (" << href.solution.iteration << " its, " << href.stopMessage
