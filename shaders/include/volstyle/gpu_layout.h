@@ -70,7 +70,7 @@ struct MarchParams {
   float tanHalfFovY;
   float aspect;             // width / height
   float stepIndex;          // ray-march step, index-space length
-  float worldPerIndexHint;  // unused by shaders; keeps 16-byte alignment explicit
+  float pad1;               // std430 padding to the next 16 bytes
   uint envWidth;
   uint envHeight;
   float minTransmittance;   // early termination threshold (0 = march to the end)
