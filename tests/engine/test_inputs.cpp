@@ -189,3 +189,45 @@ TEST(VdbOutput, RoundTripKeepsValuesAndTransform) {
 
 }  // namespace
 }  // namespace volstyle::test
+
+namespace volstyle::test {
+namespace {
+
+// Double grids and float grids stored as half precision (saveFloatAsHalf, as
+// Houdini writes with 16-bit VDBs) read as the same extinction, within half's precision.
+TEST(VdbInput, DoubleAndHalfPrecisionGrids) {
+  openvdb::initialize();
+  auto f = openvdb::FloatGrid::create(0.0f);
+  auto d = openvdb::DoubleGrid::create(0.0);
+  for (int z = 0; z < 12; ++z)
+    for (int y = 0; y < 10; ++y)
+      for (int x = 0; x < 9; ++x) {
+        float v = 0.25f + 0.01f * float(x + 2 * y + 3 * z);
+        f->tree().setValue(openvdb::Coord(x, y, z), v);
+        d->tree().setValue(openvdb::Coord(x, y, z), double(v));
+      }
+  for (auto g : {openvdb::GridBase::Ptr(f), openvdb::GridBase::Ptr(d)}) {
+    g->setName("density");
+    g->setGridClass(openvdb::GRID_FOG_VOLUME);
+  }
+  fs::path half = tempDir() / "half.vdb", dbl = tempDir() / "double.vdb";
+  f->setSaveFloatAsHalf(true);
+  openvdb::io::File(half.string()).write({f});
+  openvdb::io::File(dbl.string()).write({d});
+  Medium mh = readVdb(half, {.densityScale = 2.0}), md = readVdb(dbl, {.densityScale = 2.0});
+  size_t n = 0;
+  for (uint32_t s = 0; s < md.grid.slotCount(); ++s) {
+    glm::ivec3 index = md.grid.voxelOfSlot(s) + md.grid.indexOrigin();
+    if (md.sigmaT.at(s) == 0.0f) continue;
+    float expected = 2.0f * (0.25f + 0.01f * float(index.x + 2 * index.y + 3 * index.z));
+    EXPECT_FLOAT_EQ(md.sigmaT.at(s), expected);
+    uint32_t t = mh.grid.slot(index - mh.grid.indexOrigin());
+    ASSERT_NE(t, kInvalidSlot);
+    EXPECT_NEAR(mh.sigmaT.at(t), expected, 2e-3 * expected);  // half: 11-bit mantissa
+    ++n;
+  }
+  EXPECT_EQ(n, size_t(9 * 10 * 12));
+}
+
+}  // namespace
+}  // namespace volstyle::test
