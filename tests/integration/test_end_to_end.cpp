@@ -111,18 +111,18 @@ TEST(EndToEnd, WorkersOnOneSpoolSurviveAKillAndABadJob) {
   }
   fs::path log = base / "workers.log";
   std::vector<pid_t> workers = {spawnWorker(spool, log), spawnWorker(spool, log), spawnWorker(spool, log)};
-  // Kill one worker as soon as it holds a claim, then start a replacement.
+  // Kill the first worker seen holding a claim (mid-job), then start a replacement.
   bool killed = false;
   for (int t = 0; t < 600 && !killed; ++t) {
     std::this_thread::sleep_for(50ms);
     for (const auto& e : fs::directory_iterator(spool / "cur")) {
       std::string name = e.path().filename().string();
-      std::string pidTag = "@" + std::to_string(workers[0]) + ".";
-      if (name.find(pidTag) != std::string::npos) {
-        ::kill(workers[0], SIGKILL);
-        killed = true;
-        break;
-      }
+      for (pid_t w : workers)
+        if (!killed && name.find("@" + std::to_string(w) + ".") != std::string::npos) {
+          ::kill(w, SIGKILL);
+          killed = true;
+        }
+      if (killed) break;
     }
   }
   workers.push_back(spawnWorker(spool, log));
