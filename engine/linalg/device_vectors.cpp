@@ -13,30 +13,31 @@ constexpr size_t kPerGroup = VS_DOT_GROUP * VS_DOT_PER_THREAD;
 }  // namespace
 
 DeviceVectors::DeviceVectors(const vk::Context& ctx)
-    : ctx_(ctx),
-      ops_(ctx, "vector_ops", {}, sizeof(gpu::VectorOpPush)),
-      reduce_(ctx, "vector_dot", {}, sizeof(gpu::ReducePush)) {}
+    : ctx_(ctx), reduce_(ctx, "vector_dot", {}, sizeof(gpu::ReducePush)) {
+  for (int32_t code = 0; code <= VS_VOP_INTERIOR; ++code)
+    ops_.push_back(std::make_unique<vk::Kernel>(ctx, "vector_ops", std::vector<int32_t>{code}, sizeof(gpu::VectorOpPush)));
+}
 
 void DeviceVectors::fill(vk::Recorder& r, vk::DeviceBuffer& y, size_t n, float value) const {
   gpu::VectorOpPush p{0, y.address(), 0, 0, 0, value, 0.0f, uint32_t(n), VS_VOP_FILL};
-  r.dispatch1D(ops_, p, n, kOpsGroup);
+  r.dispatch1D(op(p.op), p, n, kOpsGroup);
 }
 
 void DeviceVectors::axpby(vk::Recorder& r, double alpha, const vk::DeviceBuffer& x, double beta, vk::DeviceBuffer& y,
                           size_t n) const {
   gpu::VectorOpPush p{x.address(), y.address(), 0, 0, 0, float(alpha), float(beta), uint32_t(n), VS_VOP_AXPBY};
-  r.dispatch1D(ops_, p, n, kOpsGroup);
+  r.dispatch1D(op(p.op), p, n, kOpsGroup);
 }
 
 void DeviceVectors::mul(vk::Recorder& r, const vk::DeviceBuffer& d, vk::DeviceBuffer& y, size_t n) const {
   gpu::VectorOpPush p{d.address(), y.address(), 0, 0, 0, 0.0f, 0.0f, uint32_t(n), VS_VOP_MUL};
-  r.dispatch1D(ops_, p, n, kOpsGroup);
+  r.dispatch1D(op(p.op), p, n, kOpsGroup);
 }
 
 void DeviceVectors::clamp(vk::Recorder& r, vk::DeviceBuffer& y, const vk::DeviceBuffer& lower,
                           const vk::DeviceBuffer& upper, size_t n) const {
   gpu::VectorOpPush p{0, y.address(), 0, lower.address(), upper.address(), 0.0f, 0.0f, uint32_t(n), VS_VOP_CLAMP};
-  r.dispatch1D(ops_, p, n, kOpsGroup);
+  r.dispatch1D(op(p.op), p, n, kOpsGroup);
 }
 
 void DeviceVectors::freeVariables(vk::Recorder& r, const vk::DeviceBuffer& x, const vk::DeviceBuffer& g,
@@ -44,14 +45,14 @@ void DeviceVectors::freeVariables(vk::Recorder& r, const vk::DeviceBuffer& x, co
                                   size_t n) const {
   gpu::VectorOpPush p{x.address(), g.address(), isFree.address(), lower.address(), upper.address(), 0.0f, 0.0f,
                       uint32_t(n), VS_VOP_FREE};
-  r.dispatch1D(ops_, p, n, kOpsGroup);
+  r.dispatch1D(op(p.op), p, n, kOpsGroup);
 }
 
 void DeviceVectors::interiorVariables(vk::Recorder& r, const vk::DeviceBuffer& x, vk::DeviceBuffer& isInterior,
                                       const vk::DeviceBuffer& lower, const vk::DeviceBuffer& upper, size_t n) const {
   gpu::VectorOpPush p{x.address(), isInterior.address(), 0, lower.address(), upper.address(), 0.0f, 0.0f, uint32_t(n),
                       VS_VOP_INTERIOR};
-  r.dispatch1D(ops_, p, n, kOpsGroup);
+  r.dispatch1D(op(p.op), p, n, kOpsGroup);
 }
 
 #define VS_SUBMIT(call)                                     \

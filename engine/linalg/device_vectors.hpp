@@ -7,6 +7,7 @@
 
 #include <memory>
 #include <span>
+#include <vector>
 
 namespace volstyle {
 
@@ -50,8 +51,9 @@ class DeviceVectors {
  private:
   double reduce(uint32_t op, const vk::DeviceBuffer& a, const vk::DeviceBuffer& b, const vk::DeviceBuffer* lower,
                 const vk::DeviceBuffer* upper, size_t n) const;
+  const vk::Kernel& op(uint32_t code) const { return *ops_[code]; }
   const vk::Context& ctx_;
-  vk::Kernel ops_;
+  std::vector<std::unique_ptr<vk::Kernel>> ops_;  // one pipeline per VS_VOP_* code
   vk::Kernel reduce_;
   mutable vk::DeviceBuffer partials_;
 };

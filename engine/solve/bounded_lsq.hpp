@@ -275,6 +275,7 @@ struct SolveSettings {
   double sufficientDecrease = 1e-2;                  // μ of the projected search, in (0, 1)
   int maxProjectedSearchTrials = 4;                  // each one W
   double releaseRatio = 1.0;                         // Γ: release variables when ‖ρ‖ > Γ‖φ‖
+  int residualRefreshInterval = 0;                   // recompute r = W a − o every k steps (1 W each); 0 = never
   std::function<void(const IterationRecord&)> onIteration;  // called for every record, as it is made
 };
 
@@ -584,6 +585,12 @@ class LeastSquaresSolver {
       previousFaceMeasure = current.faceMeasure;
       previousDirection = direction;
       previousKind = step->kind;
+      if (settings_.residualRefreshInterval > 0 && iteration % settings_.residualRefreshInterval == 0) {
+        // Residual replacement: r += t W d accumulates rounding (float on the
+        // device), and the gradient Wᵀ D² r inherits it; recompute r = W a − o.
+        space_.applyW(a_, residual_);
+        space_.axpby(-1.0, problem_.observations, 1.0, residual_);
+      }
       Evaluation next = evaluate(iteration, direction, step->kind, step->length, beta);
       addToLog(report, next.record);
       if (!next.finite) {

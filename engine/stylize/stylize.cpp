@@ -267,6 +267,7 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   ss.maxIterations = settings.maxIterations;
   ss.projectedGradientRelativeTolerance = settings.tolerance;
   ss.onIteration = settings.onIteration;
+  ss.residualRefreshInterval = settings.residualRefreshInterval;
   switch (settings.method) {
     case SolveMethod::Bounded: result.report = solve::solveBounded(space, problem, a, ss); break;
     case SolveMethod::Cgls: result.report = solve::solveCgls(space, problem, a, ss); break;

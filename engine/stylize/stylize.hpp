@@ -52,6 +52,10 @@ struct StylizeSettings {
   // costs one W and one Wᵀ per solve. Column norms of W scale with the local
   // extinction over decades, which is what makes plain CG slow here.
   bool precondition = true;
+  // Recompute the residual from scratch every k iterations (one extra W each):
+  // float rounding in the updated residual otherwise floors the attainable
+  // projected gradient near 1e-4 of its start (measured on the optimality test).
+  int residualRefreshInterval = 8;
   MarchSettings march;
   int lightDirections = 256;
   uint64_t lightSeed = 1;

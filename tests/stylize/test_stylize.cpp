@@ -237,6 +237,7 @@ TEST_F(DeviceTest, BoundedSolveMatchesDoublePrecisionOptimum) {
   solve::SolveSettings ss;
   ss.maxIterations = 300;
   ss.projectedGradientRelativeTolerance = 1e-5;
+  ss.residualRefreshInterval = 8;  // as the stylizer runs it
   auto rep = solve::solveBounded(dev, problem, a, ss);
   auto sol = dev.download(a);
 
