@@ -132,7 +132,8 @@
 //                       held by a bound
 //   residual            ‖D(W a − o)‖ <= rel · ‖D o‖ (consistent systems)
 //   iterations          maxIterations steps taken
-//   stagnation          f fell by <= rel · f over the last `stagnationWindow` steps
+//   stagnation          f fell by <= rel · f over the last `stagnationWindow` steps and
+//                       ‖P g‖ did not halve over them either
 //   divergence          f > divergenceFactor · (lowest f so far) + 1e-12 f_0: the
 //                       methods are monotone, so this means Wᵀ is not the adjoint
 //                       of W (or the Space is broken); the last step is undone
@@ -889,9 +890,13 @@ class LeastSquaresSolver {
       return std::pair{StopReason::MaxIterations, fmt::format("{} iterations", record.iteration)};
     const int window = settings_.stagnationWindow;
     if (record.iteration >= window) {
-      const double earlier = report.log[static_cast<size_t>(record.iteration - window)].objective.total();
+      const IterationRecord& then = report.log[static_cast<size_t>(record.iteration - window)];
+      const double earlier = then.objective.total();
       const double now = record.objective.total();
-      if (earlier - now <= settings_.stagnationRelativeDecrease * std::abs(now))
+      // Near the optimum in float, f is flat to within its rounding while the
+      // projected gradient still falls: stagnation needs both to have stalled.
+      const bool gradientStalled = record.projectedGradientNorm > 0.5 * then.projectedGradientNorm;
+      if (earlier - now <= settings_.stagnationRelativeDecrease * std::abs(now) && gradientStalled)
         return std::pair{StopReason::Stagnation,
                          fmt::format("objective fell only from {:.12g} to {:.12g} over {} iterations", earlier, now,
                                      window)};
