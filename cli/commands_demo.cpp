@@ -56,28 +56,27 @@ void runDemo(const DemoArgs& a) {
   std::vector<Camera> cams;
   for (const auto& v : spec.views) cams.push_back(jobs::toCamera(v.camera));
   vk::Context ctx(vk::ContextOptions{.deviceSelector = spec.device == "auto" ? "" : spec.device});
-  std::vector<volstyle::DirectionalLight> lights;
-  for (const auto& l : spec.lighting.directional)
-    lights.push_back({glm::dvec3(l.direction[0], l.direction[1], l.direction[2]),
-                      glm::dvec3(l.irradiance[0], l.irradiance[1], l.irradiance[2])});
-  auto c = spec.lighting.constantRadiance;
-  EnvironmentMap env = EnvironmentMap::constant(glm::vec3(c[0], c[1], c[2]),
-                                                spec.volume.upAxis == jobs::UpAxis::Y ? UpAxis::Y : UpAxis::Z);
+  std::vector<volstyle::DirectionalLight> lights = jobs::lightsFor(spec);
+  EnvironmentMap env = jobs::environmentFor(spec);
   MarchSettings march{.stepsPerVoxel = spec.render.stepsPerVoxel};
   auto renders = renderViews(ctx, cloud, env, lights, cams, march, spec.lighting.lightDirections);
+  Medium dark = cloud;  // same extinction, no scattering or emission: renders T * L_bg
+  dark.setConstantAlbedo(glm::vec3(0.0f));
+  auto background = renderViews(ctx, dark, env, lights, cams, march, spec.lighting.lightDirections);
   for (size_t i = 0; i < spec.views.size(); ++i) {
     ImageRGBA img = renders[i];
     for (int y = 0; y < img.height; ++y)
       for (int x = 0; x < img.width; ++x) {
         float* p = &img.rgba[(size_t(y) * img.width + x) * 4];
         float cover = p[3];  // 1 - transmittance
-        glm::vec3 bg(c[0], c[1], c[2]);
+        const float* b = &background[i].rgba[(size_t(y) * img.width + x) * 4];
+        glm::vec3 bg(b[0], b[1], b[2]);  // environment seen through the volume: T * L_bg
         glm::vec3 col(p[0], p[1], p[2]);
-        glm::vec3 medium = col - (1.0f - cover) * bg;  // the volume's own contribution
+        glm::vec3 medium = col - bg;  // the volume's own contribution
         glm::vec3 graded = medium * glm::vec3(1.35f, 0.8f, 0.7f);
         float logo = logoCoverage((x + 0.5) / img.width, (y + 0.5) / img.height, int(i)) * cover;
         graded += logo * glm::vec3(1.2f, 0.55f, 0.1f);
-        glm::vec3 out = graded + (1.0f - cover) * bg;
+        glm::vec3 out = graded + bg;
         p[0] = out.r;
         p[1] = out.g;
         p[2] = out.b;

@@ -2,8 +2,8 @@
 
 #include "core/errors.hpp"
 #include "io/image_io.hpp"
-#include "operators/device_scene.hpp"
-#include "operators/ray_operator.hpp"
+#include "core/version.hpp"
+#include "stylize/stylize.hpp"
 #include "scene/camera.hpp"
 #include "scene/lighting.hpp"
 #include "vk/context.hpp"
@@ -81,19 +81,11 @@ void runRender(const RenderArgs& a) {
 
   vk::Context ctx({.deviceSelector = a.device, .validation = vk::validationRequestedByEnvironment()});
   spdlog::info("device [{}] {} ({})", ctx.selected().index, ctx.selected().name, ctx.selectionReason());
-  DeviceScene scene(ctx, medium, env);
   spdlog::info("in-scatter: {} light directions over {} voxel slots", a.lights, medium.grid.slotCount());
-  scene.computeInscatter(sampleLightDirections(env, {}, a.lights), settings);
-  std::cout << "ALF_PROGRESS 50%" << std::endl;
-  RayOperator op(scene, {cam}, settings);
-  vk::DeviceBuffer pixels(ctx, op.residualSize() * sizeof(float), "render");
-  op.render(pixels);
+  std::cout << "ALF_PROGRESS 0%" << std::endl;
+  ImageRGBA img = renderViews(ctx, medium, env, {}, {cam}, settings, a.lights).front();  // alpha = 1 - T
   std::cout << "ALF_PROGRESS 100%" << std::endl;
-  ImageRGBA img{cam.width, cam.height, std::vector<float>(op.residualSize())};
-  pixels.download(img.rgba.data(), img.rgba.size() * sizeof(float));
-  // Alpha = 1 - transmittance (coverage), the compositing convention.
-  for (size_t i = 0; i < op.pixelCount(); ++i) img.rgba[i * 4 + 3] = 1.0f - img.rgba[i * 4 + 3];
-  writeExr(a.out, img, {{"volstyle:software", "volstyle"}, {"volstyle:volume", a.volume}});
+  writeExr(a.out, img, {{"volstyle:software", softwareVersion()}, {"volstyle:volume", a.volume}});
   spdlog::info("wrote {}", a.out);
 }
 

@@ -105,16 +105,8 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
   std::vector<std::string> warnings = medium.warnings;
 
   const volstyle::UpAxis up = toUp(spec.volume.upAxis);
-  EnvironmentMap env =
-      spec.lighting.environment
-          ? EnvironmentMap::load(spec.lighting.environment->file, float(spec.lighting.environment->intensity),
-                                 spec.lighting.environment->rotationDeg, up)
-          : EnvironmentMap::constant(glm::vec3(spec.lighting.constantRadiance[0], spec.lighting.constantRadiance[1],
-                                               spec.lighting.constantRadiance[2]),
-                                     up);
-  std::vector<volstyle::DirectionalLight> lights;
-  for (const auto& l : spec.lighting.directional)
-    lights.push_back({vec3(l.direction), glm::dvec3(l.irradiance[0], l.irradiance[1], l.irradiance[2])});
+  EnvironmentMap env = environmentFor(spec);
+  std::vector<volstyle::DirectionalLight> lights = lightsFor(spec);
 
   vk::Context ctx({.deviceSelector = spec.device == "auto" ? "" : spec.device,
                    .allowCpu = spec.allowCpuFallback,
@@ -235,8 +227,8 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
     for (const auto& w : res.warnings) spdlog::warn("job {}: {}", spec.jobId, w);
     progress.update(0.8, "renders");
 
-    std::vector<ImageRGBA> original = renderViews(ctx, medium, env, lights, viewCams, march, spec.lighting.lightDirections);
-    std::vector<ImageRGBA> result = renderViews(ctx, res.medium, env, lights, viewCams, march, spec.lighting.lightDirections);
+    const std::vector<ImageRGBA>& original = res.originalRenders;
+    const std::vector<ImageRGBA>& result = res.resultRenders;
     if (spec.outputs.wants(RenderKind::Targets)) {
       std::vector<std::string> on, rn;
       for (const auto& v : spec.views) {
@@ -298,6 +290,22 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
 }
 
 }  // namespace
+
+EnvironmentMap environmentFor(const JobSpec& spec) {
+  const volstyle::UpAxis up = toUp(spec.volume.upAxis);
+  if (spec.lighting.environment)
+    return EnvironmentMap::load(spec.lighting.environment->file, float(spec.lighting.environment->intensity),
+                                spec.lighting.environment->rotationDeg, up);
+  const auto& c = spec.lighting.constantRadiance;
+  return EnvironmentMap::constant(glm::vec3(c[0], c[1], c[2]), up);
+}
+
+std::vector<volstyle::DirectionalLight> lightsFor(const JobSpec& spec) {
+  std::vector<volstyle::DirectionalLight> lights;
+  for (const auto& l : spec.lighting.directional)
+    lights.push_back({vec3(l.direction), glm::dvec3(l.irradiance[0], l.irradiance[1], l.irradiance[2])});
+  return lights;
+}
 
 SemanticHooks engineHooks() {
   SemanticHooks h;

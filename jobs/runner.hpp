@@ -6,6 +6,7 @@
 
 #include "jobs/executor.hpp"
 #include "scene/camera.hpp"
+#include "scene/lighting.hpp"
 
 namespace volstyle::jobs {
 
@@ -21,6 +22,11 @@ JobExecutor makeEngineExecutor();
 // Semantic checks that need to read files: image sizes (OpenImageIO header) and
 // the volume's world bounds (OpenVDB grid metadata, no voxels read).
 SemanticHooks engineHooks();
+
+// The spec's lighting as the engine takes it: its environment (map file or
+// constant radiance, with the volume's up axis) and directional lights.
+EnvironmentMap environmentFor(const JobSpec& spec);
+std::vector<volstyle::DirectionalLight> lightsFor(const JobSpec& spec);
 
 // The engine camera of a spec camera (either form; row-major camera_to_world).
 Camera toCamera(const CameraSpec& camera);

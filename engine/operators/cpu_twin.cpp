@@ -221,19 +221,4 @@ std::vector<double> CpuTwin::applyWt(Linearisation l, const std::vector<double>&
   return x;
 }
 
-std::vector<double> CpuTwin::explicitMatrix(Linearisation l) const {
-  // Row k of W is Wᵀ e_k: one adjoint march per residual entry (small problems only).
-  const size_t rows = residualSize(), cols = unknownSize(l);
-  std::vector<double> W(rows * cols, 0.0);
-  std::vector<double> e(rows, 0.0);
-  for (size_t k = 0; k < rows; ++k) {
-    if (k % kPixelComponents == 3) continue;  // the 4th component is not part of W's range
-    e[k] = 1.0;
-    auto row = applyWt(l, e);
-    std::copy(row.begin(), row.end(), W.begin() + k * cols);
-    e[k] = 0.0;
-  }
-  return W;
-}
-
 }  // namespace volstyle

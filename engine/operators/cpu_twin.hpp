@@ -37,10 +37,6 @@ class CpuTwin {
   std::vector<double> applyW(Linearisation l, const std::vector<double>& x) const;
   std::vector<double> applyWt(Linearisation l, const std::vector<double>& y) const;
 
-  // Explicit rows of W (for small problems: optimality certificates in tests).
-  // Column j of the result is W e_j; returned row-major [residualSize][unknownSize].
-  std::vector<double> explicitMatrix(Linearisation l) const;
-
  private:
   struct Tap {
     uint32_t slot;

@@ -19,8 +19,9 @@ constexpr float kUnbounded = 3.0e38f;  // "no upper bound" in float bound vector
 
 double luminance(glm::dvec3 c) { return 0.2126 * c.r + 0.7152 * c.g + 0.0722 * c.b; }
 
-// Voxels whose basis function overlaps extinction: only they change a render
-// of emission or albedo (DESIGN.md: "unknowns restricted to voxels that matter").
+}  // namespace
+
+// DESIGN.md: "unknowns restricted to voxels that matter".
 std::vector<uint8_t> voxelsThatMatter(const Medium& m, Basis basis) {
   const SparseGrid& g = m.grid;
   std::vector<uint8_t> matters(g.slotCount(), 0);
@@ -37,6 +38,8 @@ std::vector<uint8_t> voxelsThatMatter(const Medium& m, Basis basis) {
   }
   return matters;
 }
+
+namespace {
 
 // Pixel (column, row) a world point projects to, or nullopt when behind the camera
 // or outside the image.
@@ -283,13 +286,10 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   result.finalRelativeResidual = result.report.solution.residualNorm / dNorm;
 
   Medium& out = result.medium;
-  auto targetResidual = [&](const Medium& m) {
-    std::vector<Camera> cs;
-    for (const auto& t : targets) cs.push_back(t.camera);
-    auto imgs = renderViews(ctx, m, env, lights, cs, settings.march, settings.lightDirections, settings.lightSeed);
+  auto targetResidual = [&](const std::vector<ImageRGBA>& imgs) {
     double num = 0, den = 0;
     for (size_t v = 0; v < targets.size(); ++v)
-      for (size_t p = 0; p < cs[v].pixelCount(); ++p)
+      for (size_t p = 0; p < cams[v].pixelCount(); ++p)
         for (int c = 0; c < 3; ++c) {
           size_t k = (op.pixelOffset(v) + p) * kPixelComponents + c;
           double d = imgs[v].rgba[p * 4 + c] - target[k];
@@ -298,7 +298,9 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
         }
     return std::sqrt(num / std::max(den, 1e-300));
   };
-  result.initialTargetResidual = targetResidual(medium);
+  result.originalRenders =
+      renderViews(ctx, medium, env, lights, cams, settings.march, settings.lightDirections, settings.lightSeed);
+  result.initialTargetResidual = targetResidual(result.originalRenders);
   if (lin == Linearisation::Emission || lin == Linearisation::Joint)
     std::copy(sol.begin(), sol.begin() + slots * 3, out.emission.values.begin());
   if (lin == Linearisation::Albedo) std::copy(sol.begin(), sol.end(), out.albedo.values.begin());
@@ -306,7 +308,8 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   if (lin == Linearisation::Extinction)
     // The renderer holds one extinction; per-channel solutions are averaged (reported).
     for (size_t s = 0; s < slots; ++s) out.sigmaT.values[s] = (sol[s * 3] + sol[s * 3 + 1] + sol[s * 3 + 2]) / 3.0f;
-  result.finalTargetResidual = targetResidual(out);
+  result.resultRenders = renderViews(ctx, out, env, lights, cams, settings.march, settings.lightDirections, settings.lightSeed);
+  result.finalTargetResidual = targetResidual(result.resultRenders);
   return result;
 }
 

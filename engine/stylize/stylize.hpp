@@ -71,12 +71,19 @@ struct StylizeResult {
   // (RGB, the render of the returned volume, exactly as it will be written).
   double initialTargetResidual = 0.0;
   double finalTargetResidual = 0.0;
+  // The renders those residuals were measured on, per target view (RGBA, alpha =
+  // 1 - T): callers write these instead of rendering the same views again.
+  std::vector<ImageRGBA> originalRenders, resultRenders;
   size_t freeUnknowns = 0, totalUnknowns = 0;
   size_t maskedPixels = 0;       // pixels given weight 0 (non-finite or invalid log-domain values)
   double qoVariation = 0.0;      // extinction: (max - min) / mean of the medium's radiance
   std::vector<std::string> warnings;
   double inscatterSeconds = 0.0;
 };
+
+// Voxels whose basis function overlaps extinction (1) — the only ones whose
+// emission or albedo changes any render; per slot of medium.grid.
+std::vector<uint8_t> voxelsThatMatter(const Medium& medium, Basis basis);
 
 StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
                       const std::vector<DirectionalLight>& lights, const std::vector<TargetView>& targets,

@@ -37,12 +37,6 @@ openvdb::math::Mat4d toVdb(const glm::dmat4& g) {
   return m;
 }
 
-// Index-space sampling of any scalar grid at VDB index coordinate ijk.
-template <class GridT>
-double scalarAt(const GridT& grid, const openvdb::Coord& ijk) {
-  return double(grid.getConstAccessor().getValue(ijk));
-}
-
 // A colour grid (vec3 or scalar) sampled at a world position, trilinearly.
 struct ColourSource {
   openvdb::GridBase::ConstPtr grid;

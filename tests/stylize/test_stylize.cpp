@@ -201,19 +201,11 @@ TEST_F(DeviceTest, BoundedSolveMatchesDoublePrecisionOptimum) {
     prior[i] = i < slots * 3 ? 0.0f : 0.8f;
     start[i] = prior[i];
   }
-  // Free: voxels with extinction nearby (what the stylizer uses).
-  for (uint32_t s = 0; s < slots; ++s) {
-    bool matters = false;
-    glm::ivec3 v = m.grid.voxelOfSlot(s);
-    for (int dz = -1; dz <= 1; ++dz)
-      for (int dy = -1; dy <= 1; ++dy)
-        for (int dx = -1; dx <= 1; ++dx) {
-          uint32_t n = m.grid.slot(v + glm::ivec3(dx, dy, dz));
-          matters = matters || (n != kInvalidSlot && m.sigmaT.at(n) > 0);
-        }
+  // Free: the voxels the stylizer would solve for.
+  auto matters = voxelsThatMatter(m, march.basis);
+  for (uint32_t s = 0; s < slots; ++s)
     for (int b = 0; b < 2; ++b)
-      for (int c = 0; c < 3; ++c) mask[b * slots * 3 + s * 3 + c] = matters ? 1.0f : 0.0f;
-  }
+      for (int c = 0; c < 3; ++c) mask[b * slots * 3 + s * 3 + c] = matters[s] ? 1.0f : 0.0f;
   solve::Regularisation reg{0.01, 1e-4, 0.01};
 
   // Reference: the same problem with W built explicitly from the twin, solved in double.
