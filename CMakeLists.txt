@@ -29,6 +29,10 @@ get_target_property(_oiio_inc OpenImageIO::OpenImageIO INTERFACE_INCLUDE_DIRECTO
 list(FILTER _oiio_inc EXCLUDE REGEX "opencv4")
 set_target_properties(OpenImageIO::OpenImageIO PROPERTIES INTERFACE_INCLUDE_DIRECTORIES "${_oiio_inc}")
 find_package(OpenColorIO CONFIG REQUIRED PATHS /usr/share/cmake)
+# Debian 12 installs OpenColorIO's CMake files in /usr/share/cmake, from which the
+# exported target computes the prefix "/" and so the include path "/include";
+# point it at the real headers.
+set_target_properties(OpenColorIO::OpenColorIO PROPERTIES INTERFACE_INCLUDE_DIRECTORIES /usr/include)
 find_package(nlohmann_json REQUIRED)
 find_package(valijson CONFIG REQUIRED)
 find_package(CLI11 CONFIG REQUIRED)

@@ -84,7 +84,7 @@ void runDemo(const DemoArgs& a) {
       }
     const fs::path& f = spec.views[i].target->file;
     fs::create_directories(f.parent_path());
-    writeExr(f, img, {{"volstyle:demo", "painted target"}});
+    writeExr(f, img, ImageMetadata{.colourSpace = "lin_rec709", .strings = {{"volstyle:demo", "painted target"}}});
     writePngPreview(fs::path(f).replace_extension(".png"), img);
     std::cout << "wrote " << f.string() << " (painted target for view '" << spec.views[i].name << "')\n";
   }

@@ -85,7 +85,7 @@ void runRender(const RenderArgs& a) {
   std::cout << "ALF_PROGRESS 0%" << std::endl;
   ImageRGBA img = renderViews(ctx, medium, env, {}, {cam}, settings, a.lights).front();  // alpha = 1 - T
   std::cout << "ALF_PROGRESS 100%" << std::endl;
-  writeExr(a.out, img, {{"volstyle:software", softwareVersion()}, {"volstyle:volume", a.volume}});
+  writeExr(a.out, img, ImageMetadata{.colourSpace = "lin_rec709", .strings = {{"volstyle:software", softwareVersion()}, {"volstyle:volume", a.volume}}});
   spdlog::info("wrote {}", a.out);
 }
 

@@ -22,13 +22,20 @@ add_library(volstyle_engine STATIC
   solve/device_space.cpp
   stylize/stylize.cpp
   io/image_io.cpp
+  io/target_image.cpp
+  colour/colour_config.cpp
+  scene/dcc_camera.cpp
+  report/raster.cpp
+  report/contact_sheet.cpp
+  report/turntable.cpp
+  report/convergence_plot.cpp
 )
 target_include_directories(volstyle_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_definitions(volstyle_engine PUBLIC
   VOLSTYLE_VERSION="${PROJECT_VERSION}")
 target_link_libraries(volstyle_engine PUBLIC
   volstyle_shaders Vulkan::Vulkan OpenVDB::openvdb OpenImageIO::OpenImageIO
-  volstyle_solve spdlog::spdlog fmt::fmt Threads::Threads)
+  OpenColorIO::OpenColorIO volstyle_solve spdlog::spdlog fmt::fmt Threads::Threads)
 if(TARGET glm::glm)
   target_link_libraries(volstyle_engine PUBLIC glm::glm)
 endif()

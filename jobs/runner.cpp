@@ -142,7 +142,7 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
   auto writeImages = [&](const std::vector<ImageRGBA>& imgs, const std::vector<std::string>& names, const fs::path& dir) {
     for (size_t i = 0; i < imgs.size(); ++i) {
       fs::path f = outDir / dir / (names[i] + ".exr");
-      writeExr(f, imgs[i], attrs);
+      writeExr(f, imgs[i], ImageMetadata{.colourSpace = "lin_rec709", .strings = attrs});
       outputs.push_back(f);
     }
   };

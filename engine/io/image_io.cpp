@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 
 namespace volstyle {
 namespace fs = std::filesystem;
@@ -19,20 +20,22 @@ void writeAtomically(const fs::path& file, const std::function<void(const fs::pa
 }
 }  // namespace
 
-void writeExr(const fs::path& file, const ImageRGBA& img, const std::map<std::string, std::string>& attributes,
-              const std::string& colorSpace) {
+void writeExr(const fs::path& file, const ImageRGBA& img, const ImageMetadata& metadata) {
   writeAtomically(file, [&](const fs::path& tmp) {
     auto out = OIIO::ImageOutput::create(tmp.string());
     if (!out) throw InputError(file, "cannot create image writer (" + OIIO::geterror() + ")");
     OIIO::ImageSpec spec(img.width, img.height, 4, OIIO::TypeDesc::FLOAT);
     spec.channelnames = {"R", "G", "B", "A"};
     spec.alpha_channel = 3;
-    spec.attribute("oiio:ColorSpace", colorSpace);
     spec.attribute("compression", "zip");
-    // Rec.709 / sRGB primaries, D65 white: what the scene-linear working space uses.
-    const float chroma[8] = {0.64f, 0.33f, 0.30f, 0.60f, 0.15f, 0.06f, 0.3127f, 0.3290f};
-    spec.attribute("chromaticities", OIIO::TypeDesc(OIIO::TypeDesc::FLOAT, 8), chroma);
-    for (const auto& [k, v] : attributes) spec.attribute(k, v);
+    if (!metadata.colourSpace.empty()) spec.attribute("oiio:ColorSpace", metadata.colourSpace);
+    if (metadata.colourSpace == "lin_rec709") {
+      // Rec.709 / sRGB primaries, D65 white.
+      const float chroma[8] = {0.64f, 0.33f, 0.30f, 0.60f, 0.15f, 0.06f, 0.3127f, 0.3290f};
+      spec.attribute("chromaticities", OIIO::TypeDesc(OIIO::TypeDesc::FLOAT, 8), chroma);
+    }
+    for (const auto& [k, v] : metadata.strings) spec.attribute(k, v);
+    for (const auto& [k, m] : metadata.matrices) spec.attribute(k, OIIO::TypeMatrix44, &m[0][0]);
     if (!out->open(tmp.string(), spec) || !out->write_image(OIIO::TypeDesc::FLOAT, img.rgba.data()) || !out->close())
       throw InputError(file, "cannot write EXR (" + out->geterror() + ")");
   });
@@ -50,6 +53,15 @@ ImageRGBA readImage(const fs::path& file) {
   std::vector<float> data(size_t(spec.width) * spec.height * spec.nchannels);
   if (!in->read_image(0, 0, 0, spec.nchannels, OIIO::TypeDesc::FLOAT, data.data()))
     throw InputError(file, "cannot read pixels (" + in->geterror() + ")");
+  if (const auto* cs = spec.find_attribute("oiio:ColorSpace")) img.metadata.colourSpace = cs->get_string();
+  for (const auto& p : spec.extra_attribs) {
+    if (p.type() == OIIO::TypeString) img.metadata.strings[p.name().string()] = p.get_string();
+    if (p.type() == OIIO::TypeMatrix44) {
+      glm::mat4 m;
+      std::memcpy(&m[0][0], p.data(), sizeof(float) * 16);
+      img.metadata.matrices[p.name().string()] = m;
+    }
+  }
   img.rgba.resize(size_t(spec.width) * spec.height * 4);
   for (size_t i = 0; i < size_t(spec.width) * spec.height; ++i) {
     for (int c = 0; c < 3; ++c) img.rgba[i * 4 + c] = data[i * spec.nchannels + std::min(c, spec.nchannels - 1)];
