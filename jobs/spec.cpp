@@ -100,7 +100,7 @@ std::string lower(std::string s) {
 }  // namespace
 
 Mat4 CameraSpec::worldFromCamera() const {
-  if (form == Form::Matrix) return cameraToWorld;
+  if (form == Form::Matrix || form == Form::FromExr) return cameraToWorld;
   const Vec3 f = normalized(sub(lookAt, position));
   const Vec3 r = normalized(cross(f, up));
   const Vec3 u = cross(r, f);
@@ -108,6 +108,11 @@ Mat4 CameraSpec::worldFromCamera() const {
           r[1], u[1], -f[1], position[1],  //
           r[2], u[2], -f[2], position[2],  //
           0,    0,    0,     1};
+}
+
+double fovYDegFromFilmback(const FilmbackSpec& f, int width, int height) {
+  const double tanHalfX = 0.5 * f.horizontalAperture / f.focalLength;
+  return 2.0 * std::atan(tanHalfX * double(height) / double(std::max(1, width))) * 180.0 / std::numbers::pi;
 }
 
 // ----- colour spaces ---------------------------------------------------------------
@@ -375,6 +380,25 @@ class Checker {
     CameraSpec c;
     c.up = upVector(spec_.volume.upAxis);
     if (!cam.is_object()) return c;
+    if (cam.contains("from_exr")) {
+      c.form = CameraSpec::Form::FromExr;
+      c.width = c.height = 0;
+      if (auto f = readPath(cam, "from_exr", ptr(p, "from_exr"), true)) c.exrFile = *f;
+      std::error_code ec;
+      if (opt_.hooks.exrCamera && clean(ptr(p, "from_exr")) && fs::is_regular_file(c.exrFile, ec)) {
+        ExrCameraResult r = opt_.hooks.exrCamera(c.exrFile);
+        if (r.camera) {
+          c.cameraToWorld = r.camera->cameraToWorld;
+          c.fovYDeg = r.camera->fovYDeg;
+          c.width = r.camera->width;
+          c.height = r.camera->height;
+        } else {
+          error(ptr(p, "from_exr"), "no usable camera in " + c.exrFile.filename().string() + ": " + r.error,
+                "an EXR with worldToCamera and worldToNDC attributes", "\"" + c.exrFile.string() + "\"");
+        }
+      }
+      return c;
+    }
     c.form = cam.contains("camera_to_world") ? CameraSpec::Form::Matrix : CameraSpec::Form::LookAt;
     readVec3(cam, "position", c.position);
     readVec3(cam, "look_at", c.lookAt);
@@ -388,8 +412,58 @@ class Checker {
       c.width = (*r)[0].get<int>();
       c.height = (*r)[1].get<int>();
     }
+    readLens(cam, c, p);
     if (clean(p)) checkCamera(cam, c, p);
     return c;
+  }
+
+  // The lens: exactly one of fov_y_deg or a filmback (focal_length +
+  // horizontal_aperture [+ vertical_aperture]).
+  void readLens(const json& cam, CameraSpec& c, const std::string& p) {
+    const bool fov = cam.contains("fov_y_deg");
+    const bool focal = cam.contains("focal_length"), hAp = cam.contains("horizontal_aperture"),
+               vAp = cam.contains("vertical_aperture");
+    if (fov && (focal || hAp || vAp)) {
+      error(ptr(p, focal ? "focal_length" : hAp ? "horizontal_aperture" : "vertical_aperture"),
+            "give the lens either as fov_y_deg or as focal_length + horizontal_aperture, not both",
+            "one lens description", "both");
+      return;
+    }
+    if (!fov && !focal && !hAp) {
+      error(ptr(p, "fov_y_deg"), "the camera has no lens: set fov_y_deg, or focal_length and horizontal_aperture",
+            "fov_y_deg or focal_length + horizontal_aperture", "nothing");
+      return;
+    }
+    if (fov) return;
+    if (!focal || !hAp) {
+      error(ptr(p, focal ? "horizontal_aperture" : "focal_length"),
+            std::string("a filmback needs both focal_length and horizontal_aperture; ") +
+                (focal ? "horizontal_aperture" : "focal_length") + " is missing",
+            "focal_length and horizontal_aperture", "only one of them");
+      return;
+    }
+    FilmbackSpec f;
+    readNumber(cam, "focal_length", f.focalLength);
+    readNumber(cam, "horizontal_aperture", f.horizontalAperture);
+    if (vAp) {
+      double v = 0.0;
+      readNumber(cam, "vertical_aperture", v);
+      f.verticalAperture = v;
+    }
+    c.filmback = f;
+    if (!clean(p) || c.width <= 0 || c.height <= 0) return;
+    c.fovYDeg = fovYDegFromFilmback(f, c.width, c.height);
+    if (f.verticalAperture) {
+      const double filmAspect = f.horizontalAperture / *f.verticalAperture;
+      const double imageAspect = double(c.width) / double(c.height);
+      if (std::abs(filmAspect / imageAspect - 1.0) > 1e-3)
+        error(ptr(p, "vertical_aperture"),
+              fmt::format("the film aperture {} x {} has aspect {:.4f} but the resolution {} x {} has {:.4f}; volstyle "
+                          "renders square pixels with the horizontal aperture spanning the width, so this camera "
+                          "would not match the DCC's (drop vertical_aperture or fix the resolution)",
+                          f.horizontalAperture, *f.verticalAperture, filmAspect, c.width, c.height, imageAspect),
+              fmt::format("aspect {:.4f}", imageAspect), fmt::format("aspect {:.4f}", filmAspect));
+    }
   }
 
   void checkCamera(const json& cam, const CameraSpec& c, const std::string& p) {
@@ -563,7 +637,8 @@ class Checker {
       if (auto cs = member(*t, "colorspace"); cs && cs->is_string()) {
         target.colorspace = cs->get<std::string>();
         if (clean(ptr(tp, "colorspace"))) {
-          const auto& known = knownColorSpaces();
+          const std::vector<std::string> known =
+              opt_.hooks.colourSpaceNames ? opt_.hooks.colourSpaceNames() : knownColorSpaces();
           auto it = std::find_if(known.begin(), known.end(),
                                  [&](const std::string& k) { return lower(k) == lower(target.colorspace); });
           if (it == known.end()) {
@@ -701,7 +776,7 @@ class Checker {
 
   void checkImageSize(const fs::path& file, const std::string& filePtr, const CameraSpec& cam,
                       const std::string& camPtr) {
-    if (!opt_.hooks.imageSize || file.empty() || !clean(filePtr) || !clean(camPtr)) return;
+    if (!opt_.hooks.imageSize || file.empty() || !clean(filePtr) || !clean(camPtr) || !cam.resolved()) return;
     std::error_code ec;
     if (!fs::is_regular_file(file, ec)) return;
     const auto size = opt_.hooks.imageSize(file);
@@ -715,7 +790,7 @@ class Checker {
   }
 
   void checkVisibility(const Bounds3& b, const CameraSpec& cam, const std::string& camPtr) {
-    if (!clean(camPtr)) return;
+    if (!clean(camPtr) || !cam.resolved()) return;
     const Mat4 m = cam.worldFromCamera();
     const Vec3 right = normalized({m[0], m[4], m[8]});
     const Vec3 up = normalized({m[1], m[5], m[9]});
@@ -886,6 +961,7 @@ json vec(const std::array<double, 3>& v) { return json::array({v[0], v[1], v[2]}
 
 json cameraJson(const CameraSpec& c) {
   json j;
+  if (c.form == CameraSpec::Form::FromExr) return {{"from_exr", c.exrFile.string()}};
   if (c.form == CameraSpec::Form::LookAt) {
     j["position"] = vec(c.position);
     j["look_at"] = vec(c.lookAt);
@@ -893,7 +969,13 @@ json cameraJson(const CameraSpec& c) {
   } else {
     j["camera_to_world"] = json(c.cameraToWorld);
   }
-  j["fov_y_deg"] = c.fovYDeg;
+  if (c.filmback) {
+    j["focal_length"] = c.filmback->focalLength;
+    j["horizontal_aperture"] = c.filmback->horizontalAperture;
+    if (c.filmback->verticalAperture) j["vertical_aperture"] = *c.filmback->verticalAperture;
+  } else {
+    j["fov_y_deg"] = c.fovYDeg;
+  }
   j["resolution"] = json::array({c.width, c.height});
   return j;
 }

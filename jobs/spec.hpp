@@ -92,8 +92,20 @@ struct LightingSpec {
   bool operator==(const LightingSpec&) const = default;
 };
 
+/// Lens given as a filmback (USD / Houdini / Maya style): focal length and film
+/// aperture in the same unit (mm in Houdini, Maya and Blender; tenths of a scene
+/// unit in USD), so only their ratio matters. The horizontal aperture spans the
+/// image width; fov_y follows from it and the resolution.
+struct FilmbackSpec {
+  double focalLength = 50.0;
+  double horizontalAperture = 36.0;
+  std::optional<double> verticalAperture;  ///< checked against the resolution's aspect
+
+  bool operator==(const FilmbackSpec&) const = default;
+};
+
 struct CameraSpec {
-  enum class Form { LookAt, Matrix };
+  enum class Form { LookAt, Matrix, FromExr };
   Form form = Form::LookAt;
   // Form::LookAt
   Vec3 position{0.0, 0.0, 5.0};
@@ -101,17 +113,38 @@ struct CameraSpec {
   Vec3 up{0.0, 1.0, 0.0};  ///< resolved: defaults to the volume's up axis
   // Form::Matrix
   Mat4 cameraToWorld{1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
-  // Both forms
+  // Form::FromExr: the camera of a render, from the EXR's worldToCamera /
+  // worldToNDC attributes. When the engine's hook read them at validation time,
+  // cameraToWorld, fovYDeg, width and height hold what they say (otherwise
+  // width = height = 0); the job itself reads the file again when it runs.
+  std::filesystem::path exrFile;
+  // LookAt and Matrix: the lens, as fov_y_deg or as a filmback (then fovYDeg is
+  // resolved from it).
+  std::optional<FilmbackSpec> filmback;
   double fovYDeg = 45.0;
   int width = 512;
   int height = 512;
 
-  /// Camera-to-world matrix for either form (row-major; camera looks along -z).
+  /// Camera-to-world matrix for any form (row-major; camera looks along -z).
   /// For Form::LookAt it is the orthonormal frame built from position/look_at/up.
   Mat4 worldFromCamera() const;
+  /// False for a FromExr camera whose file could not be read at validation time.
+  bool resolved() const { return width > 0 && height > 0; }
 
-  bool operator==(const CameraSpec&) const = default;
+  /// A FromExr camera equals another when it names the same file (what it read
+  /// from the file is not part of the spec).
+  bool operator==(const CameraSpec& o) const {
+    if (form != o.form) return false;
+    if (form == Form::FromExr) return exrFile == o.exrFile;
+    return position == o.position && lookAt == o.lookAt && up == o.up && cameraToWorld == o.cameraToWorld &&
+           filmback == o.filmback && fovYDeg == o.fovYDeg && width == o.width && height == o.height;
+  }
 };
+
+/// fov_y (degrees) of a filmback for an image of width x height: the horizontal
+/// aperture spans the width. (Camera::fromFilmback in the engine uses the same
+/// rule; tests/integration checks that they agree.)
+double fovYDegFromFilmback(const FilmbackSpec& filmback, int width, int height);
 
 struct TargetSpec {
   std::filesystem::path file;
@@ -259,6 +292,11 @@ struct Bounds3 {
   Vec3 max;
 };
 
+struct ExrCameraResult {
+  std::optional<CameraSpec> camera;  ///< Form::Matrix with fov and resolution
+  std::string error;                 ///< why not, when camera is empty
+};
+
 /// Optional callbacks for semantic checks that need to read images or volumes.
 /// Each may return std::nullopt when it cannot tell (the check is then skipped).
 struct SemanticHooks {
@@ -266,6 +304,12 @@ struct SemanticHooks {
   std::function<std::optional<std::pair<int, int>>(const std::filesystem::path&)> imageSize;
   /// World-space bounding box of the volume's active voxels.
   std::function<std::optional<Bounds3>(const VolumeSpec&)> volumeBounds;
+  /// The camera an EXR's worldToCamera / worldToNDC attributes describe, as a
+  /// matrix camera (cameraToWorld, fovYDeg, width, height); or why there is none.
+  std::function<ExrCameraResult(const std::filesystem::path&)> exrCamera;
+  /// Colour-space names (spaces, aliases, roles) the active OCIO config accepts;
+  /// when unset, knownColorSpaces() is used.
+  std::function<std::vector<std::string>()> colourSpaceNames;
 };
 
 struct ParseOptions {

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numbers>
 #include <set>
 
 #include "jobs/schema_validation.hpp"
@@ -85,7 +86,7 @@ const std::vector<Case>& corpusTable() {
        false,
        {{"/volume/density_scael", "unknown field \"density_scael\", did you mean \"density_scale\"?"},
         {"/views/0/camera/fov_deg", "unknown field \"fov_deg\" for a look-at camera, did you mean \"fov_y_deg\"?"},
-        {"/views/0/camera/fov_y_deg", "missing required field, expected number in (0, 180)"},
+        {"/views/0/camera/fov_y_deg", "the camera has no lens: set fov_y_deg, or focal_length and horizontal_aperture"},
         {"/views/0/target/color_space", "did you mean \"colorspace\"?"},
         {"/solve/regularisation", "did you mean \"regularization\"?"}}},
       {"wrong_types.json",
@@ -257,6 +258,15 @@ const std::vector<Case>& corpusTable() {
         {"/views/2/camera", "is outside the camera's field of view"},
         {"/views/4/camera", "the camera faces away from the volume"}},
        {{"/views/3/camera", "the camera is inside the volume's bounding box"}}},
+      {"camera_lens_and_exr.json",
+       Layer::Semantic,
+       2,
+       true,
+       {{"/views/0/camera/focal_length", "either as fov_y_deg or as focal_length + horizontal_aperture, not both"},
+        {"/views/1/camera/horizontal_aperture", "a filmback needs both focal_length and horizontal_aperture"},
+        {"/views/2/camera/vertical_aperture", "the film aperture 36 x 24 has aspect 1.5000 but the resolution 64 x 64 has 1.0000"},
+        {"/views/5/camera/from_exr", "no usable camera in w0.exr: no worldToCamera attribute"},
+        {"/views/6/camera/from_exr", "file not found: shots/nope.exr"}}},
       {"many_errors.json",
        Layer::Schema,
        2,
@@ -283,6 +293,16 @@ SemanticHooks fakeHooks() {
     return std::nullopt;
   };
   h.volumeBounds = [](const VolumeSpec&) -> std::optional<Bounds3> { return Bounds3{{-1, -1, -1}, {1, 1, 1}}; };
+  h.exrCamera = [](const fs::path& p) -> ExrCameraResult {
+    if (p.filename() != "v0.exr") return {std::nullopt, "no worldToCamera attribute"};
+    CameraSpec c;
+    c.form = CameraSpec::Form::Matrix;
+    c.cameraToWorld = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 4, 0, 0, 0, 1};
+    c.fovYDeg = 40;
+    c.width = 1920;
+    c.height = 1080;
+    return {c, ""};
+  };
   return h;
 }
 
@@ -558,6 +578,34 @@ TEST_F(SpecTest, ColourSpacesAndCameras) {
   const Mat4 w = cam.worldFromCamera();
   const Mat4 expected{1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 5, 0, 0, 0, 1};
   for (int i = 0; i < 16; ++i) EXPECT_NEAR(w[i], expected[i], 1e-12) << i;
+}
+
+TEST_F(SpecTest, FilmbackAndExrCamerasResolveAndRoundTrip) {
+  json doc = json::parse(volstyle::jobs::test::readText(kCorpus / "camera_lens_and_exr.json"));
+  json views = json::array({doc["views"][3], doc["views"][4]});  // filmback_ok, exr_ok
+  doc["views"] = views;
+  ParseOptions o;
+  o.base = base.path();
+  o.hooks = fakeHooks();
+  const ParseResult r = parseJobJson(doc, "lens.json", o);
+  ASSERT_TRUE(r.spec) << r.report.format();
+  const CameraSpec& film = r.spec->views[0].camera;
+  ASSERT_TRUE(film.filmback);
+  // 35 mm lens, 36 mm wide film, 96x64 pixels: tan(fovY/2) = 18/35 * 64/96.
+  EXPECT_NEAR(film.fovYDeg, 2.0 * std::atan(18.0 / 35.0 * 64.0 / 96.0) * 180.0 / std::numbers::pi, 1e-12);
+  const CameraSpec& exr = r.spec->views[1].camera;
+  EXPECT_EQ(exr.form, CameraSpec::Form::FromExr);
+  ASSERT_TRUE(exr.resolved());
+  EXPECT_EQ(exr.width, 1920);
+  EXPECT_EQ(exr.worldFromCamera()[11], 4.0);
+  // The resolved spec keeps the lens as written and the EXR as the camera's source.
+  const json resolved = toJson(*r.spec);
+  EXPECT_EQ(resolved["views"][0]["camera"]["focal_length"], 35.0);
+  EXPECT_FALSE(resolved["views"][0]["camera"].contains("fov_y_deg"));
+  EXPECT_EQ(resolved["views"][1]["camera"], (json{{"from_exr", (base.path() / "shots/v0.exr").string()}}));
+  const ParseResult again = parseJobJson(resolved, "resolved.json", o);
+  ASSERT_TRUE(again.spec) << again.report.format();
+  EXPECT_EQ(*again.spec, *r.spec);
 }
 
 TEST_F(SpecTest, MissingJobFile) {

@@ -231,17 +231,18 @@ TEST_F(SpoolTest, StaleClaimIsRequeuedAndOwnerCannotPublish) {
   Spool spool(root());
   const WorkerId owner = fakeWorker("otherhost", 12);
   const WorkerId me = WorkerId::forThisProcess();
-  spool.registerWorker(owner, 100ms);
+  // Leases long enough that "not stale yet" holds on a loaded machine.
+  spool.registerWorker(owner, 2s);
   const std::string ticket = spool.submit(job("stale"), "stale");
   auto claim = spool.claimNext(owner);
   ASSERT_TRUE(claim);
   volstyle::jobs::test::writeText(claim->stagingDir() / "partial.txt", "half");
 
   Spool::RecoveryOptions ro;
-  ro.lease = 100ms;
+  ro.lease = 2s;
   EXPECT_TRUE(spool.recoverStale(me, ro).empty()) << "not stale yet";
-  std::this_thread::sleep_for(250ms);
-  EXPECT_TRUE(spool.status(100ms).running.at(0).stale);
+  std::this_thread::sleep_for(2500ms);
+  EXPECT_TRUE(spool.status(2s).running.at(0).stale);
   const auto events = spool.recoverStale(me, ro);
   ASSERT_EQ(events.size(), 1u);
   EXPECT_EQ(events[0].kind, SpoolEvent::Kind::Requeued);
