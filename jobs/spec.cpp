@@ -562,6 +562,7 @@ class Checker {
       if (auto e = member(*l, "environment"); e && e->is_object()) {
         EnvironmentSpec env;
         if (auto f = readPath(*e, "file", "/lighting/environment/file", true)) env.file = *f;
+        env.colorspace = readColourSpace(*e, "/lighting/environment", env.file);
         readNumber(*e, "intensity", env.intensity);
         readNumber(*e, "rotation_deg", env.rotationDeg);
         L.environment = env;
@@ -625,6 +626,33 @@ class Checker {
     }
   }
 
+  // `colorspace` of an image input at `p`: the name given (checked against the
+  // active OCIO config's names, spelled as the config spells it), or the default
+  // for the file's extension.
+  std::string readColourSpace(const json& obj, const std::string& p, const fs::path& file) {
+    if (auto cs = member(obj, "colorspace"); cs && cs->is_string()) {
+      std::string name = cs->get<std::string>();
+      if (!clean(ptr(p, "colorspace"))) return name;
+      const std::vector<std::string> known =
+          opt_.hooks.colourSpaceNames ? opt_.hooks.colourSpaceNames() : knownColorSpaces();
+      auto it = std::find_if(known.begin(), known.end(), [&](const std::string& k) { return lower(k) == lower(name); });
+      if (it != known.end()) return *it;
+      std::vector<std::string> quoted;
+      for (const auto& k : known) quoted.push_back("\"" + k + "\"");
+      error(ptr(p, "colorspace"), fmt::format("unknown colour space \"{}\" (known: {})", name, fmt::join(quoted, ", ")),
+            "a known colour space name", "\"" + name + "\"");
+      return name;
+    }
+    if (file.empty()) return {};
+    if (auto cs = defaultColorSpaceFor(file)) return *cs;
+    if (clean(ptr(p, "file")))
+      error(ptr(p, "colorspace"),
+            fmt::format("cannot infer the colour space of \"{}\" from its extension; set colorspace",
+                        file.filename().string()),
+            "a colour space name", "nothing");
+    return {};
+  }
+
   ViewSpec readView(const json& v, const std::string& p) {
     ViewSpec view;
     if (!v.is_object()) return view;
@@ -634,33 +662,7 @@ class Checker {
       TargetSpec target;
       const std::string tp = ptr(p, "target");
       if (auto f = readPath(*t, "file", ptr(tp, "file"), true)) target.file = *f;
-      if (auto cs = member(*t, "colorspace"); cs && cs->is_string()) {
-        target.colorspace = cs->get<std::string>();
-        if (clean(ptr(tp, "colorspace"))) {
-          const std::vector<std::string> known =
-              opt_.hooks.colourSpaceNames ? opt_.hooks.colourSpaceNames() : knownColorSpaces();
-          auto it = std::find_if(known.begin(), known.end(),
-                                 [&](const std::string& k) { return lower(k) == lower(target.colorspace); });
-          if (it == known.end()) {
-            std::vector<std::string> quoted;
-            for (const auto& k : known) quoted.push_back("\"" + k + "\"");
-            error(ptr(tp, "colorspace"),
-                  fmt::format("unknown colour space \"{}\" (known: {})", target.colorspace, fmt::join(quoted, ", ")),
-                  "a known colour space name", "\"" + target.colorspace + "\"");
-          } else {
-            target.colorspace = *it;
-          }
-        }
-      } else if (!target.file.empty()) {
-        if (auto cs = defaultColorSpaceFor(target.file)) {
-          target.colorspace = *cs;
-        } else if (clean(ptr(tp, "file"))) {
-          error(ptr(tp, "colorspace"),
-                fmt::format("cannot infer the colour space of \"{}\" from its extension; set colorspace",
-                            target.file.filename().string()),
-                "a colour space name", "nothing");
-        }
-      }
+      target.colorspace = readColourSpace(*t, tp, target.file);
       view.target = target;
     }
     if (auto w = member(v, "weight")) {
@@ -1003,6 +1005,7 @@ json toJson(const JobSpec& s) {
   json light;
   if (s.lighting.environment)
     light["environment"] = {{"file", s.lighting.environment->file.string()},
+                            {"colorspace", s.lighting.environment->colorspace},
                             {"intensity", s.lighting.environment->intensity},
                             {"rotation_deg", s.lighting.environment->rotationDeg}};
   light["constant_radiance"] = vec(s.lighting.constantRadiance);

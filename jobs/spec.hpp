@@ -70,6 +70,7 @@ struct MediumSpec {
 
 struct EnvironmentSpec {
   std::filesystem::path file;
+  std::string colorspace;  ///< resolved: default by extension (as for targets)
   double intensity = 1.0;
   double rotationDeg = 0.0;
 
