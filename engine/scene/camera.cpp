@@ -51,8 +51,38 @@ Camera Camera::fromMatrix(const glm::dmat4& m, double fov, int w, int h) {
   return c;
 }
 
+Camera Camera::fromFilmback(const glm::dmat4& worldFromCamera, double focalLength, double horizontalAperture,
+                            std::optional<double> verticalAperture, int w, int h) {
+  auto positive = [](double v) { return std::isfinite(v) && v > 0.0; };
+  if (!positive(focalLength)) throw SettingError(fmt::format("camera focal_length must be > 0, got {}", focalLength));
+  if (!positive(horizontalAperture))
+    throw SettingError(fmt::format("camera horizontal_aperture must be > 0, got {}", horizontalAperture));
+  if (verticalAperture && !positive(*verticalAperture))
+    throw SettingError(fmt::format("camera vertical_aperture must be > 0, got {}", *verticalAperture));
+  if (w <= 0 || h <= 0) throw SettingError(fmt::format("camera resolution must be in 1..16384, got {}x{}", w, h));
+  double imageAspect = double(w) / double(h);
+  if (verticalAperture) {
+    // Square pixels: the film back's aspect must be the image's. A DCC resolves a
+    // mismatch by a film-fit rule (USD aspectRatioConformPolicy, Maya filmFit,
+    // Blender sensor_fit) or by non-square pixels; volstyle renders neither.
+    double filmAspect = horizontalAperture / *verticalAperture;
+    if (std::abs(filmAspect / imageAspect - 1.0) > 1e-3)
+      throw SettingError(fmt::format(
+          "camera film back {} x {} has aspect {:.5f} but the resolution {}x{} has aspect {:.5f} (differ by {:.2f} %, "
+          "more than 0.1 %): volstyle renders square pixels and does not guess a film fit; give a resolution with the "
+          "film back's aspect, or omit vertical_aperture (the horizontal aperture then spans the image width)",
+          horizontalAperture, *verticalAperture, filmAspect, w, h, imageAspect,
+          100.0 * std::abs(filmAspect / imageAspect - 1.0)));
+  }
+  double tanHalfX = horizontalAperture / (2.0 * focalLength);
+  double fovY = glm::degrees(2.0 * std::atan(tanHalfX / imageAspect));
+  return fromMatrix(worldFromCamera, fovY, w, h);
+}
+
+double Camera::tanHalfFovY() const { return std::tan(glm::radians(fovYDegrees) * 0.5); }
+
 glm::dvec3 Camera::directionCamera(int px, int py) const {
-  double t = std::tan(glm::radians(fovYDegrees) * 0.5);
+  double t = tanHalfFovY();
   double aspect = double(width) / double(height);
   double nx = (px + 0.5) / width * 2.0 - 1.0;
   double ny = 1.0 - (py + 0.5) / height * 2.0;
