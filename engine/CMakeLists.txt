@@ -24,6 +24,7 @@ add_library(volstyle_engine STATIC
   io/image_io.cpp
   io/target_image.cpp
   colour/colour_config.cpp
+  colour/chromaticities.cpp
   scene/dcc_camera.cpp
   report/raster.cpp
   report/contact_sheet.cpp
@@ -31,6 +32,13 @@ add_library(volstyle_engine STATIC
   report/convergence_plot.cpp
 )
 target_include_directories(volstyle_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+# The shipped OpenColorIO config (colour/volstyle.ocio) is embedded as a string
+# so an installed binary needs no repo files; re-run CMake when it changes.
+file(READ ${CMAKE_CURRENT_SOURCE_DIR}/colour/volstyle.ocio VOLSTYLE_OCIO_CONFIG_TEXT)
+configure_file(colour/shipped_config_text.hpp.in
+  ${CMAKE_CURRENT_BINARY_DIR}/generated/colour/shipped_config_text.hpp @ONLY)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS colour/volstyle.ocio colour/shipped_config_text.hpp.in)
+target_include_directories(volstyle_engine PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
 target_compile_definitions(volstyle_engine PUBLIC
   VOLSTYLE_VERSION="${PROJECT_VERSION}")
 target_link_libraries(volstyle_engine PUBLIC

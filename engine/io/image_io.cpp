@@ -1,6 +1,7 @@
 #include "io/image_io.hpp"
 
 #include "core/errors.hpp"
+#include "core/version.hpp"
 
 #include <OpenImageIO/imageio.h>
 #include <fmt/format.h>
@@ -8,19 +9,98 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <functional>
 
 namespace volstyle {
 namespace fs = std::filesystem;
 
 namespace {
+
+// EXR header attribute with the OCIO colour-space name (ours: OIIO 2.4 drops
+// oiio:ColorSpace on EXR output, see the header) and OpenEXR 3.4's standard ID.
+constexpr const char* kColourSpaceAttr = "volstyle:colourSpace";
+constexpr const char* kInteropIdAttr = "colorInteropID";
+
 void writeAtomically(const fs::path& file, const std::function<void(const fs::path&)>& write) {
   fs::path tmp = file.parent_path() / (file.stem().string() + ".tmp" + file.extension().string());
   write(tmp);
   fs::rename(tmp, file);
 }
+
+std::unique_ptr<OIIO::ImageInput> openForRead(const fs::path& file) {
+  std::error_code ec;
+  if (!fs::exists(file, ec)) throw InputError(file, "file not found");
+  // Keep unassociated alpha as stored: OIIO would otherwise premultiply PNG /
+  // TIFF pixels on read, in whatever (non-linear) encoding they are.
+  OIIO::ImageSpec config;
+  config.attribute("oiio:UnassociatedAlpha", 1);
+  auto in = OIIO::ImageInput::open(file.string(), &config);
+  if (!in) throw InputError(file, "not a readable image (" + OIIO::geterror() + ")");
+  return in;
+}
+
+ImageRGBA headerFrom(const OIIO::ImageInput& in) {
+  const OIIO::ImageSpec& spec = in.spec();
+  ImageRGBA img;
+  img.width = spec.width;
+  img.height = spec.height;
+  img.file.format = in.format_name();
+  img.file.isFloat = spec.format.is_floating_point();
+  img.file.bitsPerSample = spec.get_int_attribute("oiio:BitsPerSample", int(spec.format.size() * 8));
+  img.file.channels = spec.nchannels;
+  img.file.hasAlpha = spec.alpha_channel >= 0;
+  img.file.oiioColourSpaceGuess = spec.get_string_attribute("oiio:ColorSpace");
+  img.alpha = img.file.hasAlpha && spec.get_int_attribute("oiio:UnassociatedAlpha", 0) != 0
+                  ? AlphaAssociation::Straight
+                  : AlphaAssociation::Premultiplied;
+
+  std::string interopId;
+  for (const auto& p : spec.extra_attribs) {
+    const std::string name = p.name().string();
+    if (p.type() == OIIO::TypeString) {
+      if (name == kColourSpaceAttr) img.metadata.colourSpace = p.get_string();
+      else if (name == kInteropIdAttr) interopId = p.get_string();
+      else if (name != "oiio:ColorSpace") img.metadata.strings[name] = p.get_string();
+    } else if (p.type() == OIIO::TypeMatrix44) {
+      glm::mat4 m;
+      std::memcpy(&m[0][0], p.data(), sizeof(float) * 16);
+      img.metadata.matrices[name] = m;
+    } else if (name == "chromaticities" && p.type() == OIIO::TypeDesc(OIIO::TypeDesc::FLOAT, 8)) {
+      Chromaticities c;
+      std::memcpy(c.data(), p.data(), sizeof(float) * 8);
+      img.metadata.chromaticities = c;
+    }
+  }
+  if (img.metadata.colourSpace.empty()) img.metadata.colourSpace = interopId;
+  return img;
+}
+
+// Index of the channel called `name` (case-insensitive), or -1.
+int channelNamed(const OIIO::ImageSpec& spec, std::string_view name) {
+  for (int c = 0; c < spec.nchannels; ++c) {
+    const std::string& n = spec.channelnames[c];
+    if (n.size() == name.size() &&
+        std::equal(n.begin(), n.end(), name.begin(), [](char a, char b) { return std::tolower(a) == std::tolower(b); }))
+      return c;
+  }
+  return -1;
+}
+
 }  // namespace
 
 void writeExr(const fs::path& file, const ImageRGBA& img, const ImageMetadata& metadata) {
+  if (img.width <= 0 || img.height <= 0 || img.rgba.size() != size_t(img.width) * img.height * 4)
+    throw SettingError(fmt::format("{}: image to write is {}x{} with {} floats (want width*height*4)", file.string(),
+                                   img.width, img.height, img.rgba.size()));
+  // EXR holds premultiplied colour.
+  const std::vector<float>* pixels = &img.rgba;
+  std::vector<float> premultiplied;
+  if (img.alpha == AlphaAssociation::Straight) {
+    premultiplied = img.rgba;
+    for (size_t i = 0; i < premultiplied.size(); i += 4)
+      for (int c = 0; c < 3; ++c) premultiplied[i + c] *= premultiplied[i + 3];
+    pixels = &premultiplied;
+  }
   writeAtomically(file, [&](const fs::path& tmp) {
     auto out = OIIO::ImageOutput::create(tmp.string());
     if (!out) throw InputError(file, "cannot create image writer (" + OIIO::geterror() + ")");
@@ -28,63 +108,101 @@ void writeExr(const fs::path& file, const ImageRGBA& img, const ImageMetadata& m
     spec.channelnames = {"R", "G", "B", "A"};
     spec.alpha_channel = 3;
     spec.attribute("compression", "zip");
-    if (!metadata.colourSpace.empty()) spec.attribute("oiio:ColorSpace", metadata.colourSpace);
-    if (metadata.colourSpace == "lin_rec709") {
-      // Rec.709 / sRGB primaries, D65 white.
-      const float chroma[8] = {0.64f, 0.33f, 0.30f, 0.60f, 0.15f, 0.06f, 0.3127f, 0.3290f};
-      spec.attribute("chromaticities", OIIO::TypeDesc(OIIO::TypeDesc::FLOAT, 8), chroma);
-    }
     for (const auto& [k, v] : metadata.strings) spec.attribute(k, v);
+    if (!metadata.strings.count("volstyle:software")) spec.attribute("volstyle:software", softwareVersion());
+    if (!metadata.colourSpace.empty()) {
+      spec.attribute(kColourSpaceAttr, metadata.colourSpace);
+      spec.attribute("oiio:ColorSpace", metadata.colourSpace);  // for OIIO versions that write it (>= 2.5)
+      if (auto id = knownColourInteropId(metadata.colourSpace)) spec.attribute(kInteropIdAttr, *id);
+    }
+    std::optional<Chromaticities> chroma = metadata.chromaticities;
+    if (!chroma && !metadata.colourSpace.empty()) chroma = knownChromaticities(metadata.colourSpace);
+    if (chroma) spec.attribute("chromaticities", OIIO::TypeDesc(OIIO::TypeDesc::FLOAT, 8), chroma->data());
     for (const auto& [k, m] : metadata.matrices) spec.attribute(k, OIIO::TypeMatrix44, &m[0][0]);
-    if (!out->open(tmp.string(), spec) || !out->write_image(OIIO::TypeDesc::FLOAT, img.rgba.data()) || !out->close())
+    if (!out->open(tmp.string(), spec) || !out->write_image(OIIO::TypeDesc::FLOAT, pixels->data()) || !out->close())
       throw InputError(file, "cannot write EXR (" + out->geterror() + ")");
   });
 }
 
+void writeExr(const fs::path& file, const ImageRGBA& img) { writeExr(file, img, img.metadata); }
+
+ImageRGBA readImageHeader(const fs::path& file) {
+  auto in = openForRead(file);
+  return headerFrom(*in);
+}
+
 ImageRGBA readImage(const fs::path& file) {
-  std::error_code ec;
-  if (!fs::exists(file, ec)) throw InputError(file, "file not found");
-  auto in = OIIO::ImageInput::open(file.string());
-  if (!in) throw InputError(file, "not a readable image (" + OIIO::geterror() + ")");
-  const auto& spec = in->spec();
-  ImageRGBA img;
-  img.width = spec.width;
-  img.height = spec.height;
-  std::vector<float> data(size_t(spec.width) * spec.height * spec.nchannels);
-  if (!in->read_image(0, 0, 0, spec.nchannels, OIIO::TypeDesc::FLOAT, data.data()))
+  auto in = openForRead(file);
+  ImageRGBA img = headerFrom(*in);
+  const OIIO::ImageSpec& spec = in->spec();
+  const int n = spec.nchannels;
+  std::vector<float> data(size_t(spec.width) * spec.height * n);
+  if (!in->read_image(0, 0, 0, n, OIIO::TypeDesc::FLOAT, data.data()))
     throw InputError(file, "cannot read pixels (" + in->geterror() + ")");
-  if (const auto* cs = spec.find_attribute("oiio:ColorSpace")) img.metadata.colourSpace = cs->get_string();
-  for (const auto& p : spec.extra_attribs) {
-    if (p.type() == OIIO::TypeString) img.metadata.strings[p.name().string()] = p.get_string();
-    if (p.type() == OIIO::TypeMatrix44) {
-      glm::mat4 m;
-      std::memcpy(&m[0][0], p.data(), sizeof(float) * 16);
-      img.metadata.matrices[p.name().string()] = m;
-    }
+
+  // Which file channel feeds R, G, B, A: named R, G, B; else a named Y (grey);
+  // else the non-alpha channels by position (three or more: the first three as
+  // RGB, fewer: the first as grey).
+  int src[4] = {channelNamed(spec, "R"), channelNamed(spec, "G"), channelNamed(spec, "B"), spec.alpha_channel};
+  if (src[0] < 0 || src[1] < 0 || src[2] < 0) {
+    std::vector<int> colour;
+    for (int c = 0; c < n; ++c)
+      if (c != spec.alpha_channel) colour.push_back(c);
+    const int grey = channelNamed(spec, "Y");
+    if (grey >= 0) src[0] = src[1] = src[2] = grey;
+    else if (colour.size() >= 3) src[0] = colour[0], src[1] = colour[1], src[2] = colour[2];
+    else if (!colour.empty()) src[0] = src[1] = src[2] = colour[0];
+    else throw InputError(file, "has no colour channel (only alpha)");
   }
   img.rgba.resize(size_t(spec.width) * spec.height * 4);
   for (size_t i = 0; i < size_t(spec.width) * spec.height; ++i) {
-    for (int c = 0; c < 3; ++c) img.rgba[i * 4 + c] = data[i * spec.nchannels + std::min(c, spec.nchannels - 1)];
-    img.rgba[i * 4 + 3] = spec.nchannels >= 4 ? data[i * spec.nchannels + 3] : 1.0f;
+    const float* p = &data[i * n];
+    for (int c = 0; c < 3; ++c) img.rgba[i * 4 + c] = p[src[c]];
+    img.rgba[i * 4 + 3] = src[3] >= 0 ? p[src[3]] : 1.0f;
   }
   return img;
 }
 
-void writePngPreview(const fs::path& file, const ImageRGBA& img, float exposure) {
-  std::vector<unsigned char> px(size_t(img.width) * img.height * 3);
-  for (size_t i = 0; i < size_t(img.width) * img.height; ++i)
+void writePng(const fs::path& file, const ImageRGBA& img, int bitsPerSample) {
+  if (bitsPerSample != 8 && bitsPerSample != 16)
+    throw SettingError(fmt::format("{}: PNG bits per sample must be 8 or 16, not {}", file.string(), bitsPerSample));
+  const size_t count = size_t(img.width) * img.height;
+  const float maxCode = bitsPerSample == 8 ? 255.0f : 65535.0f;
+  auto code = [&](size_t i, int c) {
+    float v = img.rgba[i * 4 + c];
+    v = std::isfinite(v) ? std::clamp(v, 0.0f, 1.0f) : 0.0f;  // NaN would give an arbitrary code
+    return std::lround(v * maxCode);
+  };
+  std::vector<uint8_t> px8;
+  std::vector<uint16_t> px16;
+  if (bitsPerSample == 8) px8.resize(count * 3);
+  else px16.resize(count * 3);
+  for (size_t i = 0; i < count; ++i)
     for (int c = 0; c < 3; ++c) {
-      float v = std::clamp(img.rgba[i * 4 + c] * exposure, 0.0f, 1.0f);
-      float s = v <= 0.0031308f ? 12.92f * v : 1.055f * std::pow(v, 1.0f / 2.4f) - 0.055f;
-      px[i * 3 + c] = (unsigned char)std::lround(s * 255.0f);
+      if (bitsPerSample == 8) px8[i * 3 + c] = uint8_t(code(i, c));
+      else px16[i * 3 + c] = uint16_t(code(i, c));
     }
   writeAtomically(file, [&](const fs::path& tmp) {
     auto out = OIIO::ImageOutput::create(tmp.string());
     if (!out) throw InputError(file, "cannot create PNG writer");
-    OIIO::ImageSpec spec(img.width, img.height, 3, OIIO::TypeDesc::UINT8);
-    if (!out->open(tmp.string(), spec) || !out->write_image(OIIO::TypeDesc::UINT8, px.data()) || !out->close())
+    const auto type = bitsPerSample == 8 ? OIIO::TypeDesc::UINT8 : OIIO::TypeDesc::UINT16;
+    OIIO::ImageSpec spec(img.width, img.height, 3, type);
+    const void* data = bitsPerSample == 8 ? static_cast<const void*>(px8.data()) : px16.data();
+    if (!out->open(tmp.string(), spec) || !out->write_image(type, data) || !out->close())
       throw InputError(file, "cannot write PNG (" + out->geterror() + ")");
   });
+}
+
+void writePngPreview(const fs::path& file, const ImageRGBA& img, float exposure) {
+  ImageRGBA encoded{img.width, img.height, std::vector<float>(img.rgba.size())};
+  for (size_t i = 0; i < size_t(img.width) * img.height; ++i) {
+    for (int c = 0; c < 3; ++c) {
+      float v = std::clamp(img.rgba[i * 4 + c] * exposure, 0.0f, 1.0f);
+      encoded.rgba[i * 4 + c] = v <= 0.0031308f ? 12.92f * v : 1.055f * std::pow(v, 1.0f / 2.4f) - 0.055f;
+    }
+    encoded.rgba[i * 4 + 3] = 1.0f;
+  }
+  writePng(file, encoded, 8);
 }
 
 }  // namespace volstyle

@@ -1,0 +1,197 @@
+// Image files: the sRGB round trip through the working space, EXR metadata,
+// what readImage says about alpha and sample types.
+#include "colour/colour_config.hpp"
+#include "io/image_io.hpp"
+#include "temp_dir.hpp"
+
+#include <OpenImageIO/imageio.h>
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+
+namespace volstyle {
+namespace {
+namespace fs = std::filesystem;
+
+void writeRaw8(const fs::path& file, int w, int h, int channels, const std::vector<uint8_t>& px) {
+  auto out = OIIO::ImageOutput::create(file.string());
+  ASSERT_TRUE(out);
+  OIIO::ImageSpec spec(w, h, channels, OIIO::TypeDesc::UINT8);
+  // Our buffers are straight: without this OIIO's PNG writer takes them as
+  // premultiplied and divides colour by alpha on the way out.
+  spec.attribute("oiio:UnassociatedAlpha", 1);
+  ASSERT_TRUE(out->open(file.string(), spec) && out->write_image(OIIO::TypeDesc::UINT8, px.data()) && out->close());
+}
+
+std::vector<uint8_t> readRaw8(const fs::path& file, int channels) {
+  auto in = OIIO::ImageInput::open(file.string());
+  EXPECT_TRUE(in);
+  const auto& s = in->spec();
+  EXPECT_EQ(s.nchannels, channels);
+  std::vector<uint8_t> px(size_t(s.width) * s.height * s.nchannels);
+  EXPECT_TRUE(in->read_image(0, 0, 0, s.nchannels, OIIO::TypeDesc::UINT8, px.data()));
+  return px;
+}
+
+TEST(ImageIO, SrgbPngToWorkingSpaceToPreviewKeepsEvery8BitLevel) {
+  const auto dir = test::freshTempDir();
+  // 256 x 3: every level in every channel, in different orders per channel.
+  const int w = 256, h = 3;
+  std::vector<uint8_t> px(size_t(w) * h * 3);
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      uint8_t* p = &px[(size_t(y) * w + x) * 3];
+      p[(0 + y) % 3] = uint8_t(x), p[(1 + y) % 3] = uint8_t(255 - x), p[(2 + y) % 3] = uint8_t((x * 7) % 256);
+    }
+  writeRaw8(dir / "in.png", w, h, 3, px);
+
+  ColourConfig config = ColourConfig::shipped();
+  ImageRGBA img = readImage(dir / "in.png");
+  EXPECT_FALSE(img.file.isFloat);
+  EXPECT_EQ(img.file.bitsPerSample, 8);
+  EXPECT_FALSE(img.file.hasAlpha);
+  const std::string space = config.defaultSpaceFor(img.file);
+  EXPECT_EQ(space, "sRGB - Texture");
+  config.toSceneLinear(img, space);
+  // The working space holds the decoded values: code 128 -> 0.2158605 (IEC 61966-2-1).
+  EXPECT_NEAR(img.rgba[128 * 4], 0.2158605f, 1e-6f);
+  // Linear toe. OCIO derives the sRGB toe from continuity (slope 12.923, break
+  // 0.03929) rather than IEC 61966-2-1's rounded 12.92 / 0.04045: 2.5e-4 relative.
+  EXPECT_NEAR(img.rgba[10 * 4], 10.0f / 255.0f / 12.92f, 1e-6f);
+
+  writePng(dir / "preview.png", config.toDisplay(img));
+  const auto back = readRaw8(dir / "preview.png", 3);
+  int maxDiff = 0;
+  for (size_t i = 0; i < px.size(); ++i) maxDiff = std::max(maxDiff, std::abs(int(back[i]) - int(px[i])));
+  std::printf("sRGB PNG -> %s -> %s/%s -> PNG: max difference %d/255 over all 256 levels x 3 channels\n",
+              config.sceneLinear().c_str(), config.defaultDisplay().c_str(), config.defaultView().c_str(), maxDiff);
+  EXPECT_LE(maxDiff, 1);
+}
+
+TEST(ImageIO, ExrKeepsFloatsBitExactAndColourMetadata) {
+  const auto dir = test::freshTempDir();
+  ColourConfig config = ColourConfig::shipped();
+  ImageRGBA img{3, 2, {}};
+  const float awkward[] = {1.0f / 3.0f, -0.0f, 1e-40f /* denormal */, 3.4e38f, -2.5f, 0.1f, 65504.5f, 1e-8f};
+  for (int i = 0; i < 24; ++i) img.rgba.push_back(awkward[i % 8] * float(1 + i / 8));
+  ImageMetadata md = config.exrMetadataFor("lin_ap1", {{"volstyle:job_id", "shot010_cloud"}});
+  glm::mat4 worldToCamera(1.0f);
+  for (int i = 0; i < 16; ++i) (&worldToCamera[0][0])[i] = 0.25f * float(i) - 1.0f / 7.0f;
+  md.matrices["worldToCamera"] = worldToCamera;
+  EXPECT_EQ(md.colourSpace, "ACEScg");
+  writeExr(dir / "a.exr", img, md);
+
+  ImageRGBA back = readImage(dir / "a.exr");
+  ASSERT_EQ(back.rgba.size(), img.rgba.size());
+  EXPECT_EQ(std::memcmp(back.rgba.data(), img.rgba.data(), img.rgba.size() * sizeof(float)), 0);
+  EXPECT_TRUE(back.file.isFloat);
+  EXPECT_EQ(back.file.format, "openexr");
+  EXPECT_EQ(back.alpha, AlphaAssociation::Premultiplied);
+  EXPECT_EQ(back.metadata.colourSpace, "ACEScg");
+  ASSERT_TRUE(back.metadata.chromaticities);
+  EXPECT_EQ(*back.metadata.chromaticities, kAcesAp1);
+  EXPECT_EQ(back.metadata.strings.at("volstyle:job_id"), "shot010_cloud");
+  EXPECT_EQ(back.metadata.strings.at("volstyle:software").rfind("volstyle ", 0), 0u);
+  ASSERT_TRUE(back.metadata.matrices.count("worldToCamera"));
+  EXPECT_EQ(std::memcmp(&back.metadata.matrices.at("worldToCamera")[0][0], &worldToCamera[0][0], 64), 0);
+  // OIIO's "oiio:ColorSpace" on read is a guess ("Linear" for any EXR): kept apart.
+  EXPECT_EQ(back.file.oiioColourSpaceGuess, "Linear");
+  EXPECT_FALSE(back.metadata.strings.count("oiio:ColorSpace"));
+
+  // The raw header: OIIO 2.4 drops oiio:ColorSpace, so ours and the standard ID are there.
+  auto in = OIIO::ImageInput::open((dir / "a.exr").string());
+  EXPECT_EQ(in->spec().get_string_attribute("volstyle:colourSpace"), "ACEScg");
+  EXPECT_EQ(in->spec().get_string_attribute("colorInteropID"), "lin_ap1_scene");
+}
+
+TEST(ImageIO, OldCallersLinRec709StillGetRec709Chromaticities) {
+  const auto dir = test::freshTempDir();
+  writeExr(dir / "r.exr", ImageRGBA{1, 1, {1, 2, 3, 1}}, ImageMetadata{.colourSpace = "lin_rec709", .strings = {}});
+  ImageRGBA back = readImage(dir / "r.exr");
+  EXPECT_EQ(back.metadata.colourSpace, "lin_rec709");
+  EXPECT_EQ(*back.metadata.chromaticities, kRec709D65);
+  EXPECT_EQ(ColourConfig::shipped().resolve(back.metadata.colourSpace), "Linear Rec.709 (sRGB)");
+}
+
+TEST(ImageIO, UnknownFacilitySpaceIsRecordedWithoutChromaticities) {
+  const auto dir = test::freshTempDir();
+  writeExr(dir / "f.exr", ImageRGBA{1, 1, {1, 2, 3, 1}}, ImageMetadata{.colourSpace = "Facility Log v3"});
+  ImageRGBA back = readImage(dir / "f.exr");
+  EXPECT_EQ(back.metadata.colourSpace, "Facility Log v3");
+  EXPECT_FALSE(back.metadata.chromaticities);
+}
+
+TEST(ImageIO, ColorInteropIdAloneDeclaresTheColourSpace) {
+  const auto dir = test::freshTempDir();
+  const auto file = dir / "interop.exr";
+  auto out = OIIO::ImageOutput::create(file.string());
+  OIIO::ImageSpec spec(1, 1, 3, OIIO::TypeDesc::FLOAT);
+  spec.attribute("colorInteropID", "lin_ap1_scene");
+  const float px[3] = {1, 0, 0};
+  ASSERT_TRUE(out->open(file.string(), spec) && out->write_image(OIIO::TypeDesc::FLOAT, px) && out->close());
+  ImageRGBA back = readImage(file);
+  EXPECT_EQ(back.metadata.colourSpace, "lin_ap1_scene");
+  EXPECT_EQ(ColourConfig::shipped().resolve(back.metadata.colourSpace), "ACEScg");
+  EXPECT_EQ(back.rgba[3], 1.0f);  // no alpha in the file
+}
+
+TEST(ImageIO, PngAlphaIsReadStraightNotPremultipliedByOiio) {
+  const auto dir = test::freshTempDir();
+  writeRaw8(dir / "a.png", 2, 1, 4, {200, 100, 50, 128, 10, 20, 30, 255});
+  ImageRGBA img = readImage(dir / "a.png");
+  EXPECT_TRUE(img.file.hasAlpha);
+  EXPECT_EQ(img.alpha, AlphaAssociation::Straight);
+  EXPECT_FLOAT_EQ(img.rgba[0], 200.0f / 255.0f);  // OIIO's default read would give 200*128/255
+  EXPECT_FLOAT_EQ(img.rgba[3], 128.0f / 255.0f);
+  // Writing it as EXR premultiplies (the EXR rule).
+  writeExr(dir / "a.exr", img, ImageMetadata{.colourSpace = "sRGB - Texture"});
+  ImageRGBA exr = readImage(dir / "a.exr");
+  EXPECT_EQ(exr.alpha, AlphaAssociation::Premultiplied);
+  EXPECT_FLOAT_EQ(exr.rgba[0], 200.0f / 255.0f * 128.0f / 255.0f);
+}
+
+TEST(ImageIO, SixteenBitPngIsIntegerAndGreyPngFillsRgb) {
+  const auto dir = test::freshTempDir();
+  {
+    auto out = OIIO::ImageOutput::create((dir / "g.png").string());
+    OIIO::ImageSpec spec(2, 1, 1, OIIO::TypeDesc::UINT16);
+    const uint16_t px[2] = {0, 65535};
+    ASSERT_TRUE(out->open((dir / "g.png").string(), spec) && out->write_image(OIIO::TypeDesc::UINT16, px) && out->close());
+  }
+  ImageRGBA img = readImage(dir / "g.png");
+  EXPECT_FALSE(img.file.isFloat);
+  EXPECT_EQ(img.file.bitsPerSample, 16);
+  EXPECT_EQ(img.file.channels, 1);
+  EXPECT_EQ(ColourConfig::shipped().defaultSpaceFor(img.file), "sRGB - Texture");
+  EXPECT_EQ(img.rgba, (std::vector<float>{0, 0, 0, 1, 1, 1, 1, 1}));
+}
+
+TEST(ImageIO, SixteenBitPngWriterKeepsFineCodes) {
+  const auto dir = test::freshTempDir();
+  ImageRGBA img{2, 1, {1000.0f / 65535.0f, 0.5f, 2.0f, 1.0f, std::nanf(""), -1.0f, 1.0f, 1.0f}};
+  writePng(dir / "p16.png", img, 16);
+  auto in = OIIO::ImageInput::open((dir / "p16.png").string());
+  uint16_t px[6];
+  ASSERT_TRUE(in->read_image(0, 0, 0, 3, OIIO::TypeDesc::UINT16, px));
+  EXPECT_EQ(px[0], 1000);
+  EXPECT_EQ(px[1], 32768);
+  EXPECT_EQ(px[2], 65535);  // clamped
+  EXPECT_EQ(px[3], 0);      // NaN -> 0
+  EXPECT_EQ(px[4], 0);
+}
+
+TEST(ImageIO, ShippedHdrEnvironmentMapLoadsAsSceneLinear) {
+  const fs::path file = fs::path(VOLSTYLE_SHARED_DATA) / "rooftop_small.hdr";
+  if (!fs::exists(file)) GTEST_SKIP() << "shared data not found at " << file << " (tests read ../shared/data)";
+  std::vector<std::string> warnings;
+  ImageRGBA env = loadSceneLinearImage(file, "", ColourConfig::shipped(), &warnings);
+  ImageRGBA raw = readImage(file);
+  EXPECT_TRUE(raw.file.isFloat);
+  EXPECT_EQ(env.metadata.colourSpace, "Linear Rec.709 (sRGB)");
+  EXPECT_EQ(env.rgba, raw.rgba);  // scene_linear already: untouched
+  EXPECT_TRUE(warnings.empty());
+}
+
+}  // namespace
+}  // namespace volstyle
