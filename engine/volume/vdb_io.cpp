@@ -1,14 +1,21 @@
 #include "volume/vdb_io.hpp"
 
 #include "core/errors.hpp"
+#include "core/version.hpp"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <openvdb/io/File.h>
 #include <openvdb/openvdb.h>
 #include <openvdb/tools/GridTransformer.h>
 #include <openvdb/tools/Interpolation.h>
+#include <openvdb/tools/Morphology.h>
 
+#include <charconv>
+#include <cmath>
 #include <filesystem>
+#include <functional>
+#include <memory>
 #include <mutex>
 
 namespace volstyle {
@@ -37,23 +44,14 @@ openvdb::math::Mat4d toVdb(const glm::dmat4& g) {
   return m;
 }
 
-// A colour grid (vec3 or scalar) sampled at a world position, trilinearly.
-struct ColourSource {
-  openvdb::GridBase::ConstPtr grid;
-  glm::vec3 at(const openvdb::Vec3d& world) const {
-    if (auto v = openvdb::GridBase::constGrid<openvdb::Vec3SGrid>(grid)) {
-      openvdb::tools::GridSampler<openvdb::Vec3SGrid, openvdb::tools::BoxSampler> s(*v);
-      auto c = s.wsSample(world);
-      return {c.x(), c.y(), c.z()};
-    }
-    if (auto f = openvdb::GridBase::constGrid<openvdb::FloatGrid>(grid)) {
-      openvdb::tools::GridSampler<openvdb::FloatGrid, openvdb::tools::BoxSampler> s(*f);
-      float c = s.wsSample(world);
-      return glm::vec3(c);
-    }
-    return glm::vec3(0.0f);
-  }
-};
+// ---------------------------------------------------------------------------
+// Grid selection by name.
+
+std::string describeGrid(const openvdb::GridBase& g) {
+  auto box = g.evalActiveVoxelBoundingBox();
+  return fmt::format("{} with {} active voxels in [{}, {}, {}] -> [{}, {}, {}]", g.valueType(), g.activeVoxelCount(),
+                     box.min().x(), box.min().y(), box.min().z(), box.max().x(), box.max().y(), box.max().z());
+}
 
 std::string listGrids(const openvdb::GridPtrVec& grids) {
   std::string s;
@@ -61,21 +59,221 @@ std::string listGrids(const openvdb::GridPtrVec& grids) {
   return s.empty() ? "none" : s;
 }
 
-openvdb::GridBase::Ptr findUnique(const fs::path& file, const openvdb::GridPtrVec& grids, const std::string& name,
-                                  const std::string& role) {
-  std::vector<openvdb::GridBase::Ptr> matches;
+std::vector<openvdb::GridBase::Ptr> gridsNamed(const openvdb::GridPtrVec& grids, const std::string& name) {
+  std::vector<openvdb::GridBase::Ptr> out;
   for (const auto& g : grids)
-    if (g->getName() == name) matches.push_back(g);
-  if (matches.empty())
-    throw InputError(file, fmt::format("no grid named '{}' for the {} (grids in the file: {})", name, role, listGrids(grids)));
+    if (g->getName() == name) out.push_back(g);
+  return out;
+}
+
+// "name#N" -> (name, N); anything else -> (request, none).
+std::pair<std::string, std::optional<size_t>> splitIndex(const std::string& request) {
+  auto hash = request.rfind('#');
+  if (hash == std::string::npos || hash + 1 == request.size()) return {request, std::nullopt};
+  size_t n = 0;
+  const char* first = request.data() + hash + 1;
+  const char* last = request.data() + request.size();
+  auto [p, ec] = std::from_chars(first, last, n);
+  if (ec != std::errc() || p != last) return {request, std::nullopt};
+  return {request.substr(0, hash), n};
+}
+
+// The grid a request names, or null when no grid has that name. Several grids
+// of one name are an error unless the request says which ("name#N").
+openvdb::GridBase::Ptr findGrid(const fs::path& file, const openvdb::GridPtrVec& grids, const std::string& request,
+                                const std::string& role) {
+  auto exact = gridsNamed(grids, request);  // a grid may really be called "a#1"
+  if (exact.size() == 1) return exact.front();
+  auto [name, index] = exact.empty() ? splitIndex(request) : std::pair{request, std::optional<size_t>{}};
+  auto matches = gridsNamed(grids, name);
+  if (matches.empty()) return nullptr;
+  if (index) {
+    if (*index >= matches.size())
+      throw InputError(file, fmt::format("the {} grid '{}' asks for grid #{} named '{}', but the file has {} (#0 to #{})",
+                                         role, request, *index, name, matches.size(), matches.size() - 1));
+    return matches[*index];
+  }
   if (matches.size() > 1) {
     std::string c;
-    for (size_t i = 0; i < matches.size(); ++i)
-      c += fmt::format("{}#{} {} with {} active voxels", i ? "; " : "", i, matches[i]->valueType(), matches[i]->activeVoxelCount());
-    throw InputError(file, fmt::format("{} grids are named '{}', the {} is ambiguous: {}", matches.size(), name, role, c));
+    for (size_t i = 0; i < matches.size(); ++i) c += fmt::format("{}'{}#{}': {}", i ? "; " : "", name, i, describeGrid(*matches[i]));
+    throw InputError(file, fmt::format("{} grids are named '{}', the {} is ambiguous; pick one by name#index: {}",
+                                       matches.size(), name, role, c));
   }
   return matches.front();
 }
+
+openvdb::GridBase::Ptr requireGrid(const fs::path& file, const openvdb::GridPtrVec& grids, const std::string& request,
+                                   const std::string& role) {
+  auto g = findGrid(file, grids, request, role);
+  if (!g)
+    throw InputError(file, fmt::format("no grid named '{}' for the {} (grids in the file: {})", request, role, listGrids(grids)));
+  return g;
+}
+
+// ---------------------------------------------------------------------------
+// Colour sources: what an albedo or emission grid contributes at a world point.
+
+// Trilinear world-space lookups through a value accessor (one per source; the
+// reader is single-threaded). Index positions within 1e-6 of an integer are
+// snapped to it: a grid with the density's transform is then read exactly at
+// its voxels (0.703 * i / 0.703 is not always i), instead of leaking 1e-7 of
+// each voxel into its neighbours.
+template <class GridT>
+struct WorldSampler {
+  explicit WorldSampler(typename GridT::ConstPtr g) : grid(std::move(g)), accessor(grid->getConstAccessor()) {}
+  typename GridT::ConstPtr grid;
+  typename GridT::ConstAccessor accessor;
+  typename GridT::ValueType at(const openvdb::Vec3d& world) const {
+    openvdb::Vec3d ijk = grid->transform().worldToIndex(world);
+    for (int a = 0; a < 3; ++a) {
+      double r = std::round(ijk[a]);
+      if (std::abs(ijk[a] - r) < 1e-6) ijk[a] = r;
+    }
+    return openvdb::tools::BoxSampler::sample(accessor, ijk);
+  }
+};
+
+using Lookup = std::function<glm::dvec3(const openvdb::Vec3d& world)>;
+
+// A scalar lookup for a float or double grid (half grids load as float), or
+// an empty function for any other type.
+std::function<double(const openvdb::Vec3d&)> scalarLookup(const openvdb::GridBase::Ptr& g) {
+  if (auto f = openvdb::GridBase::constGrid<openvdb::FloatGrid>(g)) {
+    auto s = std::make_shared<WorldSampler<openvdb::FloatGrid>>(f);
+    return [s](const openvdb::Vec3d& w) { return double(s->at(w)); };
+  }
+  if (auto d = openvdb::GridBase::constGrid<openvdb::DoubleGrid>(g)) {
+    auto s = std::make_shared<WorldSampler<openvdb::DoubleGrid>>(d);
+    return [s](const openvdb::Vec3d& w) { return s->at(w); };
+  }
+  return {};
+}
+
+struct ColourSource {
+  Lookup lookup;
+  std::string description;  // what was read, for messages ("vec3s grid 'Cd'", ...)
+  bool scalar = false;      // one value per voxel (grey albedo / scaled emission colour)
+};
+
+// Resolves an albedo/emission request to a lookup:
+//  1. a grid of that name: vec3 (float/double) or scalar (float/double/half);
+//  2. otherwise `<name>.x/.y/.z`, all three scalar (Houdini's split vectors);
+//  3. a request for one component of such a triple is refused (ask for the base name).
+ColourSource resolveColour(const fs::path& file, const openvdb::GridPtrVec& grids, const std::string& request,
+                           const std::string& role) {
+  static const char* kAxes[3] = {".x", ".y", ".z"};
+  // A component of a split vector: "Cd.y" with "Cd.x" or "Cd.z" beside it.
+  for (const char* axis : kAxes) {
+    const std::string suffix(axis);
+    if (request.size() > suffix.size() && request.compare(request.size() - suffix.size(), suffix.size(), suffix) == 0) {
+      std::string base = request.substr(0, request.size() - suffix.size());
+      std::vector<std::string> present;
+      for (const char* a : kAxes)
+        if (!gridsNamed(grids, base + a).empty()) present.push_back(base + a);
+      if (present.size() > 1)
+        throw InputError(file, fmt::format("the {} grid '{}' is one component of the vector '{}' (the file has {}); ask "
+                                           "for '{}' to read all three as RGB",
+                                           role, request, base, fmt::join(present, ", "), base));
+    }
+  }
+
+  if (auto g = findGrid(file, grids, request, role)) {
+    const std::string name = g->getName();
+    if (auto v = openvdb::GridBase::constGrid<openvdb::Vec3SGrid>(g)) {
+      auto s = std::make_shared<WorldSampler<openvdb::Vec3SGrid>>(v);
+      return {[s](const openvdb::Vec3d& w) {
+                auto c = s->at(w);
+                return glm::dvec3(c.x(), c.y(), c.z());
+              },
+              fmt::format("vec3s grid '{}'", name), false};
+    }
+    if (auto v = openvdb::GridBase::constGrid<openvdb::Vec3DGrid>(g)) {
+      auto s = std::make_shared<WorldSampler<openvdb::Vec3DGrid>>(v);
+      return {[s](const openvdb::Vec3d& w) {
+                auto c = s->at(w);
+                return glm::dvec3(c.x(), c.y(), c.z());
+              },
+              fmt::format("vec3d grid '{}'", name), false};
+    }
+    if (auto f = scalarLookup(g))
+      return {[f](const openvdb::Vec3d& w) { return glm::dvec3(f(w)); }, fmt::format("{} grid '{}'", g->valueType(), name),
+              true};
+    throw InputError(file, fmt::format("grid '{}' ({}) for the {} must be a vec3 grid (float or double), or a float, "
+                                       "double or half scalar grid",
+                                       name, g->valueType(), role));
+  }
+
+  // No grid of that name: a vector split into .x/.y/.z scalar grids?
+  std::function<double(const openvdb::Vec3d&)> parts[3];
+  std::vector<std::string> present, missing;
+  for (int a = 0; a < 3; ++a) {
+    auto g = findGrid(file, grids, request + kAxes[a], role);
+    if (!g) {
+      missing.push_back(request + kAxes[a]);
+      continue;
+    }
+    present.push_back(request + kAxes[a]);
+    parts[a] = scalarLookup(g);
+    if (!parts[a])
+      throw InputError(file, fmt::format("grid '{}' ({}) for the {} must be a float, double or half scalar grid",
+                                         g->getName(), g->valueType(), role));
+  }
+  if (present.empty())
+    throw InputError(file, fmt::format("no grid named '{}' (nor '{}.x/.y/.z') for the {} (grids in the file: {})", request,
+                                       request, role, listGrids(grids)));
+  if (!missing.empty())
+    throw InputError(file, fmt::format("the {} '{}' is split into component grids but only {} exist ({} missing)", role,
+                                       request, fmt::join(present, ", "), fmt::join(missing, ", ")));
+  return {[x = parts[0], y = parts[1], z = parts[2]](const openvdb::Vec3d& w) { return glm::dvec3(x(w), y(w), z(w)); },
+          fmt::format("scalar grids '{0}.x', '{0}.y', '{0}.z'", request), false};
+}
+
+enum class ColourRole { Albedo, Emission };
+
+// Fills `field` (3 components) at every stored voxel from `source`, sampled at
+// the voxel centre; clamps to the role's bounds and records one warning per kind.
+void loadColour(const fs::path& file, const openvdb::GridPtrVec& grids, const std::string& request, ColourRole role,
+                const glm::vec3& defaultEmission, Medium& m, VoxelField& field) {
+  const char* roleName = role == ColourRole::Albedo ? "albedo" : "emission";
+  ColourSource src = resolveColour(file, grids, request, roleName);
+  const bool scaleDefault = role == ColourRole::Emission && src.scalar;
+  if (scaleDefault && defaultEmission == glm::vec3(0.0f))
+    m.warnings.push_back(fmt::format("{}: emission from the scalar {} scales the default emission colour, which is black "
+                                     "(0, 0, 0): nothing will be emitted; set the medium's emission colour",
+                                     file.string(), src.description));
+  const glm::dmat4 worldFromGrid = m.grid.worldFromGrid();
+  size_t nonFinite = 0, belowZero = 0, aboveOne = 0;
+  for (uint32_t s = 0; s < m.grid.slotCount(); ++s) {
+    glm::dvec4 w = worldFromGrid * glm::dvec4(glm::dvec3(m.grid.voxelOfSlot(s)), 1.0);
+    glm::dvec3 c = src.lookup(openvdb::Vec3d(w.x, w.y, w.z));
+    if (scaleDefault) c *= glm::dvec3(defaultEmission);
+    for (int k = 0; k < 3; ++k) {
+      double v = c[k];
+      if (!std::isfinite(v)) {
+        ++nonFinite;
+        v = 0.0;
+      } else if (v < 0.0) {
+        ++belowZero;
+        v = 0.0;
+      } else if (role == ColourRole::Albedo && v > 1.0) {
+        ++aboveOne;
+        v = 1.0;
+      }
+      field.at(s, k) = float(v);
+    }
+  }
+  if (nonFinite + belowZero + aboveOne > 0) {
+    std::string what;
+    if (belowZero) what += fmt::format("{} negative", belowZero);
+    if (aboveOne) what += fmt::format("{}{} above 1", what.empty() ? "" : ", ", aboveOne);
+    if (nonFinite) what += fmt::format("{}{} non-finite", what.empty() ? "" : ", ", nonFinite);
+    m.warnings.push_back(fmt::format("{}: {} from the {}: {} channel values clamped to [0, {}]", file.string(), roleName,
+                                     src.description, what, role == ColourRole::Albedo ? "1" : "inf"));
+  }
+}
+
+// ---------------------------------------------------------------------------
+// The density.
 
 template <class GridT>
 Medium buildMedium(const fs::path& file, const GridT& density, const VdbReadOptions& opt) {
@@ -110,20 +308,53 @@ Medium buildMedium(const fs::path& file, const GridT& density, const VdbReadOpti
       ++nonFinite;  // NaN/Inf would poison every ray through the voxel
       v = 0.0;
     } else if (v < 0.0) {
-      ++negatives;
+      ++negatives;  // simulation and reconstruction undershoot; extinction cannot be negative
       minNegative = std::min(minNegative, v);
       v = 0.0;
     }
     sigma.at(grid.slot(glm::ivec3(c.x() - origin.x, c.y() - origin.y, c.z() - origin.z))) = float(v * opt.densityScale);
   }
   Medium m = Medium::withConstants(std::move(grid), std::move(sigma), opt.defaultAlbedo, opt.defaultEmission);
-  if (negatives > 0)
-    m.warnings.push_back(fmt::format("{}: grid '{}': {} negative densities (min {:.4g}) clamped to 0", file.string(),
-                                     density.getName(), negatives, minNegative));
-  if (nonFinite > 0)
-    m.warnings.push_back(fmt::format("{}: grid '{}': {} non-finite densities (NaN/Inf) set to 0", file.string(),
-                                     density.getName(), nonFinite));
+  if (negatives + nonFinite > 0) {
+    std::string what;
+    if (negatives) what = fmt::format("{} negative densities (min {:.4g})", negatives, minNegative);
+    if (nonFinite) what += fmt::format("{}{} non-finite densities (NaN/Inf)", what.empty() ? "" : " and ", nonFinite);
+    m.warnings.push_back(fmt::format("{}: grid '{}': {} of {} active voxels clamped to 0: {}", file.string(),
+                                     density.getName(), negatives + nonFinite, active.size(), what));
+  }
   return m;
+}
+
+// Resamples onto a uniform grid whose longest active-box side has at most
+// `maxResolution` voxels (no-op when the grid is already that coarse).
+template <class GridT>
+typename GridT::Ptr resampleToResolution(const GridT& src, int maxResolution) {
+  auto bbox = src.evalActiveVoxelBoundingBox();
+  openvdb::BBoxd world = src.transform().indexToWorld(bbox);
+  double longest = std::max({world.extents().x(), world.extents().y(), world.extents().z()});
+  double voxel = longest / maxResolution;
+  if (!(voxel > src.voxelSize().x())) return nullptr;
+  auto dst = GridT::create(typename GridT::ValueType(0));
+  dst->setTransform(openvdb::math::Transform::createLinearTransform(voxel));
+  dst->setName(src.getName());
+  dst->setGridClass(src.getGridClass());
+  openvdb::tools::resampleToMatch<openvdb::tools::BoxSampler>(src, *dst);
+  return dst;
+}
+
+template <class GridT>
+Medium readDensity(const fs::path& file, typename GridT::Ptr density, const VdbReadOptions& opt) {
+  if (opt.maxResolution > 0)
+    if (auto coarse = resampleToResolution(*density, opt.maxResolution)) density = coarse;
+  return buildMedium(file, *density, opt);
+}
+
+// ---------------------------------------------------------------------------
+// Writing.
+
+void describe(openvdb::GridBase& g, const char* meaning, const char* units) {
+  g.insertMeta("volstyle:meaning", openvdb::StringMetadata(meaning));
+  g.insertMeta("volstyle:units", openvdb::StringMetadata(units));
 }
 
 }  // namespace
@@ -143,52 +374,22 @@ Medium readVdb(const fs::path& file, const VdbReadOptions& opt) {
     throw InputError(file, fmt::format("not a readable OpenVDB file ({})", e.what()));
   }
 
-  auto densityBase = findUnique(file, grids, opt.densityGrid, "density");
+  auto densityBase = requireGrid(file, grids, opt.densityGrid, "density");
   if (densityBase->getGridClass() == openvdb::GRID_LEVEL_SET)
     throw InputError(file, fmt::format("grid '{}' is a level set, not a fog volume; convert it first "
                                        "(e.g. openvdb::tools::sdfToFogVolume or Houdini's Convert VDB to Fog)",
                                        opt.densityGrid));
-  if (opt.maxResolution > 0) {
-    // Resample onto a uniform grid with voxel = longest world side / maxResolution.
-    auto src = openvdb::GridBase::grid<openvdb::FloatGrid>(densityBase);
-    if (!src) throw InputError(file, "resampling needs a float density grid");
-    auto bbox = src->evalActiveVoxelBoundingBox();
-    openvdb::BBoxd world = src->transform().indexToWorld(bbox);
-    double longest = std::max({world.extents().x(), world.extents().y(), world.extents().z()});
-    double voxel = longest / opt.maxResolution;
-    if (voxel > src->voxelSize().x()) {
-      auto dst = openvdb::FloatGrid::create(0.0f);
-      dst->setTransform(openvdb::math::Transform::createLinearTransform(voxel));
-      dst->setName(src->getName());
-      dst->setGridClass(src->getGridClass());
-      openvdb::tools::resampleToMatch<openvdb::tools::BoxSampler>(*src, *dst);
-      densityBase = dst;
-    }
-  }
   Medium m;
   if (auto g = openvdb::GridBase::grid<openvdb::FloatGrid>(densityBase))
-    m = buildMedium(file, *g, opt);
+    m = readDensity<openvdb::FloatGrid>(file, g, opt);
   else if (auto d = openvdb::GridBase::grid<openvdb::DoubleGrid>(densityBase))
-    m = buildMedium(file, *d, opt);
+    m = readDensity<openvdb::DoubleGrid>(file, d, opt);
   else
     throw InputError(file, fmt::format("grid '{}' holds {} values; the density must be a float, double or half scalar grid",
                                        opt.densityGrid, densityBase->valueType()));
 
-  auto loadColour = [&](const std::optional<std::string>& name, const char* role, VoxelField& field) {
-    if (!name) return;
-    auto g = findUnique(file, grids, *name, role);
-    if (!openvdb::GridBase::grid<openvdb::Vec3SGrid>(g) && !openvdb::GridBase::grid<openvdb::FloatGrid>(g))
-      throw InputError(file, fmt::format("grid '{}' ({}) for the {} must be a vec3s or float grid", *name, g->valueType(), role));
-    ColourSource src{g};
-    glm::dmat4 worldFromGrid = m.grid.worldFromGrid();
-    for (uint32_t s = 0; s < m.grid.slotCount(); ++s) {
-      glm::dvec4 w = worldFromGrid * glm::dvec4(glm::dvec3(m.grid.voxelOfSlot(s)), 1.0);
-      glm::vec3 c = src.at(openvdb::Vec3d(w.x, w.y, w.z));
-      for (int k = 0; k < 3; ++k) field.at(s, k) = c[k];
-    }
-  };
-  loadColour(opt.albedoGrid, "albedo", m.albedo);
-  loadColour(opt.emissionGrid, "emission", m.emission);
+  if (opt.albedoGrid) loadColour(file, grids, *opt.albedoGrid, ColourRole::Albedo, opt.defaultEmission, m, m.albedo);
+  if (opt.emissionGrid) loadColour(file, grids, *opt.emissionGrid, ColourRole::Emission, opt.defaultEmission, m, m.emission);
   return m;
 }
 
@@ -196,47 +397,87 @@ void writeVdb(const fs::path& file, const Medium& medium, const VdbWriteOptions&
   initOpenVdb();
   auto transform = openvdb::math::Transform::createLinearTransform(toVdb(medium.grid.worldFromIndex()));
   const glm::ivec3 o = medium.grid.indexOrigin();
+  auto indexOf = [&](uint32_t s) {
+    glm::ivec3 v = medium.grid.voxelOfSlot(s) + o;
+    return openvdb::Coord(v.x, v.y, v.z);
+  };
+  auto rgb = [](const VoxelField& f, uint32_t s) { return openvdb::Vec3s(f.at(s, 0), f.at(s, 1), f.at(s, 2)); };
 
+  // Density and sigma_t * Le live where there is extinction.
   auto density = openvdb::FloatGrid::create(0.0f);
+  auto emissionSigma = openvdb::Vec3SGrid::create(openvdb::Vec3s(0.0f));
+  {
+    auto da = density->getAccessor();
+    auto sa = emissionSigma->getAccessor();
+    for (uint32_t s = 0; s < medium.grid.slotCount(); ++s) {
+      float sigma = medium.sigmaT.at(s);
+      if (!(sigma > 0.0f)) continue;  // only voxels with extinction are part of the volume
+      da.setValue(indexOf(s), sigma);
+      sa.setValue(indexOf(s), rgb(medium.emission, s) * sigma);
+    }
+  }
+  // Albedo and Le also on the one-voxel ring (26-neighbourhood) around it: a
+  // trilinear lookup in a cell with one dense corner reads all eight corners,
+  // and volstyle's own values there are the medium's, not the background 0.
+  auto ringTopology = openvdb::MaskGrid::create(false);
+  ringTopology->tree().topologyUnion(density->tree());
+  openvdb::tools::dilateActiveValues(ringTopology->tree(), 1, openvdb::tools::NN_FACE_EDGE_VERTEX,
+                                     openvdb::tools::IGNORE_TILES);
   auto albedo = openvdb::Vec3SGrid::create(openvdb::Vec3s(0.0f));
   auto emission = openvdb::Vec3SGrid::create(openvdb::Vec3s(0.0f));
-  auto emissionSigma = openvdb::Vec3SGrid::create(openvdb::Vec3s(0.0f));
-  auto da = density->getAccessor();
-  auto aa = albedo->getAccessor();
-  auto ea = emission->getAccessor();
-  auto sa = emissionSigma->getAccessor();
-  for (uint32_t s = 0; s < medium.grid.slotCount(); ++s) {
-    float sigma = medium.sigmaT.at(s);
-    if (sigma <= 0.0f) continue;  // only voxels with extinction are part of the volume
-    glm::ivec3 v = medium.grid.voxelOfSlot(s) + o;
-    openvdb::Coord c(v.x, v.y, v.z);
-    da.setValue(c, sigma);
-    openvdb::Vec3s rho(medium.albedo.at(s, 0), medium.albedo.at(s, 1), medium.albedo.at(s, 2));
-    openvdb::Vec3s le(medium.emission.at(s, 0), medium.emission.at(s, 1), medium.emission.at(s, 2));
-    aa.setValue(c, rho);
-    ea.setValue(c, le);
-    sa.setValue(c, le * sigma);
+  {
+    auto aa = albedo->getAccessor();
+    auto ea = emission->getAccessor();
+    for (auto it = ringTopology->tree().cbeginValueOn(); it; ++it) {
+      openvdb::Coord c = it.getCoord();
+      uint32_t s = medium.grid.slot(glm::ivec3(c.x(), c.y(), c.z()) - o);
+      if (s == kInvalidSlot) continue;  // outside the stored bricks: volstyle reads 0 there too
+      aa.setValue(c, rgb(medium.albedo, s));
+      ea.setValue(c, rgb(medium.emission, s));
+    }
   }
+
   openvdb::GridPtrVec out;
-  auto add = [&](openvdb::GridBase::Ptr g, const char* name, const char* meaning) {
+  auto add = [&](openvdb::GridBase::Ptr g, const char* name) {
     g->setName(name);
     g->setTransform(transform->copy());
     g->setGridClass(openvdb::GRID_FOG_VOLUME);
-    g->insertMeta("volstyle_meaning", openvdb::StringMetadata(meaning));
+    g->setSaveFloatAsHalf(false);
     out.push_back(g);
   };
-  add(density, "density", "extinction sigma_t per world unit (density_scale applied)");
-  if (options.writeAlbedo) add(albedo, "albedo", "single-scattering albedo rho (RGB, 0..1)");
+  add(density, "density");
+  describe(*density, "extinction coefficient sigma_t (density_scale already applied); use at density multiplier 1",
+           "per world unit (1/length of the file's world space)");
+  if (options.writeAlbedo) {
+    albedo->setVectorType(openvdb::VEC_INVARIANT);  // a colour: not transformed with the volume
+    add(albedo, "albedo");
+    describe(*albedo, "single-scattering albedo rho (RGB), scattering coefficient = rho * sigma_t",
+             "dimensionless, 0..1");
+  }
   if (options.writeEmission) {
     emission->setVectorType(openvdb::VEC_INVARIANT);
     emissionSigma->setVectorType(openvdb::VEC_INVARIANT);
-    add(emission, "emission", "emitted radiance Le (RGB, scene-linear); emitted power per length is sigma_t*Le");
-    add(emissionSigma, "emission_sigma", "sigma_t * Le: Blender Principled Volume emission (strength 1)");
+    add(emission, "emission");
+    describe(*emission, "emitted radiance Le (RGB); a voxel emits sigma_t * Le per unit length",
+             fmt::format("radiance, scene-linear {}", options.colourSpace).c_str());
+    add(emissionSigma, "emission_sigma");
+    describe(*emissionSigma,
+             "sigma_t * Le (RGB): emitted radiance per unit length, what Blender's Principled Volume Emission Color "
+             "expects at Emission Strength 1",
+             fmt::format("radiance per world unit, scene-linear {}", options.colourSpace).c_str());
   }
-  albedo->setVectorType(openvdb::VEC_INVARIANT);
 
   openvdb::MetaMap meta;
-  meta.insertMeta("creator", openvdb::StringMetadata("volstyle"));
+  meta.insertMeta("creator", openvdb::StringMetadata(softwareVersion()));
+  if (!options.jobId.empty()) meta.insertMeta("volstyle:job_id", openvdb::StringMetadata(options.jobId));
+  meta.insertMeta("volstyle:colorspace", openvdb::StringMetadata(options.colourSpace));
+  std::string names;
+  for (const auto& g : out) names += (names.empty() ? "" : ", ") + g->getName();
+  meta.insertMeta("volstyle:grids", openvdb::StringMetadata(names));
+  meta.insertMeta("volstyle:conventions",
+                  openvdb::StringMetadata("voxel values sit at integer index coordinates (OpenVDB); renderers that "
+                                          "sample voxel i at i+0.5 (Cycles) need a -0.5 voxel shift; single scattering, "
+                                          "isotropic phase; see jobs/recipes/README.md"));
   for (const auto& [k, v] : options.metadata) meta.insertMeta(k, openvdb::StringMetadata(v));
 
   fs::path tmp = file;

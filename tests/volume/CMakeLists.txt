@@ -1,0 +1,14 @@
+# VDB in/out against every real file in ../shared/data and files written here
+# with OpenVDB (split vectors, double/half precision, Blender/Houdini grid
+# names). No device needed.
+add_executable(test_volume
+  shared_data.cpp
+  test_shared_files.cpp
+  test_colour_grids.cpp
+  test_vdb_output.cpp
+)
+target_link_libraries(test_volume PRIVATE volstyle_engine GTest::gtest_main)
+target_compile_definitions(test_volume PRIVATE
+  VOLSTYLE_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data"
+  VOLSTYLE_VDB_PRINT="/usr/bin/vdb_print")
+gtest_discover_tests(test_volume DISCOVERY_TIMEOUT 60)

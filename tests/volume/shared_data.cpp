@@ -1,0 +1,43 @@
+#include "shared_data.hpp"
+
+#include "core/errors.hpp"
+
+#include <unistd.h>
+
+#include <algorithm>
+
+namespace volstyle::test {
+namespace fs = std::filesystem;
+
+fs::path sharedData(const std::string& name) {
+  fs::path p = fs::path(VOLSTYLE_SHARED_DATA) / name;
+  std::error_code ec;
+  return fs::exists(p, ec) ? p : fs::path();
+}
+
+fs::path tempDir() {
+  fs::path d = fs::temp_directory_path() / ("volstyle_volume_" + std::to_string(::getpid()));
+  fs::create_directories(d);
+  return d;
+}
+
+std::string readError(const fs::path& file, const VdbReadOptions& opt) {
+  try {
+    readVdb(file, opt);
+  } catch (const InputError& e) {
+    std::string msg = e.what();
+    EXPECT_EQ(msg.find('\n'), std::string::npos) << "one line: " << msg;
+    EXPECT_NE(msg.find(file.string()), std::string::npos) << "names the file: " << msg;
+    return msg;
+  }
+  ADD_FAILURE() << "no InputError for " << file;
+  return {};
+}
+
+size_t voxelsWithExtinction(const Medium& m) {
+  return size_t(std::count_if(m.sigmaT.values.begin(), m.sigmaT.values.end(), [](float s) { return s > 0.0f; }));
+}
+
+float maxExtinction(const Medium& m) { return *std::max_element(m.sigmaT.values.begin(), m.sigmaT.values.end()); }
+
+}  // namespace volstyle::test
