@@ -21,14 +21,13 @@ constexpr Rgb kDimText{0.70f, 0.70f, 0.72f};
 constexpr int kMargin = 16;
 constexpr int kGap = 8;
 constexpr int kLabelWidth = 210;
-constexpr int kMinCell = 256;  // small images are enlarged (whole factors) up to this
 constexpr int kTitleSize = 22;
 constexpr int kTextSize = 15;
 constexpr int kSmallSize = 13;
 constexpr int kLine = 20;  // line pitch for kTextSize
 
 const std::array<const char*, ContactSheetLayout::kColumns> kColumnTitles = {
-    "original render", "target (painted)", "result", "error: max over RGB |result \u2212 target|"};
+    "original render", "target (painted)", "result", "error |result \u2212 target|"};
 
 // 1, 2, 2.5 or 5 × 10^k, the smallest such value >= v (v > 0).
 double niceCeil(double v) {
@@ -182,7 +181,9 @@ ContactSheet renderContactSheet(const std::vector<ContactSheetRow>& rows, const 
   // ---- layout
   const int maxWidth = std::max(options.maxWidth, 2 * kMargin + kLabelWidth + 4 * 64 + 3 * kGap);
   const int available = (maxWidth - 2 * kMargin - kLabelWidth - 4 * kGap) / 4;
-  const int cellW = std::min(available, std::max(maxSrcW, kMinCell));
+  // Pictures fill their cells: small renders grow by the largest whole factor
+  // that fits (pixels stay square blocks), large ones shrink to the space.
+  const int cellW = maxSrcW <= available ? maxSrcW * std::max(1, available / maxSrcW) : available;
   const int sheetW = 2 * kMargin + kLabelWidth + kGap + 4 * cellW + 3 * kGap;
 
   ContactSheet sheet;
@@ -261,7 +262,7 @@ ContactSheet renderContactSheet(const std::vector<ContactSheetRow>& rows, const 
     int ly = r.label.y + font.ascent(17);
     font.draw(cv, r.label.x, ly, font.elide(row.viewName, 17, r.label.w), 17, kText);
     ly += kLine + 6;
-    font.draw(cv, r.label.x, ly, "weighted rel. RMS error", kSmallSize, kDimText);
+    font.draw(cv, r.label.x, ly, "rel. RMS error: original \u2192 result", kSmallSize, kDimText);
     ly += kLine;
     std::string rms = s.originalWeightedRelativeRms >= 0
                           ? fmt::format("{:.3g} \u2192 {:.3g}", s.originalWeightedRelativeRms, s.weightedRelativeRms)

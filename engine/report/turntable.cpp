@@ -81,35 +81,43 @@ void writeTurntableStrip(const std::filesystem::path& file, const std::vector<Tu
   writePng(file, renderTurntableStrip(frames, options).canvas);
 }
 
-void writeTurntableGif(const std::filesystem::path& file, const std::vector<TurntableFrame>& frames,
-                       const TurntableGifOptions& options) {
+std::vector<Canvas> renderTurntableGifFrames(const std::vector<TurntableFrame>& frames,
+                                             const TurntableGifOptions& options) {
   checkFrames(frames, "turntable GIF");
   int maxW = 0, maxH = 0;
   for (const auto& f : frames) maxW = std::max(maxW, f.display.width), maxH = std::max(maxH, f.display.height);
-  // Every frame of a GIF has the size of the first: one size for all.
-  const int size = std::max(16, options.maxSize);
-  Rect fit = fitInside(maxW, maxH, {0, 0, std::min(size, std::max(maxW, 256)), std::min(size, std::max(maxH, 256))});
+  // Every frame of a GIF has the size of the first: one size for all, as large
+  // as fits in maxSize (small renders grow by whole factors).
+  const int size = std::max(64, options.maxSize);
+  const Rect fit = fitInside(maxW, maxH, {0, 0, size, size});
   const int width = fit.w, height = fit.h + kLabelBand;
+  const Font& font = Font::reportFont();
+  std::vector<Canvas> out;
+  for (const auto& f : frames) {
+    Canvas frame(width, height, kBackground);
+    frame.blit(f.display, fitInside(f.display.width, f.display.height, {0, 0, width, fit.h}));
+    font.draw(frame, width / 2, fit.h + 4 + font.ascent(kLabelSize), azimuthLabel(f.azimuthDegrees), kLabelSize, kText,
+              Align::Centre);
+    out.push_back(std::move(frame));
+  }
+  return out;
+}
 
+void writeTurntableGif(const std::filesystem::path& file, const std::vector<TurntableFrame>& frames,
+                       const TurntableGifOptions& options) {
+  const std::vector<Canvas> canvases = renderTurntableGifFrames(frames, options);
   auto out = OIIO::ImageOutput::create(file.string());
   if (!out) throw InputError(file, "cannot create an image writer: " + OIIO::geterror());
-  if (frames.size() > 1 && !out->supports("multiimage"))
+  if (canvases.size() > 1 && !out->supports("multiimage"))
     throw InputError(file, fmt::format("the {} writer cannot hold several frames", out->format_name()));
-  OIIO::ImageSpec spec(width, height, 3, OIIO::TypeDesc::UINT8);
-  const int fpsNumerator = std::max(1, int(std::lround(options.framesPerSecond * 100.0)));
-  const int fps[2] = {fpsNumerator, 100};
+  OIIO::ImageSpec spec(canvases[0].width(), canvases[0].height(), 3, OIIO::TypeDesc::UINT8);
+  // GIF stores a delay per frame in 1/100 s; a rational of hundredths keeps it exact.
+  const int fps[2] = {std::max(1, int(std::lround(options.framesPerSecond * 100.0))), 100};
   spec.attribute("FramesPerSecond", OIIO::TypeRational, fps);
   spec.attribute("oiio:Movie", 1);
   spec.attribute("oiio:LoopCount", std::clamp(options.loopCount, 0, 65535));
-
-  const Font& font = Font::reportFont();
-  for (size_t i = 0; i < frames.size(); ++i) {
-    Canvas frame(width, height, kBackground);
-    Rect pic = fitInside(frames[i].display.width, frames[i].display.height, {0, 0, width, fit.h});
-    frame.blit(frames[i].display, pic);
-    font.draw(frame, width / 2, fit.h + 4 + font.ascent(kLabelSize), azimuthLabel(frames[i].azimuthDegrees),
-              kLabelSize, kText, Align::Centre);
-    std::vector<uint8_t> px = frame.toRgb8();
+  for (size_t i = 0; i < canvases.size(); ++i) {
+    std::vector<uint8_t> px = canvases[i].toRgb8();
     const bool opened = i == 0 ? out->open(file.string(), spec)
                                : out->open(file.string(), spec, OIIO::ImageOutput::AppendSubimage);
     if (!opened || !out->write_image(OIIO::TypeDesc::UINT8, px.data()))

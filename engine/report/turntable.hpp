@@ -46,6 +46,9 @@ struct TurntableGifOptions {
 // Throws InputError(file, ...) when the writer cannot write several subimages.
 void writeTurntableGif(const std::filesystem::path& file, const std::vector<TurntableFrame>& frames,
                        const TurntableGifOptions& options = {});
+// The frames writeTurntableGif writes, before palette quantisation (all one size).
+std::vector<Canvas> renderTurntableGifFrames(const std::vector<TurntableFrame>& frames,
+                                             const TurntableGifOptions& options = {});
 
 // How many subimages (frames) an image file holds, read back with OpenImageIO.
 int countSubimages(const std::filesystem::path& file);

@@ -49,8 +49,10 @@ TEST(ContactSheet, LayoutHasARowPerViewAndFourColumns) {
   EXPECT_LE(s.canvas.width(), o.maxWidth);
   for (const auto& r : s.layout.rows)
     for (int c = 0; c < 4; ++c) {
-      EXPECT_EQ(r.pictures[c].w, 4 * kW) << "64 px pictures are enlarged 4x to the 256 px minimum cell";
-      EXPECT_EQ(r.pictures[c].h, 4 * kH);
+      // Cells of a 2048 px sheet are (2048 - 2·16 - 210 - 4·8) / 4 = 443 px wide:
+      // 64 px pictures grow by the largest whole factor that fits, 6.
+      EXPECT_EQ(r.pictures[c].w, 6 * kW);
+      EXPECT_EQ(r.pictures[c].h, 6 * kH);
       EXPECT_LE(r.pictures[c].right(), s.canvas.width());
       EXPECT_LE(r.pictures[c].bottom(), s.layout.scaleBar.y);
       if (c > 0) {
