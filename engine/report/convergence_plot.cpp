@@ -90,11 +90,9 @@ YRange yRangeOf(const std::vector<ConvergencePoint>& points) {
   r.any = true;
   r.lo = std::floor(lo);
   r.hi = std::ceil(hi);
-  if (r.hi - r.lo < 1) {  // all values in one decade, or all equal: show a decade around them
-    double mid = 0.5 * (lo + hi);
-    r.lo = std::floor(mid - 0.5);
-    r.hi = r.lo + 1;
-    if (mid - r.lo < 0.1 || r.hi - mid < 0.1) r.lo -= 0.5, r.hi += 0.5;
+  if (hi - lo < 1e-9) {  // all values equal: a decade either side, the values in the middle
+    r.lo = lo - 1;
+    r.hi = hi + 1;
   }
   return r;
 }

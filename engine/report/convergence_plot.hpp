@@ -39,7 +39,7 @@ struct ConvergencePlot {
 
 // Values that are NaN, infinite or <= 0 cannot sit on a log axis: they break the
 // line there and are counted in a footnote. One point is drawn as a marker; a
-// series of equal values gets a y range of one decade around it. No points at
+// series of equal values gets a y range of a decade either side. No points at
 // all gives empty axes saying so.
 ConvergencePlot renderConvergencePlot(const std::vector<ConvergencePoint>& points, const std::string& title);
 void writeConvergencePlot(const std::filesystem::path& file, const std::vector<ConvergencePoint>& points,

@@ -60,6 +60,7 @@ TEST(ConvergencePlot, AMonotoneSeriesPutsLinePixelsWhereTheValuesAre) {
 TEST(ConvergencePlot, OnePointIsAVisibleMarker) {
   std::vector<ConvergencePoint> one = {{0, 0.0, 5.0, 2.0, 0.5}};
   ConvergencePlot plot = renderConvergencePlot(one, "one point");
+  writePng(outputDir() / "convergence_one_point.png", plot.canvas);
   EXPECT_LT(plot.byIteration.log10YMin, std::log10(0.5));
   EXPECT_GT(plot.byIteration.log10YMax, std::log10(5.0));
   EXPECT_LT(plot.byIteration.xMin, 0.0);
@@ -74,6 +75,7 @@ TEST(ConvergencePlot, NanAndZeroValuesAreCountedNotDrawn) {
   pts[3].projectedGradientNorm = 0.0;
   pts[4].objective = -1.0;
   ConvergencePlot plot = renderConvergencePlot(pts, "holes");
+  writePng(outputDir() / "convergence_holes.png", plot.canvas);
   EXPECT_EQ(plot.hiddenValues, 3);
   // The residual line is broken at record 2: nothing midway between 1 and 2.
   double x = 1.5, y = std::pow(10.0, -0.5 * x);
@@ -87,6 +89,7 @@ TEST(ConvergencePlot, AllEqualValuesGetARangeAroundThem) {
   std::vector<ConvergencePoint> flat;
   for (int i = 0; i < 5; ++i) flat.push_back({i, double(i), 1.0, 1.0, 1.0});
   ConvergencePlot plot = renderConvergencePlot(flat, "flat");
+  writePng(outputDir() / "convergence_flat.png", plot.canvas);
   EXPECT_LT(plot.byIteration.log10YMin, 0.0);
   EXPECT_GT(plot.byIteration.log10YMax, 0.0);
   auto p = plot.byIteration.toPixel(2, 1.0);
