@@ -1,6 +1,8 @@
 #include "commands_demo.hpp"
 
+#include "colour/colour_config.hpp"
 #include "io/image_io.hpp"
+#include "scene/dcc_camera.hpp"
 #include "jobs/runner.hpp"
 #include "jobs/spec.hpp"
 #include "stylize/stylize.hpp"
@@ -57,7 +59,8 @@ void runDemo(const DemoArgs& a) {
   for (const auto& v : spec.views) cams.push_back(jobs::toCamera(v.camera));
   vk::Context ctx(vk::ContextOptions{.deviceSelector = spec.device == "auto" ? "" : spec.device});
   std::vector<volstyle::DirectionalLight> lights = jobs::lightsFor(spec);
-  EnvironmentMap env = jobs::environmentFor(spec);
+  const ColourConfig colour = ColourConfig::fromEnvironment();
+  EnvironmentMap env = jobs::environmentFor(spec, colour);
   MarchSettings march{.stepsPerVoxel = spec.render.stepsPerVoxel};
   auto renders = renderViews(ctx, cloud, env, lights, cams, march, spec.lighting.lightDirections);
   Medium dark = cloud;  // same extinction, no scattering or emission: renders T * L_bg
@@ -84,8 +87,11 @@ void runDemo(const DemoArgs& a) {
       }
     const fs::path& f = spec.views[i].target->file;
     fs::create_directories(f.parent_path());
-    writeExr(f, img, ImageMetadata{.colourSpace = "lin_rec709", .strings = {{"volstyle:demo", "painted target"}}});
-    writePngPreview(fs::path(f).replace_extension(".png"), img);
+    // Like a paint-over of a DCC render, the target carries its colour space and camera.
+    ImageMetadata meta = colour.exrMetadataFor(colour.sceneLinear(), {{"volstyle:demo", "painted target"}});
+    addExrCameraMatrices(meta, cams[i]);
+    writeExr(f, img, meta);
+    writePng(fs::path(f).replace_extension(".png"), colour.toDisplay(img));
     std::cout << "wrote " << f.string() << " (painted target for view '" << spec.views[i].name << "')\n";
   }
 }

@@ -1,7 +1,9 @@
 #include "commands_engine.hpp"
 
 #include "core/errors.hpp"
+#include "colour/colour_config.hpp"
 #include "io/image_io.hpp"
+#include "scene/dcc_camera.hpp"
 #include "core/version.hpp"
 #include "stylize/stylize.hpp"
 #include "scene/camera.hpp"
@@ -45,7 +47,8 @@ void runDevices(const DevicesArgs& a) {
 }
 
 struct RenderArgs {
-  std::string volume, grid = "density", env, out = "render.exr", device, up = "y", basis = "trilinear";
+  std::string volume, grid = "density", env, envColourSpace, out = "render.exr", device, up = "y", basis = "trilinear";
+  std::string cameraFromExr;
   double densityScale = 1.0, envIntensity = 1.0, envRotation = 0.0, fov = 40.0, stepsPerVoxel = 2.0;
   std::vector<double> position, lookAt{0, 0, 0}, upVec;
   std::vector<int> resolution{512, 512};
@@ -59,8 +62,18 @@ void runRender(const RenderArgs& a) {
                                      .defaultAlbedo = glm::vec3(a.albedo[0], a.albedo[1], a.albedo[2])});
   for (const auto& w : medium.warnings) spdlog::warn("{}", w);
   UpAxis up = parseUpAxis(a.up);
-  EnvironmentMap env = a.env.empty() ? EnvironmentMap::constant(glm::vec3(a.background[0], a.background[1], a.background[2]), up)
-                                     : EnvironmentMap::load(a.env, float(a.envIntensity), a.envRotation, up);
+  const ColourConfig colour = ColourConfig::fromEnvironment();
+  if (!colour.notice().empty()) spdlog::warn("{}", colour.notice());
+  EnvironmentMap env = EnvironmentMap::constant(glm::vec3(a.background[0], a.background[1], a.background[2]), up);
+  if (!a.env.empty()) {
+    std::vector<std::string> warnings;
+    ImageRGBA map = loadSceneLinearImage(a.env, a.envColourSpace, colour, &warnings);
+    for (const auto& w : warnings) spdlog::warn("{}", w);
+    std::vector<glm::vec3> rgb(size_t(map.width) * map.height);
+    for (size_t i = 0; i < rgb.size(); ++i)
+      rgb[i] = glm::max(glm::vec3(map.rgba[i * 4], map.rgba[i * 4 + 1], map.rgba[i * 4 + 2]), glm::vec3(0.0f));
+    env = EnvironmentMap::fromPixels(map.width, map.height, std::move(rgb), float(a.envIntensity), a.envRotation, up);
+  }
   glm::dvec3 upVec = a.upVec.size() == 3 ? glm::dvec3(a.upVec[0], a.upVec[1], a.upVec[2])
                                          : (up == UpAxis::Y ? glm::dvec3(0, 1, 0) : glm::dvec3(0, 0, 1));
   glm::dvec3 target(a.lookAt[0], a.lookAt[1], a.lookAt[2]);
@@ -76,7 +89,8 @@ void runRender(const RenderArgs& a) {
     glm::dvec3 front = up == UpAxis::Y ? glm::dvec3(0, 0, 1) : glm::dvec3(0, -1, 0);
     eye = target + front * (radius / std::sin(glm::radians(a.fov * 0.5)));
   }
-  Camera cam = Camera::lookAt(eye, target, upVec, a.fov, a.resolution[0], a.resolution[1]);
+  Camera cam = a.cameraFromExr.empty() ? Camera::lookAt(eye, target, upVec, a.fov, a.resolution[0], a.resolution[1])
+                                       : cameraFromExr(a.cameraFromExr);
   MarchSettings settings{.stepsPerVoxel = a.stepsPerVoxel, .basis = parseBasis(a.basis)};
 
   vk::Context ctx({.deviceSelector = a.device, .validation = vk::validationRequestedByEnvironment()});
@@ -85,7 +99,10 @@ void runRender(const RenderArgs& a) {
   std::cout << "ALF_PROGRESS 0%" << std::endl;
   ImageRGBA img = renderViews(ctx, medium, env, {}, {cam}, settings, a.lights).front();  // alpha = 1 - T
   std::cout << "ALF_PROGRESS 100%" << std::endl;
-  writeExr(a.out, img, ImageMetadata{.colourSpace = "lin_rec709", .strings = {{"volstyle:software", softwareVersion()}, {"volstyle:volume", a.volume}}});
+  ImageMetadata meta =
+      colour.exrMetadataFor(colour.sceneLinear(), {{"volstyle:software", softwareVersion()}, {"volstyle:volume", a.volume}});
+  addExrCameraMatrices(meta, cam);  // the render carries its camera (worldToCamera / worldToNDC)
+  writeExr(a.out, img, meta);
   spdlog::info("wrote {}", a.out);
 }
 
@@ -103,11 +120,15 @@ void addEngineCommands(CLI::App& app) {
   auto a = std::make_shared<RenderArgs>();
   auto* r = app.add_subcommand("render", "Render a VDB fog volume under an environment map to a linear float EXR");
   r->add_option("volume", a->volume, "OpenVDB file")->required();
-  r->add_option("-o,--out", a->out, "output EXR (RGBA, linear Rec.709, alpha = 1 - transmittance)");
+  r->add_option("-o,--out", a->out,
+                "output EXR (RGBA in the OCIO config's scene_linear, alpha = 1 - transmittance, with its camera as "
+                "worldToCamera/worldToNDC)");
   r->add_option("--grid", a->grid, "density grid name")->capture_default_str();
   r->add_option("--density-scale", a->densityScale, "sigma_t = density * scale (world units^-1)")->capture_default_str();
   r->add_option("--albedo", a->albedo, "constant single-scattering albedo R G B")->expected(3)->capture_default_str();
   r->add_option("--env", a->env, "lat-long HDR/EXR environment map (default: constant --background)");
+  r->add_option("--env-colorspace", a->envColourSpace,
+                "colour space of the map in the OCIO config (default: the file's declaration, else by sample type)");
   r->add_option("--background", a->background, "constant environment radiance R G B")->expected(3);
   r->add_option("--env-intensity", a->envIntensity, "environment multiplier")->capture_default_str();
   r->add_option("--env-rotation", a->envRotation, "environment rotation about the up axis, degrees")->capture_default_str();
@@ -115,6 +136,8 @@ void addEngineCommands(CLI::App& app) {
   r->add_option("--position", a->position, "camera position X Y Z (default: frame the volume)")->expected(3);
   r->add_option("--look-at", a->lookAt, "camera target X Y Z")->expected(3);
   r->add_option("--camera-up", a->upVec, "camera up vector X Y Z (default: the world up axis)")->expected(3);
+  r->add_option("--camera-from-exr", a->cameraFromExr,
+                "take camera, lens and resolution from an EXR's worldToCamera/worldToNDC (overrides the others)");
   r->add_option("--fov", a->fov, "vertical field of view, degrees")->capture_default_str();
   r->add_option("--resolution", a->resolution, "W H")->expected(2)->capture_default_str();
   r->add_option("--steps-per-voxel", a->stepsPerVoxel, "ray-march samples per voxel length")->capture_default_str();
@@ -122,6 +145,7 @@ void addEngineCommands(CLI::App& app) {
   r->add_option("--lights", a->lights, "light directions for the in-scatter field")->capture_default_str();
   r->add_option("--device", a->device, "Vulkan device: index, UUID or name substring (default auto)");
   r->footer("Single scattering, isotropic phase. Camera looks down -Z with +Y up; one ray per pixel centre.\n"
+            "Colour: $OCIO when set, else volstyle's built-in config (volstyle ocio-config prints it).\n"
             "Progress: ALF_PROGRESS n% lines on stdout; logs on stderr.");
   r->callback([a] { runRender(*a); });
 }

@@ -3,6 +3,7 @@
 #include "core/errors.hpp"
 #include "vk/context.hpp"
 
+#include "commands_colour.hpp"
 #include "commands_demo.hpp"
 #include "commands_jobs.hpp"
 #include "jobs/runner.hpp"
@@ -32,6 +33,7 @@ int main(int argc, char** argv) {
   volstyle::cli::addEngineCommands(app);
   volstyle::cli::addJobCommands(app, volstyle::jobs::makeEngineExecutor(), {.hooks = volstyle::jobs::engineHooks()});
   volstyle::cli::addDemoCommand(app);
+  volstyle::cli::addColourCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::RuntimeError& e) {

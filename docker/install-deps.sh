@@ -13,6 +13,8 @@ PACKAGES=(
   libvulkan-dev mesa-vulkan-drivers glslang-tools vulkan-validationlayers vulkan-tools
   # volumes, images, colour
   libopenvdb-dev libopenvdb-tools libboost-iostreams-dev libopenimageio-dev openimageio-tools libopencolorio-dev
+  # reports: text on the contact sheet and plots (FreeType + DejaVu Sans)
+  libfreetype-dev fonts-dejavu-core
   # helpers
   libglm-dev nlohmann-json3-dev libvalijson-dev libcli11-dev libspdlog-dev libfmt-dev
   # tests and benchmarks

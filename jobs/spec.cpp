@@ -643,8 +643,10 @@ class Checker {
             "a known colour space name", "\"" + name + "\"");
       return name;
     }
-    if (file.empty()) return {};
-    if (auto cs = defaultColorSpaceFor(file)) return *cs;
+    // Not given: "" = the file's own declaration (an EXR's colorInteropID /
+    // volstyle:colourSpace), else the default by sample type, decided when the
+    // job reads the file (io/target_image.hpp). Only the extension is checked here.
+    if (file.empty() || defaultColorSpaceFor(file)) return {};
     if (clean(ptr(p, "file")))
       error(ptr(p, "colorspace"),
             fmt::format("cannot infer the colour space of \"{}\" from its extension; set colorspace",
@@ -1003,11 +1005,13 @@ json toJson(const JobSpec& s) {
   j["medium"] = {{"albedo", vec(s.medium.albedo)}, {"emission", vec(s.medium.emission)}};
 
   json light;
-  if (s.lighting.environment)
+  if (s.lighting.environment) {
     light["environment"] = {{"file", s.lighting.environment->file.string()},
-                            {"colorspace", s.lighting.environment->colorspace},
                             {"intensity", s.lighting.environment->intensity},
                             {"rotation_deg", s.lighting.environment->rotationDeg}};
+    if (!s.lighting.environment->colorspace.empty())
+      light["environment"]["colorspace"] = s.lighting.environment->colorspace;
+  }
   light["constant_radiance"] = vec(s.lighting.constantRadiance);
   light["directional"] = json::array();
   for (const auto& d : s.lighting.directional)
@@ -1018,7 +1022,10 @@ json toJson(const JobSpec& s) {
   j["views"] = json::array();
   for (const auto& v : s.views) {
     json view{{"name", v.name}, {"camera", cameraJson(v.camera)}};
-    if (v.target) view["target"] = {{"file", v.target->file.string()}, {"colorspace", v.target->colorspace}};
+    if (v.target) {
+      view["target"] = {{"file", v.target->file.string()}};
+      if (!v.target->colorspace.empty()) view["target"]["colorspace"] = v.target->colorspace;
+    }
     switch (v.weight.kind) {
       case WeightSpec::Kind::Alpha: view["weight"] = "alpha"; break;
       case WeightSpec::Kind::None: view["weight"] = "none"; break;

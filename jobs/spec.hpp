@@ -70,7 +70,7 @@ struct MediumSpec {
 
 struct EnvironmentSpec {
   std::filesystem::path file;
-  std::string colorspace;  ///< resolved: default by extension (as for targets)
+  std::string colorspace;  ///< "" = the file's declaration, else by sample type (as for targets)
   double intensity = 1.0;
   double rotationDeg = 0.0;
 
@@ -149,7 +149,7 @@ double fovYDegFromFilmback(const FilmbackSpec& filmback, int width, int height);
 
 struct TargetSpec {
   std::filesystem::path file;
-  std::string colorspace;  ///< resolved: default by extension
+  std::string colorspace;  ///< as given; "" = the file's declaration, else by sample type (float: scene_linear, 8/16-bit: sRGB texture)
 
   bool operator==(const TargetSpec&) const = default;
 };

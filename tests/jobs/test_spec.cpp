@@ -489,7 +489,7 @@ TEST_F(SpecTest, DefaultsMatchTheSchema) {
   EXPECT_GE(checked, 29);  // every documented leaf default was checked
   // Computed defaults.
   EXPECT_EQ(r.spec->outputs.directory, base.path() / "out" / "cloud_grade_v1");
-  EXPECT_EQ(r.spec->views[0].target->colorspace, "scene_linear");
+  EXPECT_EQ(r.spec->views[0].target->colorspace, "");  // decided from the file at run time
   EXPECT_EQ(r.spec->views[0].camera.up, (Vec3{0, 1, 0}));
   // Render jobs carry no solve block.
   const ParseResult render = parseCorpus("valid_render_novel_only.json");
@@ -543,7 +543,7 @@ TEST_F(SpecTest, ColourSpacesAndCameras) {
   const ParseResult r = parseCorpus("valid_stylize_full.json");
   ASSERT_TRUE(r.spec);
   EXPECT_EQ(r.spec->views[0].target->colorspace, "acescg");        // canonical spelling of "ACEScg"
-  EXPECT_EQ(r.spec->views[1].target->colorspace, "srgb_texture");  // .png default
+  EXPECT_EQ(r.spec->views[1].target->colorspace, "");  // not given: decided from the file when the job reads it
   EXPECT_EQ(r.spec->device, "NVIDIA");
   EXPECT_EQ(r.spec->frame, 1001);
   EXPECT_EQ(r.spec->views[1].camera.form, CameraSpec::Form::Matrix);

@@ -1,0 +1,154 @@
+#include "jobs/engine_bridge.hpp"
+
+#include "core/errors.hpp"
+#include "scene/dcc_camera.hpp"
+
+#include <OpenImageIO/imageio.h>
+#include <fmt/format.h>
+#include <openvdb/io/File.h>
+#include <openvdb/openvdb.h>
+
+#include <algorithm>
+#include <cmath>
+
+namespace volstyle::jobs {
+namespace fs = std::filesystem;
+
+namespace {
+
+glm::dmat4 toGlm(const Mat4& rowMajor) {
+  glm::dmat4 g;
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) g[c][r] = rowMajor[r * 4 + c];
+  return g;
+}
+
+Mat4 toRowMajor(const glm::dmat4& g) {
+  Mat4 m;
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) m[r * 4 + c] = g[c][r];
+  return m;
+}
+
+}  // namespace
+
+volstyle::UpAxis upAxisOf(const JobSpec& spec) {
+  return spec.volume.upAxis == jobs::UpAxis::Y ? volstyle::UpAxis::Y : volstyle::UpAxis::Z;
+}
+
+Camera toCamera(const CameraSpec& c) {
+  if (c.form == CameraSpec::Form::FromExr) return cameraFromExr(c.exrFile);
+  const glm::dmat4 worldFromCamera = toGlm(c.worldFromCamera());
+  if (c.filmback)
+    return Camera::fromFilmback(worldFromCamera, c.filmback->focalLength, c.filmback->horizontalAperture,
+                                c.filmback->verticalAperture, c.width, c.height);
+  return Camera::fromMatrix(worldFromCamera, c.fovYDeg, c.width, c.height);
+}
+
+std::string colourSpaceIn(const ColourConfig& config, const std::string& specName) {
+  if (specName.empty()) return {};  // the loader decides: the file's declaration, else by sample type
+  if (specName == "scene_linear") return config.sceneLinear();
+  if (specName == "srgb_texture") return config.srgbTexture();
+  return config.resolve(specName);
+}
+
+EnvironmentMap environmentFor(const JobSpec& spec, const ColourConfig& config, std::vector<std::string>* warnings) {
+  const volstyle::UpAxis up = upAxisOf(spec);
+  if (!spec.lighting.environment) {
+    const auto& c = spec.lighting.constantRadiance;
+    return EnvironmentMap::constant(glm::vec3(c[0], c[1], c[2]), up);
+  }
+  const EnvironmentSpec& e = *spec.lighting.environment;
+  ImageRGBA img = loadSceneLinearImage(e.file, colourSpaceIn(config, e.colorspace), config, warnings);
+  if (img.width < 2 || img.height < 1)
+    throw InputError(e.file, fmt::format("environment map must be a lat-long image, got {}x{}", img.width, img.height));
+  std::vector<glm::vec3> rgb(size_t(img.width) * img.height);
+  size_t negative = 0;
+  for (size_t i = 0; i < rgb.size(); ++i) {
+    glm::vec3 c(img.rgba[i * 4], img.rgba[i * 4 + 1], img.rgba[i * 4 + 2]);
+    // Negative radiance is not light; a gamut conversion can produce a little of it.
+    if (c.r < 0 || c.g < 0 || c.b < 0) ++negative;
+    rgb[i] = glm::max(c, glm::vec3(0.0f));
+  }
+  if (negative > 0 && warnings)
+    warnings->push_back(fmt::format("environment {}: {} texels had negative components after conversion to {}; "
+                                    "clamped to 0",
+                                    e.file.string(), negative, config.sceneLinear()));
+  return EnvironmentMap::fromPixels(img.width, img.height, std::move(rgb), float(e.intensity), e.rotationDeg, up);
+}
+
+std::vector<volstyle::DirectionalLight> lightsFor(const JobSpec& spec) {
+  std::vector<volstyle::DirectionalLight> lights;
+  for (const auto& l : spec.lighting.directional)
+    lights.push_back({glm::dvec3(l.direction[0], l.direction[1], l.direction[2]),
+                      glm::dvec3(l.irradiance[0], l.irradiance[1], l.irradiance[2])});
+  return lights;
+}
+
+MarchSettings marchSettingsFor(const RenderSettings& r) {
+  return {.stepsPerVoxel = r.stepsPerVoxel,
+          .basis = r.basis == jobs::Basis::Box ? volstyle::Basis::Box : volstyle::Basis::Trilinear,
+          .minTransmittance = r.earlyTerminationTransmittance};
+}
+
+VdbReadOptions vdbReadOptionsFor(const JobSpec& spec) {
+  VdbReadOptions o;
+  o.densityGrid = spec.volume.densityGrid;
+  o.densityScale = spec.volume.densityScale;
+  o.albedoGrid = spec.volume.albedoGrid;
+  o.emissionGrid = spec.volume.emissionGrid;
+  o.defaultAlbedo = glm::vec3(spec.medium.albedo[0], spec.medium.albedo[1], spec.medium.albedo[2]);
+  o.defaultEmission = glm::vec3(spec.medium.emission[0], spec.medium.emission[1], spec.medium.emission[2]);
+  return o;
+}
+
+SemanticHooks engineHooks() {
+  SemanticHooks h;
+  h.imageSize = [](const fs::path& f) -> std::optional<std::pair<int, int>> {
+    auto in = OIIO::ImageInput::open(f.string());
+    if (!in) return std::nullopt;  // unreadable: reported when the job loads it
+    return std::make_pair(in->spec().width, in->spec().height);
+  };
+  h.volumeBounds = [](const VolumeSpec& v) -> std::optional<Bounds3> {
+    try {
+      openvdb::initialize();
+      openvdb::io::File file(v.file.string());
+      file.open(false);
+      auto grid = file.readGridMetadata(v.densityGrid);
+      auto lo = grid->metaValue<openvdb::Vec3i>("file_bbox_min");
+      auto hi = grid->metaValue<openvdb::Vec3i>("file_bbox_max");
+      openvdb::BBoxd world =
+          grid->transform().indexToWorld(openvdb::CoordBBox(openvdb::Coord(lo), openvdb::Coord(hi)));
+      return Bounds3{{world.min().x(), world.min().y(), world.min().z()}, {world.max().x(), world.max().y(), world.max().z()}};
+    } catch (const std::exception&) {
+      return std::nullopt;  // no such grid, no bbox metadata, corrupt: the run reports it precisely
+    }
+  };
+  h.exrCamera = [](const fs::path& f) -> ExrCameraResult {
+    try {
+      const Camera cam = cameraFromExr(f);
+      CameraSpec c;
+      c.form = CameraSpec::Form::Matrix;
+      c.cameraToWorld = toRowMajor(cam.worldFromCamera);
+      c.fovYDeg = cam.fovYDegrees;
+      c.width = cam.width;
+      c.height = cam.height;
+      return {c, ""};
+    } catch (const InputError& e) {
+      return {std::nullopt, e.problem()};
+    }
+  };
+  h.colourSpaceNames = []() -> std::vector<std::string> {
+    try {
+      std::vector<std::string> names = ColourConfig::fromEnvironment().acceptedNames();
+      for (const char* abstract : {"scene_linear", "srgb_texture"})
+        if (std::find(names.begin(), names.end(), abstract) == names.end()) names.push_back(abstract);
+      return names;
+    } catch (const std::exception&) {
+      return knownColorSpaces();  // a broken $OCIO is reported when the job runs
+    }
+  };
+  return h;
+}
+
+}  // namespace volstyle::jobs
