@@ -230,7 +230,9 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
       }
       report::ContactSheetOptions opt;
       opt.unknowns = unknowns;
-      opt.iterations = fmt::format("{} ({})", res.report.solution.iteration, res.report.stopMessage);
+      opt.iterations = std::to_string(res.report.solution.iteration);
+      opt.notes.push_back(fmt::format("solver {}: stopped on {}{}", toString(sv.method), res.report.stopMessage,
+                                      res.report.converged() ? " (converged)" : " (tolerance not reached)"));
       opt.residualBefore = fmt::format("{:.4g}", res.initialTargetResidual);
       opt.residualAfter = fmt::format("{:.4g}", res.finalTargetResidual);
       for (const auto& s : out.writeContactSheet(rows, opt))

@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 
 #include <chrono>
+#include <cmath>
 #include <csignal>
 #include <filesystem>
 #include <fstream>
@@ -64,7 +65,8 @@ TEST(EndToEnd, BundledExampleProducesTheDocumentedOutputs) {
             0);
   fs::path out = base / "out/demo_cloud_stylize";
   for (const char* f : {"volume.vdb", "views/front_original.exr", "views/front_result.exr", "views/side_result.exr",
-                        "novel/novel_00.exr", "contact_sheet.png", "report.json", "result.json"})
+                        "views/front_result.png", "novel/novel_00.exr", "contact_sheet.png", "convergence.png",
+                        "turntable.png", "turntable.gif", "cameras.json", "report.json", "result.json"})
     EXPECT_TRUE(fs::exists(out / f)) << f;
   auto manifest = readJson(out / "result.json");
   auto problems = volstyle::jobs::validateResultManifest(manifest);
@@ -75,6 +77,35 @@ TEST(EndToEnd, BundledExampleProducesTheDocumentedOutputs) {
   EXPECT_LT(report["metrics"]["final_relative_residual"].get<double>(), report["metrics"]["initial_relative_residual"].get<double>());
   auto img = volstyle::readImage(out / "views/front_result.exr");
   EXPECT_EQ(img.width, 192);
+  // Every EXR says what it holds: colour space, job, and its camera.
+  EXPECT_EQ(img.metadata.colourSpace, report["colour"]["scene_linear"].get<std::string>());
+  EXPECT_EQ(img.metadata.strings["volstyle:job_id"], "demo_cloud_stylize");
+  EXPECT_TRUE(img.metadata.matrices.count("worldToCamera") && img.metadata.matrices.count("worldToNDC"));
+  EXPECT_EQ(report["views"].size(), 2u);
+  EXPECT_LT(report["views"][0]["weighted_relative_rms"].get<double>(),
+            report["views"][0]["original_weighted_relative_rms"].get<double>());
+  EXPECT_GT(report["solver_log"].back()["seconds_elapsed"].get<double>(), 0.0);
+
+  // The same job with DCC cameras: "front" from the painted EXR's own
+  // worldToCamera/worldToNDC (the demo writes them, as a DCC render would), "side"
+  // as a film back. Same cameras, so the first solver record must agree.
+  auto spec = readJson(kRepo / "jobs/examples/stylize_cloud.json");
+  spec["job_id"] = "demo_cloud_dcc_cameras";
+  spec["outputs"]["directory"] = "out/dcc_cameras";
+  spec["outputs"]["renders"] = {"targets"};
+  spec["solve"]["max_iterations"] = 2;
+  spec["views"][0]["camera"] = {{"from_exr", "demo/front_painted.exr"}};
+  auto& side = spec["views"][1]["camera"];
+  side.erase("fov_y_deg");
+  side["focal_length"] = 50.0;  // fov_y 40 deg at 192x192: aperture = 2 * 50 * tan(20 deg)
+  side["horizontal_aperture"] = 100.0 * std::tan(20.0 * M_PI / 180.0);
+  std::ofstream(base / "dcc.json") << spec.dump(2);
+  ASSERT_EQ(run("run " + (base / "dcc.json").string() + " --base " + base.string() + " >/dev/null 2>" +
+                (base / "log_dcc.txt").string()),
+            0);
+  auto dcc = readJson(base / "out/dcc_cameras/report.json");
+  const double r0 = report["solver_log"][0]["residual_norm"].get<double>();
+  EXPECT_NEAR(dcc["solver_log"][0]["residual_norm"].get<double>(), r0, 1e-4 * r0);
 }
 
 TEST(EndToEnd, WorkersOnOneSpoolSurviveAKillAndABadJob) {
