@@ -193,16 +193,4 @@ void writePng(const fs::path& file, const ImageRGBA& img, int bitsPerSample) {
   });
 }
 
-void writePngPreview(const fs::path& file, const ImageRGBA& img, float exposure) {
-  ImageRGBA encoded{img.width, img.height, std::vector<float>(img.rgba.size())};
-  for (size_t i = 0; i < size_t(img.width) * img.height; ++i) {
-    for (int c = 0; c < 3; ++c) {
-      float v = std::clamp(img.rgba[i * 4 + c] * exposure, 0.0f, 1.0f);
-      encoded.rgba[i * 4 + c] = v <= 0.0031308f ? 12.92f * v : 1.055f * std::pow(v, 1.0f / 2.4f) - 0.055f;
-    }
-    encoded.rgba[i * 4 + 3] = 1.0f;
-  }
-  writePng(file, encoded, 8);
-}
-
 }  // namespace volstyle

@@ -87,8 +87,5 @@ ImageRGBA readImageHeader(const std::filesystem::path& file);
 // clamped to [0, 1] and quantised (round to nearest) to 8 or 16 bits, RGB, no
 // transform. Alpha is not written (previews are composited over black).
 void writePng(const std::filesystem::path& file, const ImageRGBA& displayEncoded, int bitsPerSample = 8);
-// 8-bit sRGB-encoded PNG preview of a linear Rec.709 image (simple exposure,
-// clamp). Kept for existing callers; new code: ColourConfig::toDisplay + writePng.
-void writePngPreview(const std::filesystem::path& file, const ImageRGBA& image, float exposure = 1.0f);
 
 }  // namespace volstyle
