@@ -19,6 +19,8 @@ Wiring (DESIGN.md "Facts measured about Blender 3.4"):
     interpolated grids is exactly volstyle's model. (`--emission sigma` wires
     the single grid `emission_sigma` = sigma_t * Le at Strength 1 instead:
     simpler, but interpolating the product differs between voxels.)
+    Emission gated by Light Path > Is Camera Ray: volstyle scatters only
+    external light, Cycles would also scatter the volume's own emission once.
     Blackbody 0.
   * Volume data: render precision FULL, clipping 0, object space; the object is
     shifted by -0.5 voxel (Cycles samples voxel i at index i + 0.5, OpenVDB and
@@ -178,12 +180,18 @@ def add_volume(args, scene):
     pv.inputs["Temperature Attribute"].default_value = ""
     pv.inputs["Emission Color"].default_value = (0, 0, 0, 1)
     pv.inputs["Emission Strength"].default_value = 0.0
+    # volstyle's light model: only light from outside the volume is scattered;
+    # the volume's own emission reaches the camera along camera rays only. Cycles
+    # with volume bounces 0 still adds emission seen through one scattering event
+    # (measured: +53 % emission on the example with no lights at all), so the
+    # emission is gated by Light Path > Is Camera Ray.
+    camera_only = nodes.new("ShaderNodeLightPath")
     if args.emission == "sigma":
         attr = nodes.new("ShaderNodeAttribute")
         attr.attribute_type = "GEOMETRY"
         attr.attribute_name = "emission_sigma"
         links.new(attr.outputs["Color"], pv.inputs["Emission Color"])
-        pv.inputs["Emission Strength"].default_value = 1.0
+        links.new(camera_only.outputs["Is Camera Ray"], pv.inputs["Emission Strength"])
     elif args.emission == "density_times_le":
         le = nodes.new("ShaderNodeAttribute")
         le.attribute_type = "GEOMETRY"
@@ -192,7 +200,11 @@ def add_volume(args, scene):
         sigma = nodes.new("ShaderNodeAttribute")
         sigma.attribute_type = "GEOMETRY"
         sigma.attribute_name = "density"
-        links.new(sigma.outputs["Fac"], pv.inputs["Emission Strength"])
+        gate = nodes.new("ShaderNodeMath")
+        gate.operation = "MULTIPLY"
+        links.new(sigma.outputs["Fac"], gate.inputs[0])
+        links.new(camera_only.outputs["Is Camera Ray"], gate.inputs[1])
+        links.new(gate.outputs["Value"], pv.inputs["Emission Strength"])
     links.new(pv.outputs["Volume"], out.inputs["Volume"])
     obj.data.materials.append(mat)
     return obj
