@@ -21,6 +21,7 @@ add_library(volstyle_engine STATIC
   linalg/device_vectors.cpp
   solve/device_space.cpp
   stylize/stylize.cpp
+  stylize/failure_checks.cpp
   io/image_io.cpp
   io/target_image.cpp
   colour/colour_config.cpp

@@ -130,11 +130,13 @@
 //   projected gradient  ‖P g‖ <= max(rel · ‖P g_0‖, abs), P g = g on the
 //                       variables free to move, 0 on fixed ones and on those
 //                       held by a bound
-//   residual            ‖D(W a − o)‖ <= rel · ‖D o‖ (consistent systems)
+//   residual            ‖D(W a − o)‖ <= rel · ‖D o‖ (consistent systems), or
+//                       <= an absolute level (the discrepancy principle, noisy o)
 //   iterations          maxIterations steps taken
 //   stagnation          f fell by <= rel · f over the last `stagnationWindow` steps and
 //                       ‖P g‖ did not halve over them either
-//   divergence          f > divergenceFactor · (lowest f so far) + 1e-12 f_0: the
+//   divergence          f > divergenceFactor · (lowest f so far) + max(1e-12 f_0,
+//                       divergenceAbsoluteTolerance): the
 //                       methods are monotone, so this means Wᵀ is not the adjoint
 //                       of W (or the Space is broken); the last step is undone
 //   non-finite          NaN/Inf in an input (allFinite) or in any operator result
@@ -270,9 +272,20 @@ struct SolveSettings {
   double projectedGradientRelativeTolerance = 1e-6;  // of the start point's ‖P g‖
   double projectedGradientAbsoluteTolerance = 0.0;   // for warm starts already near the optimum
   double residualRelativeTolerance = 1e-8;           // of ‖D o‖
+  // Stop once ‖D(W a − o)‖ <= this (0 = off): Morozov's discrepancy principle.
+  // With noisy observations (noise n, E‖D n‖² known) an unregularised solve
+  // first approaches the truth and then fits the noise (semi-convergence);
+  // stopping when the residual reaches the noise level, τ·sqrt(E‖D n‖²) with
+  // τ slightly above 1, stops near the error minimum without knowing the truth.
+  double residualAbsoluteTolerance = 0.0;
   int stagnationWindow = 10;                         // steps
   double stagnationRelativeDecrease = 1e-13;         // of f
   double divergenceFactor = 1.01;                    // f above this × the lowest f so far
+  // ... and above the lowest f by more than this (absolute; 0 = only the 1e-12 f_0
+  // below). A float Space evaluates f to about ½(c u ‖D o‖)², not to 1e-12 f_0:
+  // near a start that is already optimal, rises of that size are rounding, not
+  // divergence (stylize passes ½(1e-5 ‖D o‖)²).
+  double divergenceAbsoluteTolerance = 0.0;
   double sufficientDecrease = 1e-2;                  // μ of the projected search, in (0, 1)
   int maxProjectedSearchTrials = 4;                  // each one W
   double releaseRatio = 1.0;                         // Γ: release variables when ‖ρ‖ > Γ‖φ‖
@@ -443,9 +456,13 @@ void validate(const LeastSquaresProblem<Vec>& problem, const SolveSettings& sett
   if (weights.prior > 0.0 && problem.prior == nullptr)
     throw std::invalid_argument("least squares: a prior weight needs a prior vector");
   if (settings.maxIterations < 0) throw std::invalid_argument("least squares: maxIterations must be >= 0");
+  if (!(settings.residualAbsoluteTolerance >= 0.0))
+    throw std::invalid_argument("least squares: residualAbsoluteTolerance must be >= 0");
   if (settings.stagnationWindow < 1) throw std::invalid_argument("least squares: stagnationWindow must be >= 1");
   if (!(settings.divergenceFactor >= 1.0))
     throw std::invalid_argument("least squares: divergenceFactor must be >= 1");
+  if (!(settings.divergenceAbsoluteTolerance >= 0.0))
+    throw std::invalid_argument("least squares: divergenceAbsoluteTolerance must be >= 0");
   if (!(settings.sufficientDecrease > 0.0 && settings.sufficientDecrease < 1.0))
     throw std::invalid_argument("least squares: sufficientDecrease must be in (0, 1)");
   if (settings.maxProjectedSearchTrials < 1)
@@ -600,7 +617,8 @@ class LeastSquaresSolver {
                       fmt::format("Wᵀ or the objective became NaN/Inf after step {}; step undone", iteration));
       }
       const double objective = next.record.objective.total();
-      if (objective > settings_.divergenceFactor * lowestObjective + 1e-12 * startObjective) {
+      if (objective > settings_.divergenceFactor * lowestObjective +
+                          std::max(1e-12 * startObjective, settings_.divergenceAbsoluteTolerance)) {
         undoStep();
         return finish(report, current.record, StopReason::Divergence,
                       fmt::format("objective rose to {:.6g} from a lowest {:.6g} at step {} (W and Wᵀ not adjoint?); "
@@ -886,6 +904,11 @@ class LeastSquaresSolver {
       return std::pair{StopReason::Residual, fmt::format("residual {:.3g} <= {:.3g} (‖D o‖ = {:.3g})",
                                                          record.residualNorm, residualThreshold,
                                                          report.weightedObservationNorm)};
+    if (record.residualNorm <= settings_.residualAbsoluteTolerance)
+      return std::pair{StopReason::Residual,
+                       fmt::format("residual {:.3g} <= {:.3g}, the noise level of the observations (discrepancy "
+                                   "principle: iterating further would fit the noise)",
+                                   record.residualNorm, settings_.residualAbsoluteTolerance)};
     if (record.iteration >= settings_.maxIterations)
       return std::pair{StopReason::MaxIterations, fmt::format("{} iterations", record.iteration)};
     const int window = settings_.stagnationWindow;

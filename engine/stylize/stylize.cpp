@@ -8,6 +8,7 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -52,6 +53,186 @@ std::optional<glm::ivec2> project(const Camera& cam, glm::dvec3 world) {
   if (px < 0 || py < 0 || px >= cam.width || py >= cam.height) return std::nullopt;
   return glm::ivec2(px, py);
 }
+}  // namespace
+
+namespace {
+
+// Above this fraction of the changeable voxels seen by one view only, warn
+// about stripes along that view's rays (paper §6).
+constexpr double kOneViewWarnFraction = 0.1;
+
+const char* quantityOf(Linearisation lin) {
+  switch (lin) {
+    case Linearisation::Emission: return "emission";
+    case Linearisation::Albedo: return "albedo";
+    case Linearisation::Joint: return "emission and albedo";
+    case Linearisation::Extinction: return "extinction";
+  }
+  return "?";
+}
+
+// Coverage (failure_checks.hpp): per view, the column sums of W (the solve's
+// linearisation) and of the geometric W (path lengths, the extinction
+// linearisation) over the view's weighted pixels. Each colour channel carries
+// one view (W is diagonal in the channels for every linearisation), so this
+// costs 2 ceil(views / 3) Wᵀ (half that for extinction). Voxels no view sees
+// are held fixed when nothing else couples them to the data (λ_L = 0).
+void measureCoverage(RayOperator& op, Linearisation lin, const StylizeSettings& settings,
+                     const std::vector<TargetView>& targets, const std::vector<float>& weight, size_t slots,
+                     std::vector<float>& freeMask, StylizeResult& result) {
+  const vk::Context& ctx = op.scene().context();
+  const size_t views = targets.size(), nRes = op.residualSize(), nUnk = op.unknownSize(lin);
+  const int blocks = unknownBlocks(lin);
+  std::vector<uint8_t> candidate(slots, 0);
+  for (int b = 0; b < blocks; ++b)
+    for (size_t s = 0; s < slots; ++s)
+      for (int c = 0; c < 3; ++c) candidate[s] |= freeMask[b * slots * 3 + s * 3 + c] > 0.0f;
+
+  std::vector<std::vector<double>> columns(views, std::vector<double>(slots, 0.0));
+  std::vector<std::vector<double>> crossings(views, std::vector<double>(slots, 0.0));
+  vk::DeviceBuffer indicator(ctx, nRes * sizeof(float), "coverage: pixels of up to 3 views");
+  vk::DeviceBuffer columnSums(ctx, nUnk * sizeof(float), "coverage: W column sums");
+  vk::DeviceBuffer pathSums(ctx, slots * 3 * sizeof(float), "coverage: path-length column sums");
+  std::vector<float> host(nRes), downloaded(nUnk), paths(slots * 3);
+  for (size_t first = 0; first < views; first += 3) {
+    std::fill(host.begin(), host.end(), 0.0f);
+    for (size_t v = first; v < std::min(views, first + 3); ++v) {
+      const int c = int(v - first);
+      for (size_t p = 0; p < targets[v].camera.pixelCount(); ++p) {
+        const size_t k = (op.pixelOffset(v) + p) * kPixelComponents + c;
+        host[k] = weight[k] > 0.0f ? 1.0f : 0.0f;
+      }
+    }
+    indicator.upload(host.data(), nRes * sizeof(float));
+    op.applyWt(lin, indicator, columnSums);
+    columnSums.download(downloaded.data(), nUnk * sizeof(float));
+    if (lin != Linearisation::Extinction) {
+      op.applyWt(Linearisation::Extinction, indicator, pathSums);
+      pathSums.download(paths.data(), slots * 3 * sizeof(float));
+    }
+    for (size_t v = first; v < std::min(views, first + 3); ++v) {
+      const int c = int(v - first);
+      for (size_t s = 0; s < slots; ++s) {
+        for (int b = 0; b < blocks; ++b) columns[v][s] += std::abs(double(downloaded[b * slots * 3 + s * 3 + c]));
+        crossings[v][s] = lin == Linearisation::Extinction ? columns[v][s] : double(paths[s * 3 + c]);
+      }
+    }
+  }
+  std::vector<uint8_t> seen;
+  CoverageSummary& cov = result.coverage = summariseCoverage(columns, crossings, candidate, seen);
+
+  const bool laplacianFills = settings.regularisation.laplacian > 0.0;
+  if (!laplacianFills)
+    for (size_t s = 0; s < slots; ++s)
+      if (candidate[s] && !seen[s]) {
+        ++result.unseenVoxelsHeld;
+        for (int b = 0; b < blocks; ++b)
+          for (int c = 0; c < 3; ++c) freeMask[b * slots * 3 + s * 3 + c] = 0.0f;
+      }
+  const char* quantity = quantityOf(lin);
+  if (cov.seenByNone > 0) {
+    std::string hidden =
+        cov.hiddenByOpticalDepth > 0
+            ? fmt::format(" ({} of them lie behind so much extinction that their change would not show: optical "
+                          "depth above ~{:.0f} from every view)",
+                          cov.hiddenByOpticalDepth, -std::log(kSeenRelativeColumn))
+            : "";
+    result.warnings.push_back(fmt::format(
+        "coverage: {} of {} voxels the solve could change ({:.1f}%) are seen by no target view{}: their {} {}. Add a "
+        "view that sees them if they matter",
+        cov.seenByNone, cov.voxels, 100.0 * cov.fraction(cov.seenByNone), hidden, quantity,
+        laplacianFills ? "is filled in smoothly from their seen neighbours by the Laplacian regularisation"
+                       : "is kept as it was (no view and no regularisation constrains it)"));
+  }
+  if (cov.fraction(cov.seenByOne) > kOneViewWarnFraction) {
+    size_t most = 0;
+    for (size_t v = 1; v < views; ++v)
+      if (cov.seenOnlyBy[v] > cov.seenOnlyBy[most]) most = v;
+    result.warnings.push_back(fmt::format(
+        "coverage: {} of {} voxels ({:.1f}%) are seen by one target view only ({} by '{}' alone): a painting can "
+        "only set their {} along that view's rays, which shows as stripes from other angles (paper §6). Add a view "
+        "from another side, or raise regularization.laplacian (now {:.3g}) to smooth across rays, at the cost of "
+        "detail",
+        cov.seenByOne, cov.voxels, 100.0 * cov.fraction(cov.seenByOne), cov.seenOnlyBy[most], targets[most].name,
+        quantity, settings.regularisation.laplacian));
+  }
+}
+
+// Immerkær noise estimates per view; an unregularised solve without a noise
+// level will fit noise it sees (semi-convergence).
+void warnAboutNoise(const std::vector<TargetView>& targets, const StylizeSettings& settings, StylizeResult& result) {
+  const auto& reg = settings.regularisation;
+  const bool unregularised = reg.laplacian == 0.0 && reg.magnitude == 0.0 && reg.prior == 0.0;
+  for (const TargetView& t : targets) {
+    const double sigma = estimateNoiseSigma(t.target, t.weight);
+    result.targetNoiseEstimate.push_back(sigma);
+    double sum = 0.0;
+    size_t count = 0;
+    for (size_t p = 0; p < t.camera.pixelCount(); ++p) {
+      if (!t.weight.empty() && !(t.weight[p] > 0.0f)) continue;
+      const float* px = &t.target.rgba[p * 4];
+      const double l = luminance(glm::dvec3(px[0], px[1], px[2]));
+      if (!std::isfinite(l)) continue;
+      sum += l;
+      ++count;
+    }
+    const double mean = count > 0 ? sum / double(count) : 0.0;
+    if (unregularised && settings.targetNoise == 0.0 && mean > 0.0 && sigma > kNoiseWarnRelative * mean)
+      result.warnings.push_back(fmt::format(
+          "view '{}': the painting looks noisy (estimated noise {:.3g}, {:.1f}% of its mean luminance) and the solve "
+          "has no regularisation: after a few iterations it fits the noise, and the volume gets worse from other "
+          "angles (semi-convergence). Set solve.target_noise to the noise level to stop in time, or add "
+          "regularisation",
+          t.name, sigma, 100.0 * sigma / mean));
+  }
+}
+
+// τ · sqrt(E‖D n‖²) for noise of σ = settings.targetNoise per target pixel
+// channel: σ² Σ D² in the linear domain; through −ln(L − Qo) the noise scales
+// by 1 / |L − Qo| (first order).
+double discrepancyLevel(const StylizeSettings& settings, const std::vector<float>& target,
+                        const std::vector<float>& weight, size_t nRes) {
+  const double sigma2 = settings.targetNoise * settings.targetNoise;
+  double expected = 0.0;
+  for (size_t k = 0; k < nRes; ++k) {
+    if (!(weight[k] > 0.0f)) continue;
+    if (settings.unknowns == Linearisation::Extinction) {
+      const double d = std::abs(double(target[k]) - settings.qo[int(k % kPixelComponents)]);
+      expected += weight[k] * sigma2 / std::max(d * d, 1e-30);
+    } else {
+      expected += weight[k] * sigma2;
+    }
+  }
+  return settings.discrepancyFactor * std::sqrt(expected);
+}
+
+// Plain words for the stops that mean something went wrong.
+void warnAboutSolverStop(const solve::SolveReport& report, std::vector<std::string>& warnings) {
+  const int steps = report.solution.iteration;
+  switch (report.stopReason) {
+    case solve::StopReason::NonFinite:
+      warnings.push_back(fmt::format(
+          "the solver stopped because a value became NaN or Inf ({}); the volume keeps the last finite iterate "
+          "(after {} steps){}. Check the targets and lighting for extreme values",
+          report.stopMessage, steps, steps == 0 ? ", i.e. it is unchanged" : ""));
+      break;
+    case solve::StopReason::Divergence:
+      warnings.push_back(fmt::format(
+          "the solver stopped because the objective rose ({}); this should not happen and points at a numerical "
+          "problem in the operators. The volume keeps the best iterate (after {} steps)",
+          report.stopMessage, steps));
+      break;
+    case solve::StopReason::ZeroCurvature:
+      if (steps == 0)
+        warnings.push_back(fmt::format(
+            "the solver could not take a step ({}): the targets do not depend on the unknowns it may change; the "
+            "volume is unchanged",
+            report.stopMessage));
+      break;
+    default: break;
+  }
+}
+
 }  // namespace
 
 SolveMethod parseSolveMethod(const std::string& s) {
@@ -154,31 +335,39 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
       for (size_t s = 0; s < slots; ++s)
         for (int c = 0; c < 3; ++c) freeMask[b * slots * 3 + s * 3 + c] = matters[s];
   } else {
-    // Log-domain tomography: o = -ln((L - Qo) / (Lbg - Qo)) per channel.
-    size_t invalid = 0;
+    // Log-domain tomography: o = -ln((L - Qo) / (Lbg - Qo)) per channel. Pixel
+    // channels without a logarithm (failure_checks.hpp) get weight 0 and are
+    // counted per view and cause.
+    result.logDomainRejected.assign(targets.size(), {});
     for (size_t v = 0; v < targets.size(); ++v) {
       const Camera& cam = targets[v].camera;
+      LogDomainCounts& rejected = result.logDomainRejected[v];
+      size_t weighted = 0;
+      double qoAboveBackground = 0.0, background = 0.0;
       for (int py = 0; py < cam.height; ++py)
         for (int px = 0; px < cam.width; ++px) {
           size_t k = (op.pixelOffset(v) + size_t(py) * cam.width + px) * kPixelComponents;
           glm::dvec3 bg = env.radiance(glm::dmat3(cam.worldFromCamera) * cam.directionCamera(px, py));
           for (int c = 0; c < 3; ++c) {
             if (weight[k + c] == 0.0f) continue;
-            double num = target[k + c] - settings.qo[c], den = bg[c] - settings.qo[c];
-            if (num <= 0.0 || den <= 0.0) {
-              weight[k + c] = 0.0f;
-              ++invalid;
-              continue;
+            ++weighted;
+            qoAboveBackground += settings.qo[c] > bg[c] ? 1.0 : 0.0;
+            background += 1.0;
+            const LogDomainObservation o = logDomainObservation(target[k + c], bg[c], settings.qo[c]);
+            switch (o.kind) {
+              case LogDomainPixel::Valid: obs[k + c] = float(o.opticalDepth); continue;
+              case LogDomainPixel::AtOrBeyondQo: ++rejected.atOrBeyondQo; break;
+              case LogDomainPixel::BeyondBackground: ++rejected.beyondBackground; break;
+              case LogDomainPixel::BackgroundAtQo: ++rejected.backgroundAtQo; break;
             }
-            obs[k + c] = float(-std::log(num / den));
+            weight[k + c] = 0.0f;
           }
         }
+      result.maskedPixels += rejected.total();
+      std::string text = describeLogDomainRejections(targets[v].name, rejected, weighted,
+                                                     qoAboveBackground > 0.5 * background);
+      if (!text.empty()) result.warnings.push_back(std::move(text));
     }
-    if (invalid > 0)
-      result.warnings.push_back(fmt::format(
-          "extinction: {} pixel channels are at or below Qo, or their background is (log of a non-positive number): "
-          "given weight 0", invalid));
-    result.maskedPixels += invalid;
     // The medium radiance the log linearisation assumes constant.
     std::vector<float> ls = scene.downloadInscatter();
     double qmin = std::numeric_limits<double>::infinity(), qmax = 0, qsum = 0;
@@ -194,12 +383,21 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
       ++count;
     }
     if (count > 0 && qsum > 0) {
-      result.qoVariation = (qmax - qmin) / (qsum / count);
-      if (result.qoVariation > 0.1)
+      result.qoMeanLuminance = qsum / count;
+      result.qoVariation = (qmax - qmin) / result.qoMeanLuminance;
+      const double assumed = luminance(glm::dvec3(settings.qo));
+      if (result.qoVariation > kQoVariationWarn)
         result.warnings.push_back(fmt::format(
-            "extinction: the medium radiance Qo varies by {:.0f}% of its mean ({:.4g}..{:.4g}); the log-domain "
-            "solve assumes it constant (assumed Qo luminance {:.4g}), so expect errors growing with that variation",
-            100 * result.qoVariation, qmin, qmax, luminance(glm::dvec3(settings.qo))));
+            "extinction: the medium's own radiance (emission + albedo x in-scattered light, the Qo of the log-domain "
+            "solve) varies by {:.0f}% of its mean across the volume (luminance {:.4g}..{:.4g}), but the solve assumes "
+            "it constant (solve.qo, luminance {:.4g}). The extinction error grows with this variation; solve for "
+            "emission and/or albedo instead, or make the medium's radiance uniform before solving for extinction",
+            100 * result.qoVariation, qmin, qmax, assumed));
+      else if (std::abs(assumed - result.qoMeanLuminance) > kQoVariationWarn * result.qoMeanLuminance)
+        result.warnings.push_back(fmt::format(
+            "extinction: solve.qo (luminance {:.4g}) differs from the medium's own radiance (mean luminance {:.4g}) "
+            "by {:.0f}%: set solve.qo to the medium's radiance, or the solved extinction is biased",
+            assumed, result.qoMeanLuminance, 100 * std::abs(assumed - result.qoMeanLuminance) / result.qoMeanLuminance));
     }
     // Visual hull: a voxel may hold extinction only where no view sees the
     // background through it unattenuated (optical depth ~0 at its pixel).
@@ -240,8 +438,12 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
           for (int c = 0; c < 3; ++c) freeMask[b * slots * 3 + s * 3 + c] = 0.0f;
     }
   }
+  const auto coverageStart = std::chrono::steady_clock::now();
+  measureCoverage(op, lin, settings, targets, weight, slots, freeMask, result);
+  result.coverageSeconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - coverageStart).count();
   result.totalUnknowns = nUnk;
   for (float f : freeMask) result.freeUnknowns += f > 0 ? 1 : 0;
+  warnAboutNoise(targets, settings, result);
 
   std::vector<float> prior = settings.priorIsOriginal ? a0 : std::vector<float>(nUnk, settings.priorValue);
   auto oV = space.residualFrom(obs), wV = space.residualFrom(weight);
@@ -259,8 +461,15 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
     const auto& reg = settings.regularisation;
     const double shift = reg.magnitude + reg.prior + 42.0 * reg.laplacian;
     for (float& v : inv) {
-      double m = double(v) + shift;
-      v = m > 0.0 && std::isfinite(m) ? float(1.0 / m) : 1.0f;  // unseen unknowns: no scaling
+      const double m = double(v) + shift;
+      // Unseen unknowns: no scaling. So too where 1 / m overflows float: a W
+      // column that (nearly) vanished behind a huge optical depth would
+      // otherwise put Inf into M⁻¹ and stop the solve before it starts.
+      // Capped at 1e15, not at the float maximum: the Space's finiteness check
+      // squares the entries (DeviceSpace::allFinite is a dot product), and
+      // entries above ~1e19 would read as Inf.
+      const double inverse = m > 0.0 && std::isfinite(m) ? 1.0 / m : 1.0;
+      v = float(std::min(inverse, 1e15));
     }
     precond = space.unknownFrom(inv);
   }
@@ -271,6 +480,16 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   ss.projectedGradientRelativeTolerance = settings.tolerance;
   ss.onIteration = settings.onIteration;
   ss.residualRefreshInterval = settings.residualRefreshInterval;
+  {
+    // Float rounding floor of the objective (see SolveSettings::divergenceAbsoluteTolerance).
+    double observationNorm2 = 0.0;
+    for (size_t k = 0; k < nRes; ++k) observationNorm2 += double(weight[k]) * obs[k] * obs[k];
+    ss.divergenceAbsoluteTolerance = 0.5 * 1e-10 * observationNorm2;
+  }
+  if (settings.targetNoise > 0.0) {
+    result.discrepancyLevel = discrepancyLevel(settings, target, weight, nRes);
+    ss.residualAbsoluteTolerance = result.discrepancyLevel;
+  }
   switch (settings.method) {
     case SolveMethod::Bounded: result.report = solve::solveBounded(space, problem, a, ss); break;
     case SolveMethod::Cgls: result.report = solve::solveCgls(space, problem, a, ss); break;
@@ -278,8 +497,15 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   }
   if (settings.method == SolveMethod::Cgls) space.project(a);  // unconstrained-then-clamp: outputs must obey the bounds
   std::vector<float> sol = space.download(a);
-  for (float& v : sol)
-    if (!std::isfinite(v)) throw std::runtime_error("solver produced a non-finite coefficient; nothing written");
+  warnAboutSolverStop(result.report, result.warnings);
+  if (!std::all_of(sol.begin(), sol.end(), [](float v) { return std::isfinite(v); })) {
+    // The solver returns its last finite iterate, so this means a broken Space;
+    // never write NaN into a volume.
+    sol = a0;
+    result.solutionDiscarded = true;
+    result.warnings.push_back(
+        "the solver's result holds NaN or Inf values: it was discarded and the volume is returned unchanged");
+  }
 
   const double dNorm = std::max(result.report.weightedObservationNorm, 1e-300);
   if (!result.report.log.empty()) result.initialRelativeResidual = result.report.log.front().residualNorm / dNorm;

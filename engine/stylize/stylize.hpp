@@ -9,6 +9,7 @@
 #include "scene/camera.hpp"
 #include "scene/lighting.hpp"
 #include "solve/bounded_lsq.hpp"
+#include "stylize/failure_checks.hpp"
 #include "vk/context.hpp"
 #include "volume/medium.hpp"
 
@@ -56,6 +57,13 @@ struct StylizeSettings {
   // float rounding in the updated residual otherwise floors the attainable
   // projected gradient near 1e-4 of its start (measured on the optimality test).
   int residualRefreshInterval = 8;
+  // Standard deviation of the noise in the painted targets, per pixel channel,
+  // scene-linear (0 = not known). When given, the solve stops once the weighted
+  // residual reaches the noise level, discrepancyFactor · σ · sqrt(Σ D²)
+  // (Morozov's discrepancy principle): an unregularised solve on noisy targets
+  // otherwise improves and then fits the noise (semi-convergence).
+  double targetNoise = 0.0;
+  double discrepancyFactor = 1.1;
   MarchSettings march;
   int lightDirections = 256;
   uint64_t lightSeed = 1;
@@ -77,8 +85,26 @@ struct StylizeResult {
   size_t freeUnknowns = 0, totalUnknowns = 0;
   size_t maskedPixels = 0;       // pixels given weight 0 (non-finite or invalid log-domain values)
   double qoVariation = 0.0;      // extinction: (max - min) / mean of the medium's radiance
+  double qoMeanLuminance = 0.0;  // extinction: mean luminance of the medium's radiance (what solve.qo should be)
+  // Extinction: per target view, the pixel channels the log-domain solve could
+  // not use (given weight 0, also counted in maskedPixels), by cause.
+  std::vector<LogDomainCounts> logDomainRejected;
+  // How many target views see each voxel the solve could change (failure_checks.hpp).
+  CoverageSummary coverage;
+  // Voxels seen by no view that were held at their start values (all of them
+  // when the Laplacian weight is 0: nothing couples them to the data; none
+  // otherwise: the Laplacian fills them from their seen neighbours).
+  size_t unseenVoxelsHeld = 0;
+  // Per target view: the noise σ estimated from the painting (Immerkær; an
+  // upper bound, image edges add to it), scene-linear luminance.
+  std::vector<double> targetNoiseEstimate;
+  double discrepancyLevel = 0.0;  // the residual norm the solve stopped at or below (0 = not used)
+  // The solver's iterate was not finite (never expected: the solver returns
+  // its last finite iterate): the volume is returned unchanged.
+  bool solutionDiscarded = false;
   std::vector<std::string> warnings;
   double inscatterSeconds = 0.0;
+  double coverageSeconds = 0.0;  // the coverage measurement: 2 ceil(views / 3) Wᵀ (half for extinction)
 };
 
 // Voxels whose basis function overlaps extinction (1) — the only ones whose
