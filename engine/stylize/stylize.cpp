@@ -60,6 +60,9 @@ namespace {
 // Above this fraction of the changeable voxels seen by one view only, warn
 // about stripes along that view's rays (paper §6).
 constexpr double kOneViewWarnFraction = 0.1;
+// Above this fraction seen by no view, warn (the counts are always in
+// StylizeResult::coverage): a dense core hides ~1-2 % in ordinary jobs.
+constexpr double kUnseenWarnFraction = 0.01;
 
 const char* quantityOf(Linearisation lin) {
   switch (lin) {
@@ -130,7 +133,7 @@ void measureCoverage(RayOperator& op, Linearisation lin, const StylizeSettings& 
           for (int c = 0; c < 3; ++c) freeMask[b * slots * 3 + s * 3 + c] = 0.0f;
       }
   const char* quantity = quantityOf(lin);
-  if (cov.seenByNone > 0) {
+  if (cov.fraction(cov.seenByNone) > kUnseenWarnFraction) {
     std::string hidden =
         cov.hiddenByOpticalDepth > 0
             ? fmt::format(" ({} of them lie behind so much extinction that their change would not show: optical "
@@ -138,11 +141,12 @@ void measureCoverage(RayOperator& op, Linearisation lin, const StylizeSettings& 
                           cov.hiddenByOpticalDepth, -std::log(kSeenRelativeColumn))
             : "";
     result.warnings.push_back(fmt::format(
-        "coverage: {} of {} voxels the solve could change ({:.1f}%) are seen by no target view{}: their {} {}. Add a "
-        "view that sees them if they matter",
+        "coverage: {} of {} voxels the solve could change ({:.1f}%) are seen by no target view{}: their {} {} {}. "
+        "Add a view that sees them if they matter",
         cov.seenByNone, cov.voxels, 100.0 * cov.fraction(cov.seenByNone), hidden, quantity,
-        laplacianFills ? "is filled in smoothly from their seen neighbours by the Laplacian regularisation"
-                       : "is kept as it was (no view and no regularisation constrains it)"));
+        lin == Linearisation::Joint ? "are" : "is",
+        laplacianFills ? "filled in smoothly from their seen neighbours by the Laplacian regularisation"
+                       : "kept as they were (no view and no regularisation constrains them)"));
   }
   if (cov.fraction(cov.seenByOne) > kOneViewWarnFraction) {
     size_t most = 0;

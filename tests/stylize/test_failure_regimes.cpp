@@ -147,6 +147,22 @@ TEST_F(DeviceTest, ExtinctionErrorGrowsWithQoVariationAndIsWarnedPastTheThreshol
   EXPECT_FALSE(warned[0]);
   EXPECT_TRUE(warned.back());
   EXPECT_GT(errors.back(), 2.0 * errors[0]);
+
+  // Constant radiance, but solve.qo set 25% too high: the other half of the premise.
+  Medium start = base;
+  start.setConstantAlbedo(glm::vec3(0.0f));
+  start.setConstantEmission(glm::vec3(0.4f));
+  Medium truth = start;
+  for (uint32_t i = 0; i < truth.grid.slotCount(); ++i) truth.sigmaT.at(i) *= 1.6f;
+  auto imgs = renderViews(context(), truth, env, {}, cams, s.march, s.lightDirections, s.lightSeed);
+  s.qo = glm::vec3(0.5f);
+  StylizeResult wrongQo = stylize(context(), start, env, {}, targetsFrom(imgs, cams), s);
+  printWarnings(wrongQo);
+  std::printf("  solve.qo 0.5 for a medium radiance of 0.4: sigma_t error %.4f (vs %.4f with the right Qo)\n",
+              extinctionError(wrongQo.medium, truth), errors[0]);
+  EXPECT_NEAR(wrongQo.qoMeanLuminance, 0.4, 1e-4);
+  EXPECT_TRUE(anyWarningContains(wrongQo, "differs from the medium's own radiance"));
+  EXPECT_GT(extinctionError(wrongQo.medium, truth), 2.0 * errors[0]);
 }
 
 // ----- Log-domain targets with no logarithm.
