@@ -11,6 +11,7 @@
 
 layout(local_size_x = 64) in;
 layout(constant_id = VS_SC_BASIS) const int BASIS = VS_BASIS_TRILINEAR;
+layout(constant_id = VS_SC_FAST) const int FAST = 1;  // skip 4^3 blocks without extinction (exact: they add 0 to tau)
 layout(buffer_reference, std430, buffer_reference_align = 16) readonly buffer InscatterParamsRef { InscatterParams p; };
 layout(buffer_reference, std430, buffer_reference_align = 16) readonly buffer LightRef { LightSample v[]; };
 layout(push_constant) uniform Push { InscatterPush pc; };
@@ -28,6 +29,8 @@ void main() {
   FloatRef sigmaT = FloatRef(P.sigmaT);
   ivec3 gridDims = P.gridDims.xyz, brickDims = P.brickDims.xyz;
   LightRef lights = LightRef(P.lights);
+  UintRef occupancy = UintRef(P.occupancy);
+  ivec3 occDims = gridDims >> VS_OCC_SHIFT;
 
   vec3 L = vec3(0.0);
   for (uint l = pc.firstLight; l < pc.firstLight + pc.lightCount; ++l) {
@@ -40,9 +43,27 @@ void main() {
       int n = max(1, int(ceil(span.y * indexPerT / P.stepIndex)));
       float dt = span.y / float(n);
       float ds = dt * ls.dirIndex.w;
+      float tChecked = -1.0;
       for (int j = 0; j < n; ++j) {
+        float t = (float(j) + 0.5) * dt;
+        vec3 p = x + dir * t;
+        if (FAST != 0 && t >= tChecked) {
+          // Same skipping rule as ray_march.comp: the block's taps all have sigma_t == 0.
+          ivec3 b = ivec3(floor(p)) >> VS_OCC_SHIFT;
+          vec3 lo = vec3(b * VS_OCC_SIZE);
+          float tExit = intersectBox(x, dir, lo, lo + float(VS_OCC_SIZE)).y;
+          if (!(tExit > t)) tExit = t;
+          bool inGrid = all(greaterThanEqual(b, ivec3(0))) && all(lessThan(b, occDims));
+          if (inGrid && (occupancy.v[b.x + occDims.x * (b.y + occDims.y * b.z)] & VS_OCC_EXTINCTION) == 0u) {
+            int next = int(floor(tExit / dt - 0.5)) + 1;
+            j = max(next, j + 1) - 1;
+            continue;
+          }
+          tChecked = tExit;
+        }
         BasisTaps taps;
-        basisTaps(brickTable, gridDims, brickDims, x + dir * ((float(j) + 0.5) * dt), BASIS, taps);
+        if (FAST != 0) basisTapsFast(brickTable, gridDims, brickDims, p, BASIS, taps);
+        else basisTaps(brickTable, gridDims, brickDims, p, BASIS, taps);
         tau += sampleScalar(sigmaT, taps) * ds;
       }
     }

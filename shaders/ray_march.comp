@@ -28,12 +28,14 @@
 layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 layout(constant_id = VS_SC_MODE) const int MODE = VS_MODE_RENDER;
 layout(constant_id = VS_SC_BASIS) const int BASIS = VS_BASIS_TRILINEAR;
+layout(constant_id = VS_SC_FAST) const int FAST = 1;
 
 layout(buffer_reference, std430, buffer_reference_align = 16) readonly buffer MarchParamsRef { MarchParams p; };
 layout(push_constant) uniform Push { MarchPush pc; };
 
 #if VS_ADJOINT
-// Scatter y (RGB) * w into the coefficients of every basis tap, at block `base`.
+// Scatter y (RGB) * w into the coefficients of every basis tap, at block `base`:
+// the naive path, one atomic add per tap and channel.
 void scatterRGB(FloatRef g, BasisTaps taps, uint base, vec3 yw) {
   for (int c = 0; c < taps.count; ++c) {
     uint slot = taps.slot[c];
@@ -43,6 +45,61 @@ void scatterRGB(FloatRef g, BasisTaps taps, uint base, vec3 yw) {
     atomicAdd(g.v[i], v.x);
     atomicAdd(g.v[i + 1u], v.y);
     atomicAdd(g.v[i + 2u], v.z);
+  }
+}
+
+// Fast path: consecutive samples of one ray in the same trilinear cell (or box
+// voxel) share all their taps, so their contributions are summed per tap in
+// registers and flushed with one atomic per tap and channel when the ray leaves
+// the cell. Same products as scatterRGB, summed in another order (float rounding
+// only; the dot-product test bounds it).
+struct HeldCell {
+  ivec3 cell;
+  BasisTaps taps;  // slots of the held cell (weights unused)
+  vec3 first[8];   // block 0 (emission, albedo alone, or extinction)
+  vec3 second[8];  // block 1 (albedo of JOINT)
+};
+
+void flushHeld(FloatRef g, inout HeldCell h, uint secondBase, bool useSecond) {
+  for (int c = 0; c < h.taps.count; ++c) {
+    uint slot = h.taps.slot[c];
+    if (slot == VS_INVALID) continue;
+    uint i = slot * 3u;
+    vec3 v = h.first[c];
+    if (v != vec3(0.0)) {
+      atomicAdd(g.v[i], v.x);
+      atomicAdd(g.v[i + 1u], v.y);
+      atomicAdd(g.v[i + 2u], v.z);
+    }
+    if (useSecond) {
+      vec3 a = h.second[c];
+      if (a != vec3(0.0)) {
+        uint k = secondBase + i;
+        atomicAdd(g.v[k], a.x);
+        atomicAdd(g.v[k + 1u], a.y);
+        atomicAdd(g.v[k + 2u], a.z);
+      }
+    }
+  }
+  h.taps.count = 0;
+}
+
+// Adds a sample's yw1 (block 0) and yw2 (block 1) to the held cell, flushing
+// first when the sample lies in another cell.
+void holdOrFlush(FloatRef g, inout HeldCell h, ivec3 cell, BasisTaps taps, vec3 yw1, vec3 yw2, uint secondBase,
+                 bool useSecond) {
+  if (h.taps.count == 0 || cell != h.cell) {
+    flushHeld(g, h, secondBase, useSecond);
+    h.cell = cell;
+    h.taps = taps;
+    for (int c = 0; c < 8; ++c) {
+      h.first[c] = vec3(0.0);
+      h.second[c] = vec3(0.0);
+    }
+  }
+  for (int c = 0; c < taps.count; ++c) {
+    h.first[c] += yw1 * taps.weight[c];
+    if (useSecond) h.second[c] += yw2 * taps.weight[c];
   }
 }
 #endif
@@ -77,19 +134,54 @@ void main() {
   vec3 acc = vec3(0.0);
   float T = 1.0;
   float tau = 0.0, tauCarry = 0.0;  // Kahan summation of the optical depth
+  // Fast path, empty-space skipping: 4^3 blocks whose occupancy bit is clear
+  // contribute nothing (see VS_OCC_* in gpu_layout.h); extinction's W does not
+  // weigh by sigma_t, so there only unstored voxels are empty.
+  UintRef occupancy = UintRef(P.occupancy);
+  ivec3 occDims = gridDims >> VS_OCC_SHIFT;
+  const uint occupiedBit = (MODE == VS_MODE_EXTINCTION) ? VS_OCC_STORED : VS_OCC_EXTINCTION;
+#if VS_ADJOINT
+  const bool fastScatter = FAST != 0;
+  const bool useSecond = MODE == VS_MODE_JOINT;
+  HeldCell held;
+  held.taps.count = 0;
+  held.cell = ivec3(0);
+#endif
   vec2 span = intersectBox(origin, dir, vec3(basisLo(BASIS)), vec3(gridDims) + basisHi(BASIS));
   span.x = max(span.x, 0.0);
   if (span.y > span.x) {
     int n = max(1, int(ceil((span.y - span.x) * indexPerT / P.stepIndex)));
     float dt = (span.y - span.x) / float(n);
     float ds = dt * worldPerT;
+    float tChecked = -1.0;  // fast path: the ray is known to be in an occupied block up to here
     for (int j = 0; j < n; ++j) {
-      vec3 p = origin + dir * (span.x + (float(j) + 0.5) * dt);
+      float t = span.x + (float(j) + 0.5) * dt;
+      vec3 p = origin + dir * t;
+      if (FAST != 0 && t >= tChecked) {
+        ivec3 b = ivec3(floor(p)) >> VS_OCC_SHIFT;
+        vec3 lo = vec3(b * VS_OCC_SIZE);
+        float tExit = intersectBox(origin, dir, lo, lo + float(VS_OCC_SIZE)).y;
+        if (!(tExit > t)) tExit = t;  // grazing or degenerate: decide again at the next sample
+        bool inGrid = all(greaterThanEqual(b, ivec3(0))) && all(lessThan(b, occDims));
+        if (inGrid && (occupancy.v[b.x + occDims.x * (b.y + occDims.y * b.z)] & occupiedBit) == 0u) {
+          // Jump to the first sample past the block's exit (samples keep their
+          // positions: the same j -> t map as without skipping).
+          int next = int(floor((tExit - span.x) / dt - 0.5)) + 1;
+          j = max(next, j + 1) - 1;
+          continue;
+        }
+        tChecked = tExit;
+      }
       BasisTaps taps;
-      basisTaps(brickTable, gridDims, brickDims, p, BASIS, taps);
+      if (FAST != 0) basisTapsFast(brickTable, gridDims, brickDims, p, BASIS, taps);
+      else basisTaps(brickTable, gridDims, brickDims, p, BASIS, taps);
+#if VS_ADJOINT
+      ivec3 cell = ivec3(floor(BASIS == VS_BASIS_BOX ? p + 0.5 : p));
+#endif
       if (MODE == VS_MODE_EXTINCTION) {
 #if VS_ADJOINT
-        scatterRGB(unknown, taps, 0u, y * ds);
+        if (fastScatter) holdOrFlush(unknown, held, cell, taps, y * ds, vec3(0.0), 0u, false);
+        else scatterRGB(unknown, taps, 0u, y * ds);
 #else
         acc += ds * sampleRGB(unknown, taps, 0u);
 #endif
@@ -106,20 +198,30 @@ void main() {
           acc += wT * (le + rho * ls);
 #endif
         }
-        if (MODE == VS_MODE_EMISSION || MODE == VS_MODE_JOINT) {
 #if VS_ADJOINT
-          scatterRGB(unknown, taps, 0u, y * wT);
-#else
-          acc += wT * sampleRGB(unknown, taps, 0u);
+        if (fastScatter && MODE != VS_MODE_RENDER) {
+          // One held cell for both blocks of JOINT; albedo alone uses block 0.
+          vec3 ls = (MODE == VS_MODE_EMISSION) ? vec3(0.0) : sampleRGB(FloatRef(P.lscat), taps, 0u);
+          vec3 yw1 = (MODE == VS_MODE_ALBEDO) ? y * wT * ls : y * wT;
+          holdOrFlush(unknown, held, cell, taps, yw1, y * wT * ls, albedoBase, useSecond);
+        } else
 #endif
-        }
-        if (MODE == VS_MODE_ALBEDO || MODE == VS_MODE_JOINT) {
-          vec3 ls = sampleRGB(FloatRef(P.lscat), taps, 0u);
+        {
+          if (MODE == VS_MODE_EMISSION || MODE == VS_MODE_JOINT) {
 #if VS_ADJOINT
-          scatterRGB(unknown, taps, albedoBase, y * wT * ls);
+            scatterRGB(unknown, taps, 0u, y * wT);
 #else
-          acc += wT * ls * sampleRGB(unknown, taps, albedoBase);
+            acc += wT * sampleRGB(unknown, taps, 0u);
 #endif
+          }
+          if (MODE == VS_MODE_ALBEDO || MODE == VS_MODE_JOINT) {
+            vec3 ls = sampleRGB(FloatRef(P.lscat), taps, 0u);
+#if VS_ADJOINT
+            scatterRGB(unknown, taps, albedoBase, y * wT * ls);
+#else
+            acc += wT * ls * sampleRGB(unknown, taps, albedoBase);
+#endif
+          }
         }
       }
       float term = sigma * ds - tauCarry;
@@ -130,6 +232,9 @@ void main() {
       if (T < P.minTransmittance) { T = 0.0; break; }
     }
   }
+#if VS_ADJOINT
+  if (fastScatter) flushHeld(unknown, held, albedoBase, useSecond);
+#endif
 
 #if !VS_ADJOINT
   if (MODE == VS_MODE_RENDER) {

@@ -2,6 +2,7 @@
 
 #include <volstyle/gpu_layout.h>
 
+#include <algorithm>
 #include <limits>
 #include <vector>
 
@@ -12,8 +13,16 @@ constexpr uint32_t kOpsGroup = 256;
 constexpr size_t kPerGroup = VS_DOT_GROUP * VS_DOT_PER_THREAD;
 }  // namespace
 
-DeviceVectors::DeviceVectors(const vk::Context& ctx)
-    : ctx_(ctx), reduce_(ctx, "vector_dot", {}, sizeof(gpu::ReducePush)) {
+namespace {
+const float* in(const vk::DeviceBuffer& b) { return b.view<const float>().data(); }
+float* out(vk::DeviceBuffer& b) { return b.view<float>().data(); }
+}  // namespace
+
+DeviceVectors::DeviceVectors(const vk::Context& ctx, VectorExecution execution)
+    : ctx_(ctx),
+      onHost_(execution == VectorExecution::Host ||
+              (execution == VectorExecution::Auto && ctx.selected().type == "cpu")),
+      reduce_(ctx, "vector_dot", {}, sizeof(gpu::ReducePush)) {
   for (int32_t code = 0; code <= VS_VOP_INTERIOR; ++code)
     ops_.push_back(std::make_unique<vk::Kernel>(ctx, "vector_ops", std::vector<int32_t>{code}, sizeof(gpu::VectorOpPush)));
 }
@@ -62,18 +71,77 @@ void DeviceVectors::interiorVariables(vk::Recorder& r, const vk::DeviceBuffer& x
     r.finish();                                             \
   })
 
-void DeviceVectors::fill(vk::DeviceBuffer& y, size_t n, float value) const { VS_SUBMIT(fill(r, y, n, value)); }
-void DeviceVectors::axpby(double a, const vk::DeviceBuffer& x, double b, vk::DeviceBuffer& y, size_t n) const {
-  VS_SUBMIT(axpby(r, a, x, b, y, n));
+// Host loops mirror vector_ops.comp op for op (BLAS convention of axpby included).
+void DeviceVectors::fill(vk::DeviceBuffer& y, size_t n, float value) const {
+  if (!onHost_) return VS_SUBMIT(fill(r, y, n, value));
+  std::fill_n(out(y), n, value);
 }
-void DeviceVectors::mul(const vk::DeviceBuffer& d, vk::DeviceBuffer& y, size_t n) const { VS_SUBMIT(mul(r, d, y, n)); }
+void DeviceVectors::axpby(double a, const vk::DeviceBuffer& x, double b, vk::DeviceBuffer& y, size_t n) const {
+  if (!onHost_) return VS_SUBMIT(axpby(r, a, x, b, y, n));
+  const float fa = float(a), fb = float(b);
+  float* yv = out(y);
+  if (fa == 0.0f) {
+    for (size_t i = 0; i < n; ++i) yv[i] = fb == 0.0f ? 0.0f : fb * yv[i];
+    return;
+  }
+  const float* xv = in(x);
+  if (fb == 0.0f)
+    for (size_t i = 0; i < n; ++i) yv[i] = fa * xv[i];
+  else
+    for (size_t i = 0; i < n; ++i) yv[i] = fa * xv[i] + fb * yv[i];
+}
+void DeviceVectors::mul(const vk::DeviceBuffer& d, vk::DeviceBuffer& y, size_t n) const {
+  if (!onHost_) return VS_SUBMIT(mul(r, d, y, n));
+  const float* dv = in(d);
+  float* yv = out(y);
+  for (size_t i = 0; i < n; ++i) yv[i] = dv[i] * yv[i];
+}
 void DeviceVectors::clamp(vk::DeviceBuffer& y, const vk::DeviceBuffer& lo, const vk::DeviceBuffer& hi, size_t n) const {
-  VS_SUBMIT(clamp(r, y, lo, hi, n));
+  if (!onHost_) return VS_SUBMIT(clamp(r, y, lo, hi, n));
+  const float *l = in(lo), *h = in(hi);
+  float* yv = out(y);
+  for (size_t i = 0; i < n; ++i) yv[i] = std::min(std::max(yv[i], l[i]), h[i]);  // GLSL clamp
+}
+void DeviceVectors::freeVariables(const vk::DeviceBuffer& x, const vk::DeviceBuffer& g, vk::DeviceBuffer& isFree,
+                                  const vk::DeviceBuffer& lower, const vk::DeviceBuffer& upper, size_t n) const {
+  if (!onHost_) return VS_SUBMIT(freeVariables(r, x, g, isFree, lower, upper, n));
+  const float *xv = in(x), *gv = in(g), *l = in(lower), *h = in(upper);
+  float* f = out(isFree);
+  for (size_t i = 0; i < n; ++i) {
+    const bool heldBelow = xv[i] <= l[i] && gv[i] > 0.0f, heldAbove = xv[i] >= h[i] && gv[i] < 0.0f;
+    f[i] = (heldBelow || heldAbove) ? 0.0f : 1.0f;
+  }
+}
+void DeviceVectors::interiorVariables(const vk::DeviceBuffer& x, vk::DeviceBuffer& isInterior,
+                                      const vk::DeviceBuffer& lower, const vk::DeviceBuffer& upper, size_t n) const {
+  if (!onHost_) return VS_SUBMIT(interiorVariables(r, x, isInterior, lower, upper, n));
+  const float *xv = in(x), *l = in(lower), *h = in(upper);
+  float* y = out(isInterior);
+  for (size_t i = 0; i < n; ++i) y[i] = (xv[i] > l[i] && xv[i] < h[i]) ? 1.0f : 0.0f;
 }
 #undef VS_SUBMIT
 
 double DeviceVectors::reduce(uint32_t op, const vk::DeviceBuffer& a, const vk::DeviceBuffer& b,
                              const vk::DeviceBuffer* lower, const vk::DeviceBuffer* upper, size_t n) const {
+  if (onHost_) {
+    const float *av = in(a), *bv = in(b);
+    if (op == VS_RED_DOT) {
+      double s = 0.0;
+      for (size_t i = 0; i < n; ++i) s += double(av[i]) * bv[i];
+      return s;
+    }
+    // Same rule as vector_dot.comp's VS_RED_MAXSTEP, in float like the kernel.
+    const float *l = in(*lower), *h = in(*upper);
+    float m = 3.0e38f;
+    for (size_t i = 0; i < n; ++i) {
+      const float d = bv[i];
+      float lim = 3.0e38f;
+      if (d > 0.0f) lim = (h[i] - av[i]) / d;
+      else if (d < 0.0f) lim = (l[i] - av[i]) / d;
+      m = std::min(m, std::max(lim, 0.0f));
+    }
+    return m >= 3.0e38f ? std::numeric_limits<double>::infinity() : double(m);
+  }
   size_t groups = (n + kPerGroup - 1) / kPerGroup;
   if (groups == 0) return op == VS_RED_DOT ? 0.0 : std::numeric_limits<double>::infinity();
   uint32_t gx = uint32_t(std::min<size_t>(groups, 65535));
@@ -105,6 +173,10 @@ double DeviceVectors::dot(const vk::DeviceBuffer& a, const vk::DeviceBuffer& b, 
 }
 
 void DeviceVectors::dots(std::span<const DotPair> pairs, std::span<double> results) const {
+  if (onHost_) {
+    for (size_t k = 0; k < pairs.size(); ++k) results[k] = reduce(VS_RED_DOT, *pairs[k].a, *pairs[k].b, nullptr, nullptr, pairs[k].n);
+    return;
+  }
   // Each pair reduces into its own range of the partials buffer.
   std::vector<size_t> first(pairs.size() + 1, 0);
   std::vector<std::pair<uint32_t, uint32_t>> grid(pairs.size());

@@ -11,9 +11,23 @@
 
 namespace volstyle {
 
+// Where the submitted-on-their-own ops and the reductions run. On a CPU device
+// (lavapipe) device memory IS host memory (every DeviceBuffer is mapped and
+// coherent) and every submission is waited for, so the host can do the
+// elementwise work directly: lavapipe lowers each load and store of a
+// non-uniform address to a loop over its 8 SIMD lanes, which made an axpby of
+// 2.5M floats cost ~46 ms there against ~1.3 ms as a host loop
+// (volstyle_bench_kernels). Host reductions also sum in double.
+enum class VectorExecution {
+  Auto,    // Host on a CPU device, Device otherwise
+  Device,  // compute kernels (vector_ops.comp, vector_dot.comp)
+  Host,    // loops over the mapped buffers (only valid while no device work is pending)
+};
+
 class DeviceVectors {
  public:
-  explicit DeviceVectors(const vk::Context& ctx);
+  explicit DeviceVectors(const vk::Context& ctx, VectorExecution execution = VectorExecution::Auto);
+  bool onHost() const { return onHost_; }
 
   // Elementwise ops are recorded into a caller's command stream ...
   void fill(vk::Recorder& r, vk::DeviceBuffer& y, size_t n, float value) const;
@@ -27,7 +41,7 @@ class DeviceVectors {
   // isInterior = 1 where lower < x < upper, else 0.
   void interiorVariables(vk::Recorder& r, const vk::DeviceBuffer& x, vk::DeviceBuffer& isInterior,
                          const vk::DeviceBuffer& lower, const vk::DeviceBuffer& upper, size_t n) const;
-  // ... or submitted on their own.
+  // ... or submitted on their own (on the host when onHost()).
   void fill(vk::DeviceBuffer& y, size_t n, float value) const;
   void axpby(double alpha, const vk::DeviceBuffer& x, double beta, vk::DeviceBuffer& y, size_t n) const;
   void mul(const vk::DeviceBuffer& d, vk::DeviceBuffer& y, size_t n) const;
@@ -46,6 +60,12 @@ class DeviceVectors {
   double maxStep(const vk::DeviceBuffer& x, const vk::DeviceBuffer& d, const vk::DeviceBuffer& lower,
                  const vk::DeviceBuffer& upper, size_t n) const;
 
+  // isFree / isInterior on their own (host loops when onHost()).
+  void freeVariables(const vk::DeviceBuffer& x, const vk::DeviceBuffer& gradient, vk::DeviceBuffer& isFree,
+                     const vk::DeviceBuffer& lower, const vk::DeviceBuffer& upper, size_t n) const;
+  void interiorVariables(const vk::DeviceBuffer& x, vk::DeviceBuffer& isInterior, const vk::DeviceBuffer& lower,
+                         const vk::DeviceBuffer& upper, size_t n) const;
+
   const vk::Context& context() const { return ctx_; }
 
  private:
@@ -53,6 +73,7 @@ class DeviceVectors {
                 const vk::DeviceBuffer* upper, size_t n) const;
   const vk::Kernel& op(uint32_t code) const { return *ops_[code]; }
   const vk::Context& ctx_;
+  bool onHost_ = false;
   std::vector<std::unique_ptr<vk::Kernel>> ops_;  // one pipeline per VS_VOP_* code
   vk::Kernel reduce_;
   mutable vk::DeviceBuffer partials_;

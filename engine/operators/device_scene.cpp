@@ -4,6 +4,7 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <stdexcept>
 
 namespace volstyle {
@@ -32,11 +33,41 @@ DeviceScene::DeviceScene(const vk::Context& ctx, const Medium& medium, const Env
   std::vector<gpu::vec4> texels;
   for (const auto& p : env_.pixels()) texels.push_back({p.r, p.g, p.b, 0.0f});
   envMap = makeBuffer(ctx, texels, "environment map");
+  updateOccupancy(medium.sigmaT.values);
+}
+
+std::vector<uint32_t> DeviceScene::occupancyGrid(const SparseGrid& grid, const std::vector<float>& sigmaT) {
+  const glm::ivec3 od = grid.dims() / VS_OCC_SIZE;  // dims are multiples of 8
+  std::vector<uint32_t> occ(size_t(od.x) * od.y * od.z, 0);
+  // Voxel v lies in the grown box [4b - 1, 4b + 5) of blocks b = ceil((v - 4) / 4) .. floor((v + 1) / 4).
+  auto firstBlock = [](int v) { return std::max(0, (v - 4 + 3 + 4) / 4 - 1); };  // ceil((v-4)/4), v >= 0
+  auto lastBlock = [](int v, int n) { return std::min(n - 1, (v + 1) / 4); };
+  for (uint32_t s = 0; s < grid.slotCount(); ++s) {
+    const uint32_t bits = VS_OCC_STORED | (sigmaT[s] != 0.0f ? VS_OCC_EXTINCTION : 0u);
+    const glm::ivec3 v = grid.voxelOfSlot(s);
+    for (int z = firstBlock(v.z); z <= lastBlock(v.z, od.z); ++z)
+      for (int y = firstBlock(v.y); y <= lastBlock(v.y, od.y); ++y)
+        for (int x = firstBlock(v.x); x <= lastBlock(v.x, od.x); ++x)
+          occ[size_t(x) + size_t(od.x) * (size_t(y) + size_t(od.y) * z)] |= bits;
+  }
+  return occ;
+}
+
+void DeviceScene::updateOccupancy(const std::vector<float>& sigma) {
+  std::vector<uint32_t> occ = occupancyGrid(grid_, sigma);
+  size_t clear = 0;
+  for (uint32_t o : occ) clear += (o & VS_OCC_EXTINCTION) ? 0 : 1;
+  skippableFraction_ = occ.empty() ? 0.0 : double(clear) / double(occ.size());
+  if (!occupancy.valid()) occupancy = makeBuffer(ctx_, occ, "occupancy grid");
+  else occupancy.upload(occ.data(), occ.size() * sizeof(uint32_t));
 }
 
 void DeviceScene::uploadAlbedo(const VoxelField& rho) { albedo.upload(rho.values.data(), rho.values.size() * 4); }
 void DeviceScene::uploadEmission(const VoxelField& le) { emission.upload(le.values.data(), le.values.size() * 4); }
-void DeviceScene::uploadSigmaT(const VoxelField& s) { sigmaT.upload(s.values.data(), s.values.size() * 4); }
+void DeviceScene::uploadSigmaT(const VoxelField& s) {
+  sigmaT.upload(s.values.data(), s.values.size() * 4);
+  updateOccupancy(s.values);  // the skipping promise depends on where sigma_t is zero
+}
 
 void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, const MarchSettings& settings) {
   glm::dmat3 gridFromWorld(grid_.gridFromWorld());
@@ -53,6 +84,7 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
   p.sigmaT = sigmaT.address();
   p.lscatOut = lscat.address();
   p.lights = lightBuf.address();
+  p.occupancy = occupancy.address();
   glm::ivec3 d = grid_.dims(), b = grid_.brickDims();
   p.gridDims = {d.x, d.y, d.z, 0};
   p.brickDims = {b.x, b.y, b.z, 0};
@@ -61,7 +93,7 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
   p.stepIndex = float(settings.stepIndex());
   vk::DeviceBuffer paramBuf(ctx_, sizeof(p), "inscatter params");
   paramBuf.upload(&p, sizeof(p));
-  vk::Kernel kernel(ctx_, "inscatter", {0, int32_t(settings.basis)}, sizeof(gpu::InscatterPush));
+  vk::Kernel kernel(ctx_, "inscatter", {0, int32_t(settings.basis), settings.naive ? 0 : 1}, sizeof(gpu::InscatterPush));
   // Chunks of lights per dispatch keep each invocation short (GPU watchdogs; and
   // lavapipe was seen to return too small sums for one dispatch with thousands of
   // lights per thread, while chunked dispatches agree with the CPU twin).

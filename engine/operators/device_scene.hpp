@@ -30,8 +30,17 @@ class DeviceScene {
   std::vector<float> downloadInscatter() const;
 
   vk::DeviceBuffer brickTable, brickCoords, sigmaT, lscat, emission, albedo, envMap;
+  // VS_OCC_* bits per 4^3 block (gpu_layout.h), recomputed on uploadSigmaT.
+  vk::DeviceBuffer occupancy;
+  // Fraction of blocks whose VS_OCC_EXTINCTION bit is clear: what the fast march may skip.
+  double skippableBlockFraction() const { return skippableFraction_; }
+
+  // The occupancy grid of `grid` with extinction `sigmaT` (per slot), on the host.
+  static std::vector<uint32_t> occupancyGrid(const SparseGrid& grid, const std::vector<float>& sigmaT);
 
  private:
+  void updateOccupancy(const std::vector<float>& sigmaT);
+  double skippableFraction_ = 0.0;
   const vk::Context& ctx_;
   SparseGrid grid_;
   EnvironmentMap env_;

@@ -26,6 +26,10 @@ struct MarchSettings {
   double stepsPerVoxel = 2.0;     // ray-march samples per voxel length (index space)
   Basis basis = Basis::Trilinear;
   double minTransmittance = 0.0;  // stop a ray once T falls below (0 = never)
+  // The reference path of ray_march.comp: every sample marched, one atomic add per
+  // basis weight and channel in Wᵀ. Kept for the benchmark (speed-ups are measured
+  // against it in the same run) and for tests; both paths compute the same W.
+  bool naive = false;
   double stepIndex() const { return 1.0 / stepsPerVoxel; }
 };
 

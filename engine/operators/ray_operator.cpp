@@ -20,6 +20,7 @@ RayOperator::RayOperator(DeviceScene& scene, std::vector<Camera> views, MarchSet
     pixelOffset_.push_back(pixelCount_);
     gpu::MarchParams p{};
     p.brickTable = scene_.brickTable.address();
+    p.occupancy = scene_.occupancy.address();
     p.sigmaT = scene_.sigmaT.address();
     p.lscat = scene_.lscat.address();
     p.emission = scene_.emission.address();
@@ -56,7 +57,7 @@ const vk::Kernel& RayOperator::kernel(bool adjoint, int mode) {
   auto& k = kernels_[{adjoint, mode}];
   if (!k)
     k = std::make_unique<vk::Kernel>(scene_.context(), adjoint ? "ray_march_adjoint" : "ray_march_forward",
-                                     std::vector<int32_t>{mode, int32_t(settings_.basis)}, sizeof(gpu::MarchPush));
+                                     std::vector<int32_t>{mode, int32_t(settings_.basis), settings_.naive ? 0 : 1}, sizeof(gpu::MarchPush));
   return *k;
 }
 

@@ -10,7 +10,9 @@ namespace volstyle::solve {
 DeviceSpace::DeviceSpace(RayOperator& op, Linearisation lin, std::span<const float> lower, std::span<const float> upper)
     : op_(op),
       lin_(lin),
-      vectors_(op.scene().context()),
+      // The naive reference path keeps the vector work in compute kernels too, so the
+      // benchmark's side-by-side "before" includes lavapipe's cost for it.
+      vectors_(op.scene().context(), op.settings().naive ? VectorExecution::Device : VectorExecution::Auto),
       laplacian_(op.scene().context(), "laplacian", {}, sizeof(gpu::LaplacianPush)) {
   const size_t n = op_.unknownSize(lin_);
   if (lower.size() != n || upper.size() != n) throw std::invalid_argument("DeviceSpace: bound vectors of the wrong size");
@@ -77,19 +79,11 @@ void DeviceSpace::copy(const Vec& src, Vec& dst) { vectors_.axpby(1.0, src.buffe
 void DeviceSpace::project(Vec& y) { vectors_.clamp(y.buffer, lower_, upper_, y.size); }
 
 void DeviceSpace::freeVariables(const Vec& x, const Vec& gradient, Vec& isFree) {
-  op_.scene().context().submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
-    vk::Recorder r(cmd);
-    vectors_.freeVariables(r, x.buffer, gradient.buffer, isFree.buffer, lower_, upper_, x.size);
-    r.finish();
-  });
+  vectors_.freeVariables(x.buffer, gradient.buffer, isFree.buffer, lower_, upper_, x.size);
 }
 
 void DeviceSpace::interiorVariables(const Vec& x, Vec& isInterior) {
-  op_.scene().context().submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
-    vk::Recorder r(cmd);
-    vectors_.interiorVariables(r, x.buffer, isInterior.buffer, lower_, upper_, x.size);
-    r.finish();
-  });
+  vectors_.interiorVariables(x.buffer, isInterior.buffer, lower_, upper_, x.size);
 }
 
 double DeviceSpace::maxStep(const Vec& x, const Vec& d) { return vectors_.maxStep(x.buffer, d.buffer, lower_, upper_, x.size); }

@@ -84,5 +84,6 @@ void DeviceBuffer::fillZero() { std::memset(mapped_, 0, bytes_); }
 
 size_t DeviceBuffer::liveBytes() { return gLiveBytes.load(); }
 size_t DeviceBuffer::peakBytes() { return gPeakBytes.load(); }
+void DeviceBuffer::resetPeak() { gPeakBytes.store(gLiveBytes.load()); }
 
 }  // namespace volstyle::vk

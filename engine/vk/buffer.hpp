@@ -42,6 +42,8 @@ class DeviceBuffer {
   // Bytes held by all live DeviceBuffers, and the peak since start (benchmarks).
   static size_t liveBytes();
   static size_t peakBytes();
+  // Restarts the peak at the bytes live now (benchmarks measuring one case).
+  static void resetPeak();
 
  private:
   void release();

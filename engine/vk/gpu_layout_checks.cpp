@@ -5,14 +5,14 @@
 
 namespace volstyle::gpu {
 static_assert(sizeof(vec4) == 16 && sizeof(ivec4) == 16);
-static_assert(offsetof(MarchParams, indexFromCamera) == 64, "8 addresses precede the matrices");
-static_assert(offsetof(MarchParams, envFromCamera) == 112);
-static_assert(offsetof(MarchParams, constantBackground) == 160);
-static_assert(offsetof(MarchParams, gridDims) == 176);
-static_assert(offsetof(MarchParams, width) == 208);
-static_assert(offsetof(MarchParams, tanHalfFovY) == 224);
-static_assert(offsetof(MarchParams, envWidth) == 240);
-static_assert(sizeof(MarchParams) == 256, "std430 size of MarchParams (16-byte aligned)");
+static_assert(offsetof(MarchParams, indexFromCamera) == 80, "10 addresses precede the matrices");
+static_assert(offsetof(MarchParams, envFromCamera) == 128);
+static_assert(offsetof(MarchParams, constantBackground) == 176);
+static_assert(offsetof(MarchParams, gridDims) == 192);
+static_assert(offsetof(MarchParams, width) == 224);
+static_assert(offsetof(MarchParams, tanHalfFovY) == 240);
+static_assert(offsetof(MarchParams, envWidth) == 256);
+static_assert(sizeof(MarchParams) == 272, "std430 size of MarchParams (16-byte aligned)");
 static_assert(sizeof(MarchPush) == 8);
 static_assert(offsetof(InscatterParams, gridDims) == 48);
 static_assert(offsetof(InscatterParams, lightCount) == 80);

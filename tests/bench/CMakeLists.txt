@@ -3,3 +3,6 @@
 add_executable(volstyle_bench bench_solver.cpp)
 target_link_libraries(volstyle_bench PRIVATE volstyle_engine CLI11::CLI11)
 target_compile_definitions(volstyle_bench PRIVATE VOLSTYLE_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")
+add_executable(volstyle_bench_kernels bench_kernels.cpp)
+target_link_libraries(volstyle_bench_kernels PRIVATE volstyle_engine CLI11::CLI11)
+target_compile_definitions(volstyle_bench_kernels PRIVATE VOLSTYLE_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")

@@ -5,6 +5,7 @@ add_executable(test_engine
   test_analytic.cpp
   test_large_volume.cpp
   test_inputs.cpp
+  test_fast_paths.cpp
 )
 target_link_libraries(test_engine PRIVATE volstyle_engine GTest::gtest_main)
 target_compile_definitions(test_engine PRIVATE

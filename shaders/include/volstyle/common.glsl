@@ -50,6 +50,31 @@ void basisTaps(UintRef brickTable, ivec3 gridDims, ivec3 brickDims, vec3 p, int 
   }
 }
 
+// basisTaps with one brick-table lookup instead of eight when the 2x2x2 cell of a
+// trilinear sample lies inside one brick (7/8 per axis); same slots, same weights.
+void basisTapsFast(UintRef brickTable, ivec3 gridDims, ivec3 brickDims, vec3 p, int basis, out BasisTaps taps) {
+  vec3 fl = floor(p);
+  ivec3 v0 = ivec3(fl);
+  ivec3 l = v0 & (VS_BRICK_SIZE - 1);
+  bool interior = all(greaterThanEqual(v0, ivec3(0))) && all(lessThan(v0, gridDims)) &&
+                  all(lessThan(l, ivec3(VS_BRICK_SIZE - 1)));
+  if (basis == VS_BASIS_BOX || !interior) {
+    basisTaps(brickTable, gridDims, brickDims, p, basis, taps);
+    return;
+  }
+  ivec3 b = v0 >> VS_BRICK_SHIFT;
+  uint brick = brickTable.v[b.x + brickDims.x * (b.y + brickDims.y * b.z)];
+  uint base = brick * VS_BRICK_VOXELS + uint(l.x + VS_BRICK_SIZE * (l.y + VS_BRICK_SIZE * l.z));
+  vec3 f = p - fl;
+  taps.count = 8;
+  for (int c = 0; c < 8; ++c) {
+    ivec3 o = ivec3(c & 1, (c >> 1) & 1, (c >> 2) & 1);
+    vec3 w3 = mix(1.0 - f, f, vec3(o));
+    taps.slot[c] = brick == VS_INVALID ? VS_INVALID : base + uint(o.x + VS_BRICK_SIZE * (o.y + VS_BRICK_SIZE * o.z));
+    taps.weight[c] = w3.x * w3.y * w3.z;
+  }
+}
+
 float sampleScalar(FloatRef field, BasisTaps taps) {
   float s = 0.0;
   for (int c = 0; c < taps.count; ++c)

@@ -33,9 +33,23 @@ struct ivec4 { int32_t x, y, z, w; };
 #define VS_BRICK_VOXELS 512
 #define VS_INVALID 0xFFFFFFFFu
 
+// Occupancy grid for the fast march's empty-space skipping: one uint of VS_OCC_*
+// bits per block of 4^3 voxels (dims = gridDims / 4, x fastest). A clear bit
+// promises that every voxel in the block's box grown by one voxel on each side,
+// [4b - 1, 4b + 5), is unstored (VS_OCC_STORED) or has sigma_t == 0
+// (VS_OCC_EXTINCTION). Every basis tap of a sample inside the block lies in that
+// range (trilinear: floor(p) + {0,1}; box: floor(p + 0.5)) with a voxel to spare
+// for rounding, so the sample contributes exactly nothing and the fast march may
+// jump over the block without changing W or Wᵀ.
+#define VS_OCC_SHIFT 2
+#define VS_OCC_SIZE 4
+#define VS_OCC_STORED 1u      // some voxel in range is stored
+#define VS_OCC_EXTINCTION 2u  // some stored voxel in range has sigma_t != 0
+
 // Specialization constants of ray_march.comp
 #define VS_SC_MODE 0
 #define VS_SC_BASIS 1
+#define VS_SC_FAST 2  // 1: empty-space skipping, aggregated Wᵀ atomics; 0: the naive reference path
 
 // What the march computes (forward) or accumulates (adjoint).
 #define VS_MODE_RENDER 0      // full single-scattering render (forward only)
@@ -51,6 +65,8 @@ struct ivec4 { int32_t x, y, z, w; };
 // MarchPush). Matrices are 3x4 row-major, rows stored as vec4.
 struct MarchParams {
   VS_ADDR brickTable;   // uint[]
+  VS_ADDR occupancy;       // uint[] per 4^3 block: VS_OCC_* bits (fast path's empty-space skipping)
+  VS_ADDR reserved0;       // keeps the matrices 16-byte aligned
   VS_ADDR sigmaT;       // float[slot]        extinction, world units^-1
   VS_ADDR lscat;        // float[slot*3]      in-scattered radiance (isotropic)
   VS_ADDR emission;     // float[slot*3]      Le (used by RENDER)
@@ -88,7 +104,7 @@ struct InscatterParams {
   VS_ADDR sigmaT;
   VS_ADDR lscatOut;     // float[slot*3]
   VS_ADDR lights;       // LightSample[lightCount]
-  VS_ADDR pad0;
+  VS_ADDR occupancy;    // uint[] per 4^3 block (VS_OCC_*): the fast path skips blocks without extinction
   ivec4 gridDims;
   ivec4 brickDims;
   uint lightCount;

@@ -1,0 +1,135 @@
+// volstyle_bench_kernels: where a solver iteration's time goes, operator by
+// operator (not a test). Builds the flagship scene once and times, in the same
+// run: W and Wᵀ (fast and naive path), one elementwise vector op, one batched
+// dot, an empty submission (the host/device round trip), the Laplacian and the
+// in-scatter precompute. Prints per-call means; ratios are what to read.
+#include "linalg/device_vectors.hpp"
+#include "operators/device_scene.hpp"
+#include "operators/ray_operator.hpp"
+#include "solve/device_space.hpp"
+#include "vk/buffer.hpp"
+#include "vk/context.hpp"
+#include "volume/vdb_io.hpp"
+
+#include <CLI/CLI.hpp>
+#include <fmt/format.h>
+
+#include <chrono>
+#include <cmath>
+#include <iostream>
+
+using namespace volstyle;
+
+namespace {
+template <class F>
+double meanSeconds(int reps, F&& f) {
+  f();  // warm-up (pipeline creation, first touch)
+  auto t0 = std::chrono::steady_clock::now();
+  for (int i = 0; i < reps; ++i) f();
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() / reps;
+}
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"volstyle per-operator timing (flagship scene by default)"};
+  std::string volume = std::string(VOLSTYLE_SHARED_DATA) + "/gaffer_smoke.vdb";
+  std::string hdr = std::string(VOLSTYLE_SHARED_DATA) + "/rooftop_small.hdr";
+  int res = 128, pixels = 512, views = 2, lights = 32, reps = 3;
+  double stepsDiagonal = 256, minT = 0.0;
+  bool dense = false;
+  app.add_option("--volume", volume)->capture_default_str();
+  app.add_option("--res", res)->capture_default_str();
+  app.add_option("--pixels", pixels)->capture_default_str();
+  app.add_option("--views", views)->capture_default_str();
+  app.add_option("--lights", lights)->capture_default_str();
+  app.add_option("--reps", reps)->capture_default_str();
+  app.add_option("--steps-diagonal", stepsDiagonal)->capture_default_str();
+  app.add_option("--min-transmittance", minT)->capture_default_str();
+  app.add_flag("--dense", dense);
+  CLI11_PARSE(app, argc, argv);
+
+  Medium m = readVdb(volume, {.densityScale = 1.0, .dense = dense, .maxResolution = res});
+  glm::ivec3 d = m.grid.dims();
+  double diagonal = std::sqrt(double(d.x) * d.x + double(d.y) * d.y + double(d.z) * d.z);
+  glm::dvec3 lo(m.grid.worldFromGrid() * glm::dvec4(0, 0, 0, 1)), hi(m.grid.worldFromGrid() * glm::dvec4(glm::dvec3(d), 1));
+  double radius = glm::length(hi - lo) * 0.5;
+  auto cams = ringCameras((lo + hi) * 0.5, radius / std::sin(glm::radians(20.0)), 15.0, views, {0, 1, 0}, 40.0, pixels,
+                          pixels, 30.0);
+  EnvironmentMap env = EnvironmentMap::load(hdr, 1.0f, 0.0, UpAxis::Y);
+  volstyle::vk::Context ctx;
+  size_t nonzero = 0;
+  for (float s : m.sigmaT.values) nonzero += s > 0 ? 1 : 0;
+  std::cout << fmt::format("grid {}x{}x{}, {} bricks ({} slots, {} with sigma > 0)\n", d.x, d.y, d.z, m.grid.brickCount(),
+                           m.grid.slotCount(), nonzero);
+
+  DeviceScene scene(ctx, m, env);
+  std::cout << fmt::format("4^3 blocks the fast march skips (extinction bit clear): {:.1f}%\n",
+                           100.0 * scene.skippableBlockFraction());
+  MarchSettings march{.stepsPerVoxel = stepsDiagonal / diagonal, .minTransmittance = minT};
+  auto dirs = sampleLightDirections(env, {}, lights, 1);
+  double tIn = meanSeconds(1, [&] { scene.computeInscatter(dirs, march); });
+  std::cout << fmt::format("{:<40}{:>10.4f} s\n", "in-scatter precompute", tIn);
+
+  // Both paths built up front and timed alternately, so machine load drifts
+  // affect both alike.
+  MarchSettings naiveMarch = march;
+  naiveMarch.naive = true;
+  RayOperator fastOp(scene, cams, march), naiveOp(scene, cams, naiveMarch);
+  const Linearisation lin = Linearisation::Joint;
+  volstyle::vk::DeviceBuffer x(ctx, fastOp.unknownSize(lin) * 4, "x"), y(ctx, fastOp.residualSize() * 4, "y");
+  volstyle::vk::DeviceBuffer xt(ctx, fastOp.unknownSize(lin) * 4, "xt"), px(ctx, fastOp.residualSize() * 4, "px");
+  std::vector<float> xv(fastOp.unknownSize(lin), 0.5f);
+  x.upload(xv.data(), xv.size() * 4);
+  double t[2][3] = {{0, 0, 0}, {0, 0, 0}};
+  for (int rep = 0; rep <= reps; ++rep)
+    for (int k = 0; k < 2; ++k) {
+      RayOperator& op = k == 0 ? fastOp : naiveOp;
+      auto time = [&](auto f) {
+        auto t0 = std::chrono::steady_clock::now();
+        f();
+        return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      };
+      double a = time([&] { op.applyW(lin, x, y); });
+      double b = time([&] { op.applyWt(lin, y, xt); });
+      double c = time([&] { op.render(px); });
+      if (rep > 0) {  // rep 0 warms up (pipeline creation)
+        t[k][0] += a / reps;
+        t[k][1] += b / reps;
+        t[k][2] += c / reps;
+      }
+    }
+  for (int k = 0; k < 2; ++k)
+    std::cout << fmt::format("{:<8} W {:8.4f} s   Wt {:8.4f} s   render {:8.4f} s   Wt/W {:.2f}\n", k ? "naive" : "fast",
+                             t[k][0], t[k][1], t[k][2], t[k][1] / t[k][0]);
+  std::cout << fmt::format("fast/naive: W {:.3f}  Wt {:.3f}  render {:.3f}\n", t[0][0] / t[1][0], t[0][1] / t[1][1],
+                           t[0][2] / t[1][2]);
+
+  const size_t n = m.grid.slotCount() * 6, nr = size_t(views) * pixels * pixels * 4;
+  volstyle::vk::DeviceBuffer a(ctx, n * 4, "a"), b(ctx, n * 4, "b"), ra(ctx, nr * 4, "ra"), rb(ctx, nr * 4, "rb");
+  a.fillZero();
+  b.fillZero();
+  ra.fillZero();
+  rb.fillZero();
+  DeviceVectors onDevice(ctx, VectorExecution::Device), onHost(ctx, VectorExecution::Host);
+  for (const DeviceVectors* v : {&onDevice, &onHost}) {
+    const char* where = v->onHost() ? "host" : "device";
+    double tAx = meanSeconds(reps * 4, [&] { v->axpby(0.5, a, 0.25, b, n); });
+    double tAxR = meanSeconds(reps * 4, [&] { v->axpby(0.5, ra, 0.25, rb, nr); });
+    std::vector<DeviceVectors::DotPair> four = {{&a, &b, n}, {&a, &a, n}, {&ra, &rb, nr}, {&rb, &rb, nr}};
+    std::vector<double> res4(4);
+    double tDots = meanSeconds(reps * 4, [&] { v->dots(four, res4); });
+    std::cout << fmt::format("{:<40}{:>10.4f} s\n", fmt::format("axpby unknown ({} floats, {})", n, where), tAx);
+    std::cout << fmt::format("{:<40}{:>10.4f} s\n", fmt::format("axpby residual ({} floats, {})", nr, where), tAxR);
+    std::cout << fmt::format("{:<40}{:>10.4f} s\n", fmt::format("dots x4 (2 unknown, 2 residual, {})", where), tDots);
+  }
+  double tEmpty = meanSeconds(reps * 20, [&] {
+    ctx.submitAndWait([](const ::vk::raii::CommandBuffer&) {});
+  });
+  std::vector<float> lower(n, 0.0f), upper(n, 3e38f);
+  solve::DeviceSpace space(*new RayOperator(scene, cams, march), Linearisation::Joint, lower, upper);
+  auto ua = space.unknown(), ub = space.unknown();
+  double tLap = meanSeconds(reps, [&] { space.applyLaplacian(ua, ub); });
+  std::cout << fmt::format("{:<40}{:>10.6f} s\n", "empty submission (round trip)", tEmpty);
+  std::cout << fmt::format("{:<40}{:>10.4f} s\n", "Laplacian", tLap);
+  return 0;
+}
