@@ -57,6 +57,34 @@ void DeviceSpace::applyWt(const Vec& r, Vec& x) { op_.applyWt(lin_, r.buffer, x.
 void DeviceSpace::applyLaplacian(const Vec& x, Vec& y) {
   const auto& scene = op_.scene();
   const SparseGrid& g = scene.grid();
+  if (vectors_.onHost()) {
+    // laplacian.comp as a host loop (see VectorExecution for why), same sums in the same order.
+    const size_t slots = g.slotCount();
+    if (neighbours_.empty()) {
+      neighbours_.resize(slots * 6);
+      const glm::ivec3 step[6] = {{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
+      for (uint32_t s = 0; s < slots; ++s) {
+        const glm::ivec3 v = g.voxelOfSlot(s);
+        for (int k = 0; k < 6; ++k) neighbours_[size_t(s) * 6 + k] = g.slot(v + step[k]);
+      }
+    }
+    const float* xv = x.buffer.view<const float>().data();
+    float* yv = y.buffer.view<float>().data();
+    for (int b = 0; b < unknownBlocks(lin_); ++b) {
+      const size_t base = size_t(b) * slots * 3;
+      for (size_t s = 0; s < slots; ++s) {
+        const uint32_t* nb = &neighbours_[s * 6];
+        for (int c = 0; c < 3; ++c) {
+          const float xi = xv[base + s * 3 + c];
+          float sum = 0.0f;
+          for (int k = 0; k < 6; ++k)
+            if (nb[k] != kInvalidSlot) sum += xi - xv[base + size_t(nb[k]) * 3 + c];
+          yv[base + s * 3 + c] = sum;
+        }
+      }
+    }
+    return;
+  }
   gpu::LaplacianPush p{scene.brickTable.address(), scene.brickCoords.address(), x.buffer.address(), y.buffer.address(),
                        {g.dims().x, g.dims().y, g.dims().z, 0}, {g.brickDims().x, g.brickDims().y, g.brickDims().z, 0},
                        uint32_t(g.slotCount()), 3u, uint32_t(unknownBlocks(lin_)), 0u};

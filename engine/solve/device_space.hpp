@@ -8,6 +8,7 @@
 #include "solve/space.hpp"
 
 #include <span>
+#include <vector>
 
 namespace volstyle::solve {
 
@@ -51,6 +52,9 @@ class DeviceSpace {
   DeviceVectors vectors_;
   vk::Kernel laplacian_;
   vk::DeviceBuffer lower_, upper_;
+  // Host Laplacian (with host vector work): the 6 neighbour slots of every slot
+  // (+x, -x, +y, -y, +z, -z; kInvalidSlot where not stored), built on first use.
+  std::vector<uint32_t> neighbours_;
 };
 
 static_assert(SolverSpace<DeviceSpace>);

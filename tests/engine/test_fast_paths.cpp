@@ -10,6 +10,7 @@
 #include "linalg/device_vectors.hpp"
 #include "operators/device_scene.hpp"
 #include "operators/ray_operator.hpp"
+#include "solve/device_space.hpp"
 #include "volume/generate.hpp"
 
 #include <cmath>
@@ -141,6 +142,33 @@ TEST_F(DeviceTest, HostVectorWorkMatchesKernels) {
   double mh = host.maxStep(make(std::vector<float>(n, 0.0f), "x0"), yb, lob, hib, n);
   std::cout << "dot device " << dd << " host " << hd << "; maxStep device " << ms << " host " << mh << "\n";
   EXPECT_FLOAT_EQ(float(ms), float(mh));
+}
+
+// DeviceSpace's Laplacian: host loop (fast path on a CPU device) vs laplacian.comp
+// (the naive path keeps the kernels).
+TEST_F(DeviceTest, HostLaplacianMatchesKernel) {
+  Medium m = proceduralCloud(24, 4.0, 5);
+  EnvironmentMap env = EnvironmentMap::constant({1.0f, 1.0f, 1.0f});
+  DeviceScene scene(context(), m, env);
+  auto views = ringCameras({0, 0, 0}, 3.0, 25.0, 1, {0, 1, 0}, 40.0, 8, 8, 0.0);
+  MarchSettings fast, naive;
+  naive.naive = true;
+  RayOperator fastOp(scene, views, fast), naiveOp(scene, views, naive);
+  const size_t n = fastOp.unknownSize(Linearisation::Joint);
+  std::vector<float> lo(n, 0.0f), hi(n, 1.0f), x(n);
+  std::mt19937_64 rng(testSeed());
+  std::uniform_real_distribution<float> u(-1.0f, 1.0f);
+  for (auto& v : x) v = u(rng);
+  solve::DeviceSpace onHost(fastOp, Linearisation::Joint, lo, hi), onDevice(naiveOp, Linearisation::Joint, lo, hi);
+  auto xh = onHost.unknownFrom(x), yh = onHost.unknown();
+  auto xd = onDevice.unknownFrom(x), yd = onDevice.unknown();
+  onHost.applyLaplacian(xh, yh);
+  onDevice.applyLaplacian(xd, yd);
+  auto a = onHost.download(yh), b = onDevice.download(yd);
+  double err = relativeRms(toDouble(b), toDouble(a));
+  std::cout << "Laplacian host vs kernel: relative RMS " << err << "\n";
+  EXPECT_LE(err, 1e-7);
+  EXPECT_GT(std::abs(a[a.size() / 2]) + std::abs(a[a.size() / 3]), 0.0);
 }
 
 }  // namespace
