@@ -101,6 +101,7 @@ StylizeSettings stylizeSettingsFor(const JobSpec& spec) {
                                                       : volstyle::SolveMethod::CglsClamp;
   ss.maxIterations = sv.maxIterations;
   ss.tolerance = sv.tolerance;
+  ss.targetNoise = sv.targetNoise;
   ss.regularisation = {sv.regularization.laplacian, sv.regularization.magnitude, sv.regularization.prior};
   ss.priorIsOriginal = !sv.regularization.priorValue.has_value();
   ss.priorValue = float(sv.regularization.priorValue.value_or(1.0));
@@ -266,6 +267,36 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
                {"seconds_W", res.report.seconds.applyW},
                {"seconds_Wt", res.report.seconds.applyWt},
                {"seconds_vector", res.report.seconds.vector}};
+    {
+      const CoverageSummary& c = res.coverage;
+      nlohmann::json only = nlohmann::json::object();
+      for (size_t v = 0; v < c.seenOnlyBy.size() && v < viewNames.size(); ++v) only[viewNames[v]] = c.seenOnlyBy[v];
+      metrics["coverage"] = {{"voxels", c.voxels},
+                             {"seen_by_none", c.seenByNone},
+                             {"seen_by_one", c.seenByOne},
+                             {"seen_by_two_or_more", c.seenByTwoOrMore},
+                             {"hidden_by_optical_depth", c.hiddenByOpticalDepth},
+                             {"seen_only_by", only},
+                             {"unseen_held", res.unseenVoxelsHeld},
+                             {"seconds", res.coverageSeconds}};
+      if (sv.unknowns == Unknowns::Extinction) {
+        nlohmann::json rejected = nlohmann::json::array();
+        for (size_t v = 0; v < res.logDomainRejected.size() && v < viewNames.size(); ++v)
+          rejected.push_back({{"view", viewNames[v]},
+                              {"at_or_beyond_qo", res.logDomainRejected[v].atOrBeyondQo},
+                              {"beyond_background", res.logDomainRejected[v].beyondBackground},
+                              {"background_at_qo", res.logDomainRejected[v].backgroundAtQo}});
+        metrics["log_domain_rejected"] = rejected;
+        metrics["qo_mean_luminance"] = res.qoMeanLuminance;
+      }
+      nlohmann::json noise = nlohmann::json::array();
+      for (size_t v = 0; v < res.targetNoiseEstimate.size() && v < viewNames.size(); ++v)
+        noise.push_back({{"view", viewNames[v]}, {"sigma", res.targetNoiseEstimate[v]}});
+      metrics["target_noise_estimate"] = noise;
+      metrics["discrepancy_level"] = res.discrepancyLevel;
+      metrics["solution_discarded"] = res.solutionDiscarded;
+      metrics["stop_reason_code"] = std::string(solve::name(res.report.stopReason));
+    }
     report["views"] = perView;
     report["solver_log"] = log;
   }

@@ -684,6 +684,7 @@ class Checker {
     readEnum(s, "method", solve.method, kMethods);
     readInt(s, "max_iterations", solve.maxIterations);
     readNumber(s, "tolerance", solve.tolerance);
+    readNumber(s, "target_noise", solve.targetNoise);
     if (auto r = member(s, "regularization"); r && r->is_object()) {
       readNumber(*r, "laplacian", solve.regularization.laplacian);
       readNumber(*r, "magnitude", solve.regularization.magnitude);
@@ -1046,6 +1047,7 @@ json toJson(const JobSpec& s) {
                   {"method", toString(sv.method)},
                   {"max_iterations", sv.maxIterations},
                   {"tolerance", sv.tolerance},
+                  {"target_noise", sv.targetNoise},
                   {"regularization", reg},
                   {"masks", masks},
                   {"qo", vec(sv.qo)}};

@@ -195,6 +195,7 @@ struct SolveSpec {
   SolveMethod method = SolveMethod::Bounded;
   int maxIterations = 20;
   double tolerance = 1e-3;
+  double targetNoise = 0.0;  ///< noise σ per pixel channel of the paintings; > 0 stops at the noise level
   RegularizationSpec regularization;
   std::vector<MaskSpec> masks;
   Rgb qo{0.0, 0.0, 0.0};  ///< constant medium radiance for Unknowns::Extinction
