@@ -67,6 +67,9 @@ struct CaseResult {
   double skippable = 0;     // fraction of 4^3 blocks the fast path skips
   double fastVsNaiveW = 0;  // relative RMS of W a0, fast vs naive
   double fastVsNaiveRender = 0;
+  // Operator seconds measured interleaved, naive-fast-fast-naive (drift in the
+  // machine's load cancels to first order): [0] fast, [1] naive.
+  double abbaW[2] = {0, 0}, abbaWt[2] = {0, 0}, abbaInscatter[2] = {0, 0};
   double twinW = 0, twinRender = 0;  // device fast path vs CPU twin, 48^2 sub-case
   PathResult fast, naive;
 };
@@ -127,7 +130,8 @@ std::vector<float> jointStart(const Medium& m) {
 }
 
 CaseResult runCase(const volstyle::vk::Context& ctx, const Case& c, const std::string& volume, const std::string& hdr,
-                   double stepsDiagonal, int lights, int iterations, double tolerance, bool skipNaive) {
+                   double stepsDiagonal, int lights, int iterations, double tolerance, bool skipNaive,
+                   double minTransmittance) {
   CaseResult out;
   out.c = c;
   Medium m = readVdb(volume, {.densityScale = 1.0, .dense = c.dense, .maxResolution = c.res});
@@ -138,6 +142,7 @@ CaseResult runCase(const volstyle::vk::Context& ctx, const Case& c, const std::s
   MarchSettings march{.stepsPerVoxel = stepsDiagonal / glm::length(d)};
   MarchSettings naive = march;
   naive.naive = true;
+  march.minTransmittance = minTransmittance;  // early ray termination: fast path only, its error is printed
   glm::dvec3 lo(m.grid.worldFromGrid() * glm::dvec4(0, 0, 0, 1)), hi(m.grid.worldFromGrid() * glm::dvec4(d, 1));
   double radius = glm::length(hi - lo) * 0.5;
   auto cams = ringCameras((lo + hi) * 0.5, radius / std::sin(glm::radians(20.0)), 15.0, c.views, {0, 1, 0}, 40.0, c.pixels,
@@ -149,13 +154,28 @@ CaseResult runCase(const volstyle::vk::Context& ctx, const Case& c, const std::s
   {
     DeviceScene scene(ctx, m, env);
     out.skippable = scene.skippableBlockFraction();
-    scene.computeInscatter(sampleLightDirections(env, {}, lights, 1), march);
+    auto dirs = sampleLightDirections(env, {}, lights, 1);
+    auto seconds = [](auto&& f) {
+      auto t0 = std::chrono::steady_clock::now();
+      f();
+      return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    };
+    for (int k : {1, 0, 0, 1}) out.abbaInscatter[k] += 0.5 * seconds([&] { scene.computeInscatter(dirs, k ? naive : march); });
     RayOperator fastOp(scene, cams, march), naiveOp(scene, cams, naive);
     const Linearisation lin = Linearisation::Joint;
     std::vector<float> a0 = jointStart(m);
     volstyle::vk::DeviceBuffer x(ctx, a0.size() * 4, "a0"), yf(ctx, fastOp.residualSize() * 4, "W a0 fast"),
-        yn(ctx, fastOp.residualSize() * 4, "W a0 naive");
+        yn(ctx, fastOp.residualSize() * 4, "W a0 naive"), xt(ctx, a0.size() * 4, "Wt y");
     x.upload(a0.data(), a0.size() * 4);
+    fastOp.applyW(lin, x, yf);  // warm-up: pipeline creation
+    naiveOp.applyW(lin, x, yn);
+    fastOp.applyWt(lin, yf, xt);
+    naiveOp.applyWt(lin, yn, xt);
+    for (int k : {1, 0, 0, 1}) {
+      RayOperator& op = k ? naiveOp : fastOp;
+      out.abbaW[k] += 0.5 * seconds([&] { op.applyW(lin, x, yf); });
+      out.abbaWt[k] += 0.5 * seconds([&] { op.applyWt(lin, yf, xt); });
+    }
     fastOp.applyW(lin, x, yf);
     naiveOp.applyW(lin, x, yn);
     out.fastVsNaiveW = relativeRms(yn.view<const float>(), yf.view<const float>());
@@ -177,7 +197,7 @@ CaseResult runCase(const volstyle::vk::Context& ctx, const Case& c, const std::s
   }
 
   // Targets: the original renders with a warm cast where the smoke is.
-  auto base = renderViews(ctx, m, env, {}, cams, march, lights);
+  auto base = renderViews(ctx, m, env, {}, cams, naive, lights);  // the same targets for both paths
   std::vector<TargetView> targets;
   for (size_t i = 0; i < cams.size(); ++i) {
     ImageRGBA t = base[i];
@@ -252,8 +272,14 @@ void printCase(const CaseResult& r, bool naiveRun) {
   row("rel. target-view residual, end", f.finalTargetResidual, n.finalTargetResidual, ".4g");
   row("peak host RSS [MiB]", f.peakRssMiB, n.peakRssMiB, ".0f");
   row("peak device allocations [MiB]", f.peakDeviceMiB, n.peakDeviceMiB, ".0f");
+  std::cout << fmt::format("interleaved (naive, fast, fast, naive), same scene: W fast {:.3f} s naive {:.3f} s ({:.2f}x); "
+                           "Wt fast {:.3f} s naive {:.3f} s ({:.2f}x); Wt/W fast {:.2f} naive {:.2f}; in-scatter fast {:.2f} s "
+                           "naive {:.2f} s ({:.2f}x)\n",
+                           r.abbaW[0], r.abbaW[1], r.abbaW[1] / r.abbaW[0], r.abbaWt[0], r.abbaWt[1],
+                           r.abbaWt[1] / r.abbaWt[0], r.abbaWt[0] / r.abbaW[0], r.abbaWt[1] / r.abbaW[1],
+                           r.abbaInscatter[0], r.abbaInscatter[1], r.abbaInscatter[1] / r.abbaInscatter[0]);
   if (naiveRun)
-    std::cout << fmt::format("speed-up naive/fast: iteration {:.2f}x, W {:.2f}x, Wt {:.2f}x, vector {:.1f}x\n",
+    std::cout << fmt::format("speed-up naive/fast (solver runs, one after the other): iteration {:.2f}x, W {:.2f}x, Wt {:.2f}x, vector {:.1f}x\n",
                              n.perIteration / f.perIteration, n.perW / f.perW, n.perWt / f.perWt,
                              n.vectorPerIteration / f.vectorPerIteration);
   std::cout << fmt::format("forward error: fast vs naive W a0 {:.3g}, render {:.3g} (relative RMS); "
@@ -281,9 +307,13 @@ int main(int argc, char** argv) {
   int lights = 32, iterations = 20;
   double stepsDiagonal = 256, tolerance = 1e-3;
   bool quick = false, skipNaive = false;
+  double minTransmittance = 0.0;
   app.add_option("--cases", cases, "comma list of flagship, views, grids, dense, or all")->capture_default_str();
   app.add_flag("--quick", quick, "sanity run: 64^3 grid, 128^2 views, 3 iterations");
   app.add_flag("--skip-naive", skipNaive, "fast path only (no side-by-side ratios)");
+  app.add_option("--min-transmittance", minTransmittance,
+                 "fast path only: stop a ray once T < this (early termination; 0 = never, the default)")
+      ->capture_default_str();
   app.add_option("--volume", volume, "VDB (density grid 'density')")->capture_default_str();
   app.add_option("--environment", hdr, "environment map")->capture_default_str();
   app.add_option("--steps-diagonal", stepsDiagonal, "ray-march steps along the grid diagonal")->capture_default_str();
@@ -310,15 +340,16 @@ int main(int argc, char** argv) {
   }
 
   volstyle::vk::Context ctx(volstyle::vk::ContextOptions{.deviceSelector = device});
-  std::cout << fmt::format("device: {} ({}); {} steps along the diagonal, {} light directions, <= {} iterations\n",
-                           ctx.selected().name, ctx.selected().type, stepsDiagonal, lights, iterations);
+  std::cout << fmt::format("device: {} ({}); {} steps along the diagonal, {} light directions, <= {} iterations, "
+                           "fast path min. transmittance {}\n",
+                           ctx.selected().name, ctx.selected().type, stepsDiagonal, lights, iterations, minTransmittance);
   std::ofstream out(csv);
   out << "case,grid,dense,bricks,views,pixels,path,per_iteration_s,W_s,Wt_s,W_per_it,Wt_per_it,vector_s_per_it,"
          "laplacian_s_per_it,inscatter_s,Wt_over_W,W_Msamples_s,Wt_Msamples_s,iterations,solve_s,rel_residual_end,"
          "target_residual_end,peak_rss_mib,peak_device_mib,fast_vs_naive_W,twin_W\n";
   nlohmann::json all = nlohmann::json::array();
   for (const Case& c : list) {
-    CaseResult r = runCase(ctx, c, volume, hdr, stepsDiagonal, lights, iterations, tolerance, skipNaive);
+    CaseResult r = runCase(ctx, c, volume, hdr, stepsDiagonal, lights, iterations, tolerance, skipNaive, minTransmittance);
     printCase(r, !skipNaive);
     for (int k = 0; k < (skipNaive ? 1 : 2); ++k) {
       const PathResult& p = k == 0 ? r.fast : r.naive;
@@ -335,7 +366,10 @@ int main(int argc, char** argv) {
                         {"bricks", r.bricks}, {"views", c.views}, {"pixels", c.pixels}, {"samples_per_W", r.samples},
                         {"skippable_block_fraction", r.skippable}, {"fast_vs_naive_W_rel_rms", r.fastVsNaiveW},
                         {"fast_vs_naive_render_rel_rms", r.fastVsNaiveRender}, {"twin_W_rel_rms", r.twinW},
-                        {"twin_render_rel_rms", r.twinRender}, {"fast", toJson(r.fast)}};
+                        {"twin_render_rel_rms", r.twinRender}, {"fast", toJson(r.fast)},
+                        {"interleaved", {{"W_fast_s", r.abbaW[0]}, {"W_naive_s", r.abbaW[1]}, {"Wt_fast_s", r.abbaWt[0]},
+                                         {"Wt_naive_s", r.abbaWt[1]}, {"inscatter_fast_s", r.abbaInscatter[0]},
+                                         {"inscatter_naive_s", r.abbaInscatter[1]}}}};
     if (!skipNaive) j["naive"] = toJson(r.naive);
     all.push_back(j);
     std::ofstream(json) << all.dump(2) << "\n";
