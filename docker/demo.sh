@@ -7,4 +7,4 @@ cd "$(dirname "$0")/.."
 bash docker/build.sh
 ./build/cli/volstyle demo --job jobs/examples/stylize_cloud.json
 ./build/cli/volstyle run jobs/examples/stylize_cloud.json
-echo "outputs: $(pwd)/out/demo_cloud_stylize (contact_sheet.png, volume.vdb, views/, novel/, report.json)"
+echo "outputs: $(pwd)/out/demo_cloud_stylize (look at contact_sheet.png first; also convergence.png, turntable.png, volume.vdb, views/, novel/, report.json)"
