@@ -528,8 +528,8 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
         }
     return std::sqrt(num / std::max(den, 1e-300));
   };
-  result.originalRenders =
-      renderViews(ctx, medium, env, lights, cams, settings.march, settings.lightDirections, settings.lightSeed);
+  // `scene` still holds the input medium and its in-scatter field: render it as it is.
+  result.originalRenders = renderViews(scene, cams, settings.march);
   result.initialTargetResidual = targetResidual(result.originalRenders);
   if (lin == Linearisation::Emission || lin == Linearisation::Joint)
     std::copy(sol.begin(), sol.begin() + slots * 3, out.emission.values.begin());
@@ -538,7 +538,17 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   if (lin == Linearisation::Extinction)
     // The renderer holds one extinction; per-channel solutions are averaged (reported).
     for (size_t s = 0; s < slots; ++s) out.sigmaT.values[s] = (sol[s * 3] + sol[s * 3 + 1] + sol[s * 3 + 2]) / 3.0f;
-  result.resultRenders = renderViews(ctx, out, env, lights, cams, settings.march, settings.lightDirections, settings.lightSeed);
+  // The result in the same scene: the in-scatter field depends on extinction
+  // only, so it is recomputed (same light directions) only when σt changed.
+  if (lin == Linearisation::Extinction) {
+    scene.uploadSigmaT(out.sigmaT);
+    scene.computeInscatter(sampleLightDirections(env, lights, settings.lightDirections, settings.lightSeed),
+                           settings.march);
+  } else {
+    scene.uploadEmission(out.emission);
+    scene.uploadAlbedo(out.albedo);
+  }
+  result.resultRenders = renderViews(scene, cams, settings.march);
   result.finalTargetResidual = targetResidual(result.resultRenders);
   return result;
 }
@@ -548,8 +558,13 @@ std::vector<ImageRGBA> renderViews(const vk::Context& ctx, const Medium& medium,
                                    const MarchSettings& march, int lightDirections, uint64_t lightSeed) {
   DeviceScene scene(ctx, medium, env);
   scene.computeInscatter(sampleLightDirections(env, lights, lightDirections, lightSeed), march);
+  return renderViews(scene, cameras, march);
+}
+
+std::vector<ImageRGBA> renderViews(DeviceScene& scene, const std::vector<Camera>& cameras,
+                                   const MarchSettings& march) {
   RayOperator op(scene, cameras, march);
-  vk::DeviceBuffer px(ctx, op.residualSize() * 4, "renders");
+  vk::DeviceBuffer px(scene.context(), op.residualSize() * 4, "renders");
   op.render(px);
   auto v = px.view<const float>();
   std::vector<ImageRGBA> out;

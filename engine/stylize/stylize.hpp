@@ -19,6 +19,8 @@
 
 namespace volstyle {
 
+class DeviceScene;
+
 struct TargetView {
   std::string name;
   Camera camera;
@@ -115,6 +117,10 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
                       const std::vector<DirectionalLight>& lights, const std::vector<TargetView>& targets,
                       const StylizeSettings& settings);
 
+// Full single-scattering renders of a scene whose fields and in-scatter are on
+// the device (RGBA, alpha = 1 - T).
+std::vector<ImageRGBA> renderViews(DeviceScene& scene, const std::vector<Camera>& cameras,
+                                   const MarchSettings& march);
 // Full single-scattering renders of `medium` from `cameras` (RGBA, alpha = 1 - T).
 std::vector<ImageRGBA> renderViews(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
                                    const std::vector<DirectionalLight>& lights, const std::vector<Camera>& cameras,
