@@ -69,10 +69,7 @@ void runRender(const RenderArgs& a) {
     std::vector<std::string> warnings;
     ImageRGBA map = loadSceneLinearImage(a.env, a.envColourSpace, colour, &warnings);
     for (const auto& w : warnings) spdlog::warn("{}", w);
-    std::vector<glm::vec3> rgb(size_t(map.width) * map.height);
-    for (size_t i = 0; i < rgb.size(); ++i)
-      rgb[i] = glm::max(glm::vec3(map.rgba[i * 4], map.rgba[i * 4 + 1], map.rgba[i * 4 + 2]), glm::vec3(0.0f));
-    env = EnvironmentMap::fromPixels(map.width, map.height, std::move(rgb), float(a.envIntensity), a.envRotation, up);
+    env = EnvironmentMap::fromImage(map, float(a.envIntensity), a.envRotation, up);
   }
   glm::dvec3 upVec = a.upVec.size() == 3 ? glm::dvec3(a.upVec[0], a.upVec[1], a.upVec[2])
                                          : (up == UpAxis::Y ? glm::dvec3(0, 1, 0) : glm::dvec3(0, 0, 1));

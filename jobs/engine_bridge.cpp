@@ -10,6 +10,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <memory>
 
 namespace volstyle::jobs {
 namespace fs = std::filesystem;
@@ -62,19 +63,13 @@ EnvironmentMap environmentFor(const JobSpec& spec, const ColourConfig& config, s
   ImageRGBA img = loadSceneLinearImage(e.file, colourSpaceIn(config, e.colorspace), config, warnings);
   if (img.width < 2 || img.height < 1)
     throw InputError(e.file, fmt::format("environment map must be a lat-long image, got {}x{}", img.width, img.height));
-  std::vector<glm::vec3> rgb(size_t(img.width) * img.height);
   size_t negative = 0;
-  for (size_t i = 0; i < rgb.size(); ++i) {
-    glm::vec3 c(img.rgba[i * 4], img.rgba[i * 4 + 1], img.rgba[i * 4 + 2]);
-    // Negative radiance is not light; a gamut conversion can produce a little of it.
-    if (c.r < 0 || c.g < 0 || c.b < 0) ++negative;
-    rgb[i] = glm::max(c, glm::vec3(0.0f));
-  }
+  EnvironmentMap map = EnvironmentMap::fromImage(img, float(e.intensity), e.rotationDeg, up, &negative);
   if (negative > 0 && warnings)
     warnings->push_back(fmt::format("environment {}: {} texels had negative components after conversion to {}; "
                                     "clamped to 0",
                                     e.file.string(), negative, config.sceneLinear()));
-  return EnvironmentMap::fromPixels(img.width, img.height, std::move(rgb), float(e.intensity), e.rotationDeg, up);
+  return map;
 }
 
 std::vector<volstyle::DirectionalLight> lightsFor(const JobSpec& spec) {
@@ -138,15 +133,19 @@ SemanticHooks engineHooks() {
       return {std::nullopt, e.problem()};
     }
   };
-  h.colourSpaceNames = []() -> std::vector<std::string> {
+  // The names are read from the active config once, when first asked, not per image input.
+  auto names = std::make_shared<std::optional<std::vector<std::string>>>();
+  h.colourSpaceNames = [names]() -> std::vector<std::string> {
+    if (names->has_value()) return **names;
     try {
-      std::vector<std::string> names = ColourConfig::fromEnvironment().acceptedNames();
+      std::vector<std::string> accepted = ColourConfig::fromEnvironment().acceptedNames();
       for (const char* abstract : {"scene_linear", "srgb_texture"})
-        if (std::find(names.begin(), names.end(), abstract) == names.end()) names.push_back(abstract);
-      return names;
+        if (std::find(accepted.begin(), accepted.end(), abstract) == accepted.end()) accepted.push_back(abstract);
+      *names = accepted;
     } catch (const std::exception&) {
-      return knownColorSpaces();  // a broken $OCIO is reported when the job runs
+      *names = knownColorSpaces();  // a broken $OCIO is reported when the job runs
     }
+    return **names;
   };
   return h;
 }

@@ -83,6 +83,19 @@ EnvironmentMap EnvironmentMap::load(const std::filesystem::path& file, float int
   return fromPixels(spec.width, spec.height, std::move(rgb), intensity, rotation, up);
 }
 
+EnvironmentMap EnvironmentMap::fromImage(const ImageRGBA& img, float intensity, double rotation, UpAxis up,
+                                         size_t* negativeTexels) {
+  std::vector<glm::vec3> rgb(size_t(img.width) * img.height);
+  size_t negative = 0;
+  for (size_t i = 0; i < rgb.size(); ++i) {
+    const glm::vec3 c(img.rgba[i * 4], img.rgba[i * 4 + 1], img.rgba[i * 4 + 2]);
+    if (c.r < 0 || c.g < 0 || c.b < 0) ++negative;
+    rgb[i] = glm::max(c, glm::vec3(0.0f));
+  }
+  if (negativeTexels) *negativeTexels = negative;
+  return fromPixels(img.width, img.height, std::move(rgb), intensity, rotation, up);
+}
+
 glm::dvec3 EnvironmentMap::radianceMapFrame(glm::dvec3 d) const {
   if (isConstant()) return glm::dvec3(constant_);
   d = glm::normalize(d);

@@ -12,6 +12,8 @@
 // bilinearly between texel centres, wrapping horizontally.
 #pragma once
 
+#include "io/image_io.hpp"
+
 #include <glm/glm.hpp>
 
 #include <cstdint>
@@ -30,6 +32,11 @@ class EnvironmentMap {
   static EnvironmentMap constant(glm::vec3 c, UpAxis up = UpAxis::Y);
   // An equirectangular HDR/EXR file, read through OpenImageIO (linear values).
   static EnvironmentMap load(const std::filesystem::path& file, float intensity, double rotationDegrees, UpAxis up);
+  // From a scene-linear image (e.g. ColourConfig-converted; alpha ignored).
+  // Negative components (a gamut conversion can produce a little) are not
+  // light: clamped to 0 and counted in *negativeTexels when given.
+  static EnvironmentMap fromImage(const ImageRGBA& sceneLinear, float intensity, double rotationDegrees, UpAxis up,
+                                  size_t* negativeTexels = nullptr);
   // From pixels (rgb, row-major, top row first).
   static EnvironmentMap fromPixels(int width, int height, std::vector<glm::vec3> rgb, float intensity,
                                    double rotationDegrees, UpAxis up);
