@@ -11,15 +11,8 @@ namespace volstyle::report {
 
 namespace {
 
-// Sheet colours (display-encoded): a dark neutral surround like a viewer's, so
-// renders on black and the grey mask checker both stand apart from it.
-constexpr Rgb kBackground{0.14f, 0.14f, 0.15f};
-constexpr Rgb kFrame{0.32f, 0.32f, 0.34f};
-constexpr Rgb kText{0.93f, 0.93f, 0.93f};
-constexpr Rgb kDimText{0.70f, 0.70f, 0.72f};
+using namespace sheet;  // colours and spacing shared with the turntable (raster.hpp)
 
-constexpr int kMargin = 16;
-constexpr int kGap = 8;
 constexpr int kLabelWidth = 210;
 constexpr int kTitleSize = 22;
 constexpr int kTextSize = 15;

@@ -24,6 +24,18 @@ struct Rgb {
   bool operator==(const Rgb&) const = default;
 };
 
+// The dark sheet style shared by the contact sheet and the turntable
+// (display-encoded): a neutral surround like a viewer's, so renders on black and
+// the grey mask checker both stand apart from it; and its layout spacing.
+namespace sheet {
+inline constexpr Rgb kBackground{0.14f, 0.14f, 0.15f};
+inline constexpr Rgb kFrame{0.32f, 0.32f, 0.34f};
+inline constexpr Rgb kText{0.93f, 0.93f, 0.93f};
+inline constexpr Rgb kDimText{0.70f, 0.70f, 0.72f};
+inline constexpr int kMargin = 16;
+inline constexpr int kGap = 8;
+}  // namespace sheet
+
 // An axis-aligned rectangle in canvas pixels (x right, y down, top-left origin).
 struct Rect {
   int x = 0, y = 0, w = 0, h = 0;

@@ -12,11 +12,7 @@ namespace volstyle::report {
 
 namespace {
 
-constexpr Rgb kBackground{0.14f, 0.14f, 0.15f};
-constexpr Rgb kFrame{0.32f, 0.32f, 0.34f};
-constexpr Rgb kText{0.93f, 0.93f, 0.93f};
-constexpr int kMargin = 16;
-constexpr int kGap = 8;
+using namespace sheet;  // colours and spacing shared with the contact sheet (raster.hpp)
 constexpr int kTitleSize = 20;
 constexpr int kLabelSize = 15;
 constexpr int kLabelBand = 24;
