@@ -19,6 +19,10 @@ PACKAGES=(
   libglm-dev nlohmann-json3-dev libvalijson-dev libcli11-dev libspdlog-dev libfmt-dev
   # tests and benchmarks
   libeigen3-dev libgtest-dev libgmock-dev libbenchmark-dev
+  # farm integration test: real Slurm daemons on localhost (slurmctld, slurmd, munged)
+  slurm-wlm munge
+  # fuzzing (libFuzzer) and sanitizer builds
+  clang libclang-rt-14-dev
 )
 
 missing=()

@@ -13,3 +13,10 @@ if(VOLSTYLE_BUILD_BENCHMARKS)
   add_subdirectory(bench)
 endif()
 add_subdirectory(integration)
+# Areas being built this session (farm, frames, hostile inputs, fuzzing, device
+# faults, accuracy): added once their CMakeLists.txt exists.
+foreach(area farm frames hostile fuzz faults accuracy)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${area}/CMakeLists.txt)
+    add_subdirectory(${area})
+  endif()
+endforeach()
