@@ -113,38 +113,43 @@ openvdb::GridBase::Ptr requireGrid(const fs::path& file, const openvdb::GridPtrV
 // ---------------------------------------------------------------------------
 // Colour sources: what an albedo or emission grid contributes at a world point.
 
-// Trilinear world-space lookups through a value accessor (one per source; the
-// reader is single-threaded). Index positions within 1e-6 of an integer are
-// snapped to it: a grid with the density's transform is then read exactly at
-// its voxels (0.703 * i / 0.703 is not always i), instead of leaking 1e-7 of
-// each voxel into its neighbours.
+// Lookups through a value accessor (one per source; the reader is
+// single-threaded). A grid in the density's own index space (the same affine
+// map, as every DCC writes Cd/heat beside density) is read by index at the
+// density's voxel: exact, with no world round trip (0.703 * i / 0.703 is not
+// always i, and a trilinear tap at i + 1e-7 would leak into the neighbour).
+// Any other grid is sampled trilinearly at the voxel's world position.
 template <class GridT>
-struct WorldSampler {
-  explicit WorldSampler(typename GridT::ConstPtr g) : grid(std::move(g)), accessor(grid->getConstAccessor()) {}
+struct GridSampler {
+  GridSampler(typename GridT::ConstPtr g, const glm::dmat4& densityWorldFromIndex)
+      : grid(std::move(g)), accessor(grid->getConstAccessor()) {
+    const openvdb::math::AffineMap::Ptr affine = grid->transform().baseMap()->getAffineMap();
+    indexAligned = grid->transform().isLinear() && affine && toGlm(affine->getMat4()) == densityWorldFromIndex;
+  }
   typename GridT::ConstPtr grid;
   typename GridT::ConstAccessor accessor;
-  typename GridT::ValueType at(const openvdb::Vec3d& world) const {
-    openvdb::Vec3d ijk = grid->transform().worldToIndex(world);
-    for (int a = 0; a < 3; ++a) {
-      double r = std::round(ijk[a]);
-      if (std::abs(ijk[a] - r) < 1e-6) ijk[a] = r;
-    }
-    return openvdb::tools::BoxSampler::sample(accessor, ijk);
+  bool indexAligned = false;
+  typename GridT::ValueType at(const openvdb::Vec3d& world, const openvdb::Coord& densityIndex) const {
+    if (indexAligned) return accessor.getValue(densityIndex);
+    return openvdb::tools::BoxSampler::sample(accessor, grid->transform().worldToIndex(world));
   }
 };
 
-using Lookup = std::function<glm::dvec3(const openvdb::Vec3d& world)>;
+// What a colour source contributes at a density voxel (its world position and
+// its VDB index coordinate).
+using Lookup = std::function<glm::dvec3(const openvdb::Vec3d& world, const openvdb::Coord& densityIndex)>;
+using ScalarLookup = std::function<double(const openvdb::Vec3d& world, const openvdb::Coord& densityIndex)>;
 
 // A scalar lookup for a float or double grid (half grids load as float), or
 // an empty function for any other type.
-std::function<double(const openvdb::Vec3d&)> scalarLookup(const openvdb::GridBase::Ptr& g) {
+ScalarLookup scalarLookup(const openvdb::GridBase::Ptr& g, const glm::dmat4& densityWorldFromIndex) {
   if (auto f = openvdb::GridBase::constGrid<openvdb::FloatGrid>(g)) {
-    auto s = std::make_shared<WorldSampler<openvdb::FloatGrid>>(f);
-    return [s](const openvdb::Vec3d& w) { return double(s->at(w)); };
+    auto s = std::make_shared<GridSampler<openvdb::FloatGrid>>(f, densityWorldFromIndex);
+    return [s](const openvdb::Vec3d& w, const openvdb::Coord& i) { return double(s->at(w, i)); };
   }
   if (auto d = openvdb::GridBase::constGrid<openvdb::DoubleGrid>(g)) {
-    auto s = std::make_shared<WorldSampler<openvdb::DoubleGrid>>(d);
-    return [s](const openvdb::Vec3d& w) { return s->at(w); };
+    auto s = std::make_shared<GridSampler<openvdb::DoubleGrid>>(d, densityWorldFromIndex);
+    return [s](const openvdb::Vec3d& w, const openvdb::Coord& i) { return s->at(w, i); };
   }
   return {};
 }
@@ -160,7 +165,7 @@ struct ColourSource {
 //  2. otherwise `<name>.x/.y/.z`, all three scalar (Houdini's split vectors);
 //  3. a request for one component of such a triple is refused (ask for the base name).
 ColourSource resolveColour(const fs::path& file, const openvdb::GridPtrVec& grids, const std::string& request,
-                           const std::string& role) {
+                           const std::string& role, const glm::dmat4& densityWorldFromIndex) {
   static const char* kAxes[3] = {".x", ".y", ".z"};
   // A component of a split vector: "Cd.y" with "Cd.x" or "Cd.z" beside it.
   for (const char* axis : kAxes) {
@@ -180,23 +185,23 @@ ColourSource resolveColour(const fs::path& file, const openvdb::GridPtrVec& grid
   if (auto g = findGrid(file, grids, request, role)) {
     const std::string name = g->getName();
     if (auto v = openvdb::GridBase::constGrid<openvdb::Vec3SGrid>(g)) {
-      auto s = std::make_shared<WorldSampler<openvdb::Vec3SGrid>>(v);
-      return {[s](const openvdb::Vec3d& w) {
-                auto c = s->at(w);
+      auto s = std::make_shared<GridSampler<openvdb::Vec3SGrid>>(v, densityWorldFromIndex);
+      return {[s](const openvdb::Vec3d& w, const openvdb::Coord& i) {
+                auto c = s->at(w, i);
                 return glm::dvec3(c.x(), c.y(), c.z());
               },
               fmt::format("vec3s grid '{}'", name), false};
     }
     if (auto v = openvdb::GridBase::constGrid<openvdb::Vec3DGrid>(g)) {
-      auto s = std::make_shared<WorldSampler<openvdb::Vec3DGrid>>(v);
-      return {[s](const openvdb::Vec3d& w) {
-                auto c = s->at(w);
+      auto s = std::make_shared<GridSampler<openvdb::Vec3DGrid>>(v, densityWorldFromIndex);
+      return {[s](const openvdb::Vec3d& w, const openvdb::Coord& i) {
+                auto c = s->at(w, i);
                 return glm::dvec3(c.x(), c.y(), c.z());
               },
               fmt::format("vec3d grid '{}'", name), false};
     }
-    if (auto f = scalarLookup(g))
-      return {[f](const openvdb::Vec3d& w) { return glm::dvec3(f(w)); }, fmt::format("{} grid '{}'", g->valueType(), name),
+    if (auto f = scalarLookup(g, densityWorldFromIndex))
+      return {[f](const openvdb::Vec3d& w, const openvdb::Coord& i) { return glm::dvec3(f(w, i)); }, fmt::format("{} grid '{}'", g->valueType(), name),
               true};
     throw InputError(file, fmt::format("grid '{}' ({}) for the {} must be a vec3 grid (float or double), or a float, "
                                        "double or half scalar grid",
@@ -204,7 +209,7 @@ ColourSource resolveColour(const fs::path& file, const openvdb::GridPtrVec& grid
   }
 
   // No grid of that name: a vector split into .x/.y/.z scalar grids?
-  std::function<double(const openvdb::Vec3d&)> parts[3];
+  ScalarLookup parts[3];
   std::vector<std::string> present, missing;
   for (int a = 0; a < 3; ++a) {
     auto g = findGrid(file, grids, request + kAxes[a], role);
@@ -213,7 +218,7 @@ ColourSource resolveColour(const fs::path& file, const openvdb::GridPtrVec& grid
       continue;
     }
     present.push_back(request + kAxes[a]);
-    parts[a] = scalarLookup(g);
+    parts[a] = scalarLookup(g, densityWorldFromIndex);
     if (!parts[a])
       throw InputError(file, fmt::format("grid '{}' ({}) for the {} must be a float, double or half scalar grid",
                                          g->getName(), g->valueType(), role));
@@ -224,7 +229,9 @@ ColourSource resolveColour(const fs::path& file, const openvdb::GridPtrVec& grid
   if (!missing.empty())
     throw InputError(file, fmt::format("the {} '{}' is split into component grids but only {} exist ({} missing)", role,
                                        request, fmt::join(present, ", "), fmt::join(missing, ", ")));
-  return {[x = parts[0], y = parts[1], z = parts[2]](const openvdb::Vec3d& w) { return glm::dvec3(x(w), y(w), z(w)); },
+  return {[x = parts[0], y = parts[1], z = parts[2]](const openvdb::Vec3d& w, const openvdb::Coord& i) {
+            return glm::dvec3(x(w, i), y(w, i), z(w, i));
+          },
           fmt::format("scalar grids '{0}.x', '{0}.y', '{0}.z'", request), false};
 }
 
@@ -235,7 +242,7 @@ enum class ColourRole { Albedo, Emission };
 void loadColour(const fs::path& file, const openvdb::GridPtrVec& grids, const std::string& request, ColourRole role,
                 const glm::vec3& defaultEmission, Medium& m, VoxelField& field) {
   const char* roleName = role == ColourRole::Albedo ? "albedo" : "emission";
-  ColourSource src = resolveColour(file, grids, request, roleName);
+  ColourSource src = resolveColour(file, grids, request, roleName, m.grid.worldFromIndex());
   const bool scaleDefault = role == ColourRole::Emission && src.scalar;
   if (scaleDefault && defaultEmission == glm::vec3(0.0f))
     m.warnings.push_back(fmt::format("{}: emission from the scalar {} scales the default emission colour, which is black "
@@ -244,8 +251,10 @@ void loadColour(const fs::path& file, const openvdb::GridPtrVec& grids, const st
   const glm::dmat4 worldFromGrid = m.grid.worldFromGrid();
   size_t nonFinite = 0, belowZero = 0, aboveOne = 0;
   for (uint32_t s = 0; s < m.grid.slotCount(); ++s) {
-    glm::dvec4 w = worldFromGrid * glm::dvec4(glm::dvec3(m.grid.voxelOfSlot(s)), 1.0);
-    glm::dvec3 c = src.lookup(openvdb::Vec3d(w.x, w.y, w.z));
+    const glm::ivec3 local = m.grid.voxelOfSlot(s);
+    const glm::ivec3 index = local + m.grid.indexOrigin();
+    glm::dvec4 w = worldFromGrid * glm::dvec4(glm::dvec3(local), 1.0);
+    glm::dvec3 c = src.lookup(openvdb::Vec3d(w.x, w.y, w.z), openvdb::Coord(index.x, index.y, index.z));
     if (scaleDefault) c *= glm::dvec3(defaultEmission);
     for (int k = 0; k < 3; ++k) {
       double v = c[k];
