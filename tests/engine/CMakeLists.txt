@@ -8,6 +8,7 @@ add_executable(test_engine
   test_fast_paths.cpp
 )
 target_link_libraries(test_engine PRIVATE volstyle_engine GTest::gtest_main)
+target_include_directories(test_engine PRIVATE ${CMAKE_SOURCE_DIR}/tests/common)
 target_compile_definitions(test_engine PRIVATE
   VOLSTYLE_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data"
   VOLSTYLE_CLI="$<TARGET_FILE:volstyle>")

@@ -1,6 +1,7 @@
 // Bad input: each case gives a one-line error naming the file and the problem
 // (the library's InputError) and, through the CLI, a non-zero exit code.
 #include "device_fixture.hpp"
+#include "vdb_read_error.hpp"
 
 #include "core/errors.hpp"
 #include "volume/vdb_io.hpp"
@@ -23,18 +24,7 @@ fs::path tempDir() {
   return d;
 }
 
-std::string readError(const fs::path& file, const VdbReadOptions& opt = {}) {
-  try {
-    readVdb(file, opt);
-  } catch (const InputError& e) {
-    std::string msg = e.what();
-    EXPECT_EQ(msg.find('\n'), std::string::npos) << "one line: " << msg;
-    EXPECT_NE(msg.find(file.string()), std::string::npos) << "names the file: " << msg;
-    return msg;
-  }
-  ADD_FAILURE() << "no InputError for " << file;
-  return {};
-}
+std::string readError(const fs::path& file, const VdbReadOptions& opt = {}) { return readVdbError(file, opt); }
 
 TEST(VdbInput, MissingFile) {
   EXPECT_NE(readError("/nonexistent/cloud.vdb").find("file not found"), std::string::npos);

@@ -8,6 +8,7 @@ add_executable(test_volume
   test_vdb_output.cpp
 )
 target_link_libraries(test_volume PRIVATE volstyle_engine GTest::gtest_main)
+target_include_directories(test_volume PRIVATE ${CMAKE_SOURCE_DIR}/tests/common)
 target_compile_definitions(test_volume PRIVATE
   VOLSTYLE_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data"
   VOLSTYLE_VDB_PRINT="/usr/bin/vdb_print")

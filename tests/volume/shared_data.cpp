@@ -1,4 +1,5 @@
 #include "shared_data.hpp"
+#include "vdb_read_error.hpp"
 
 #include "core/errors.hpp"
 
@@ -21,18 +22,7 @@ fs::path tempDir() {
   return d;
 }
 
-std::string readError(const fs::path& file, const VdbReadOptions& opt) {
-  try {
-    readVdb(file, opt);
-  } catch (const InputError& e) {
-    std::string msg = e.what();
-    EXPECT_EQ(msg.find('\n'), std::string::npos) << "one line: " << msg;
-    EXPECT_NE(msg.find(file.string()), std::string::npos) << "names the file: " << msg;
-    return msg;
-  }
-  ADD_FAILURE() << "no InputError for " << file;
-  return {};
-}
+std::string readError(const fs::path& file, const VdbReadOptions& opt) { return readVdbError(file, opt); }
 
 size_t voxelsWithExtinction(const Medium& m) {
   return size_t(std::count_if(m.sigmaT.values.begin(), m.sigmaT.values.end(), [](float s) { return s > 0.0f; }));
