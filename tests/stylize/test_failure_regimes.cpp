@@ -3,6 +3,7 @@
 // it (a plain-words warning and a structured field), does the safest thing, and
 // prints the figures the README quotes. Device tests on small generated volumes.
 #include "../engine/device_fixture.hpp"
+#include "stylize_fixtures.hpp"
 
 #include "operators/device_scene.hpp"
 #include "operators/ray_operator.hpp"
@@ -19,24 +20,8 @@
 namespace volstyle::test {
 namespace {
 
-EnvironmentMap skyMap() {
-  const int w = 32, h = 16;
-  std::vector<glm::vec3> px(w * h);
-  for (int y = 0; y < h; ++y)
-    for (int x = 0; x < w; ++x)
-      px[y * w + x] = y < h / 2 ? glm::vec3(0.9f, 0.95f, 1.2f) * (1.0f + 2.0f * (x > 10 && x < 14 && y < 4))
-                                : glm::vec3(0.3f, 0.25f, 0.2f);
-  return EnvironmentMap::fromPixels(w, h, px, 1.0f, 0.0, UpAxis::Y);
-}
-
 std::vector<Camera> ring(int count, int res, double elevation = 15.0, double fov = 42.0, double start = 25.0) {
-  return ringCameras({0, 0, 0}, 3.2, elevation, count, {0, 1, 0}, fov, res, res, start);
-}
-
-std::vector<TargetView> targetsFrom(const std::vector<ImageRGBA>& imgs, const std::vector<Camera>& cams) {
-  std::vector<TargetView> t;
-  for (size_t i = 0; i < cams.size(); ++i) t.push_back({"view" + std::to_string(i), cams[i], imgs[i], {}});
-  return t;
+  return ringViews(count, res, elevation, fov, start);
 }
 
 StylizeSettings quickSettings(Linearisation lin) {

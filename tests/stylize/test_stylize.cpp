@@ -2,6 +2,7 @@
 // double-precision reference with an explicit W, inconsistent targets and
 // weights, bounds, and what emission / albedo alone cannot do (paper §6).
 #include "../engine/device_fixture.hpp"
+#include "stylize_fixtures.hpp"
 
 #include "operators/cpu_twin.hpp"
 #include "operators/device_scene.hpp"
@@ -18,25 +19,7 @@
 namespace volstyle::test {
 namespace {
 
-EnvironmentMap skyMap() {
-  const int w = 32, h = 16;
-  std::vector<glm::vec3> px(w * h);
-  for (int y = 0; y < h; ++y)
-    for (int x = 0; x < w; ++x)
-      px[y * w + x] = y < h / 2 ? glm::vec3(0.9f, 0.95f, 1.2f) * (1.0f + 2.0f * (x > 10 && x < 14 && y < 4))
-                                : glm::vec3(0.3f, 0.25f, 0.2f);
-  return EnvironmentMap::fromPixels(w, h, px, 1.0f, 0.0, UpAxis::Y);
-}
-
-std::vector<Camera> views(int count, int res, double elevation = 15.0) {
-  return ringCameras({0, 0, 0}, 3.2, elevation, count, {0, 1, 0}, 42.0, res, res, 25.0);
-}
-
-std::vector<TargetView> targetsFrom(const std::vector<ImageRGBA>& imgs, const std::vector<Camera>& cams) {
-  std::vector<TargetView> t;
-  for (size_t i = 0; i < cams.size(); ++i) t.push_back({"view" + std::to_string(i), cams[i], imgs[i], {}});
-  return t;
-}
+std::vector<Camera> views(int count, int res, double elevation = 15.0) { return ringViews(count, res, elevation); }
 
 // A smooth ground-truth colour field over the grid.
 void paintField(VoxelField& f, const SparseGrid& g, glm::vec3 base, glm::vec3 amp, double freq) {
