@@ -5,13 +5,16 @@
 // The light samples (importance-sampled environment directions and directional
 // lights, with the 1/4pi phase folded into their weights) come from the host, so
 // the CPU twin (engine/operators/cpu_twin.cpp) integrates exactly the same set.
-// Shadow rays use the camera march's quadrature: equal steps <= stepIndex,
-// midpoint samples, from the voxel centre to the exit of the basis support (see ray_march.comp).
+// Shadow rays use the camera march's traversal (volstyle/traversal.glsl: equal
+// steps <= stepIndex with midpoint samples, or the exact cell walk), from the voxel
+// centre to the exit of the basis support (see ray_march.comp).
 #include "volstyle/common.glsl"
+#include "volstyle/traversal.glsl"
 
 layout(local_size_x = 64) in;
 layout(constant_id = VS_SC_BASIS) const int BASIS = VS_BASIS_TRILINEAR;
 layout(constant_id = VS_SC_FAST) const int FAST = 1;  // skip 4^3 blocks without extinction (exact: they add 0 to tau)
+layout(constant_id = VS_SC_TRAVERSAL) const int TRAVERSAL = VS_TRAVERSAL_MARCH;
 layout(buffer_reference, std430, buffer_reference_align = 16) readonly buffer InscatterParamsRef { InscatterParams p; };
 layout(buffer_reference, std430, buffer_reference_align = 16) readonly buffer LightRef { LightSample v[]; };
 layout(push_constant) uniform Push { InscatterPush pc; };
@@ -40,12 +43,11 @@ void main() {
     vec2 span = intersectBox(x, dir, vec3(basisLo(BASIS)), vec3(gridDims) + basisHi(BASIS));
     float tau = 0.0;
     if (span.y > 0.0) {
-      int n = max(1, int(ceil(span.y * indexPerT / P.stepIndex)));
-      float dt = span.y / float(n);
-      float ds = dt * ls.dirIndex.w;
+      SampleIter it = iterBegin(TRAVERSAL, BASIS, x, dir, 0.0, span.y, indexPerT, P.stepIndex);
       float tChecked = -1.0;
-      for (int j = 0; j < n; ++j) {
-        float t = (float(j) + 0.5) * dt;
+      float t, dt;
+      while (iterNext(it, t, dt)) {
+        float ds = dt * ls.dirIndex.w;
         vec3 p = x + dir * t;
         if (FAST != 0 && t >= tChecked) {
           // Same skipping rule as ray_march.comp: the block's taps all have sigma_t == 0.
@@ -55,8 +57,7 @@ void main() {
           if (!(tExit > t)) tExit = t;
           bool inGrid = all(greaterThanEqual(b, ivec3(0))) && all(lessThan(b, occDims));
           if (inGrid && (occupancy.v[b.x + occDims.x * (b.y + occDims.y * b.z)] & VS_OCC_EXTINCTION) == 0u) {
-            int next = int(floor(tExit / dt - 0.5)) + 1;
-            j = max(next, j + 1) - 1;
+            iterSkipTo(it, t, tExit);
             continue;
           }
           tChecked = tExit;

@@ -9,8 +9,11 @@
 //
 // Quadrature (the CPU twin, engine/operators/cpu_twin.cpp, does the same in double):
 // the ray's overlap with the support of the basis functions (index space, voxel
-// centres at integers: [-1, dims] for trilinear, [-0.5, dims - 0.5] for box) is split into n = ceil(length / stepIndex) equal steps of world length
-// ds; sample j sits at the midpoint of step j. With sigma_j the extinction there,
+// centres at integers: [-1, dims] for trilinear, [-0.5, dims - 0.5] for box) is cut
+// into samples by volstyle/traversal.glsl: with TRAVERSAL == MARCH, n =
+// ceil(length / stepIndex) equal steps of world length ds, sample j at the midpoint
+// of step j; with EXACT, per-cell segments (Amanatides-Woo), each sample with its
+// own ds. With sigma_j the extinction there,
 // alpha_j = 1 - exp(-sigma_j ds) and T_j the transmittance before step j,
 //   render   L = T_n Lbg + sum_j T_j alpha_j (Le(x_j) + rho(x_j) Lscat(x_j))
 //   emission (W a)_k = sum_j T_j alpha_j a(x_j)
@@ -24,11 +27,13 @@
 #extension GL_EXT_shader_atomic_float : require
 #endif
 #include "volstyle/common.glsl"
+#include "volstyle/traversal.glsl"
 
 layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 layout(constant_id = VS_SC_MODE) const int MODE = VS_MODE_RENDER;
 layout(constant_id = VS_SC_BASIS) const int BASIS = VS_BASIS_TRILINEAR;
 layout(constant_id = VS_SC_FAST) const int FAST = 1;
+layout(constant_id = VS_SC_TRAVERSAL) const int TRAVERSAL = VS_TRAVERSAL_MARCH;
 
 layout(buffer_reference, std430, buffer_reference_align = 16) readonly buffer MarchParamsRef { MarchParams p; };
 layout(push_constant) uniform Push { MarchPush pc; };
@@ -150,12 +155,11 @@ void main() {
   vec2 span = intersectBox(origin, dir, vec3(basisLo(BASIS)), vec3(gridDims) + basisHi(BASIS));
   span.x = max(span.x, 0.0);
   if (span.y > span.x) {
-    int n = max(1, int(ceil((span.y - span.x) * indexPerT / P.stepIndex)));
-    float dt = (span.y - span.x) / float(n);
-    float ds = dt * worldPerT;
+    SampleIter it = iterBegin(TRAVERSAL, BASIS, origin, dir, span.x, span.y, indexPerT, P.stepIndex);
     float tChecked = -1.0;  // fast path: the ray is known to be in an occupied block up to here
-    for (int j = 0; j < n; ++j) {
-      float t = span.x + (float(j) + 0.5) * dt;
+    float t, dt;
+    while (iterNext(it, t, dt)) {
+      float ds = dt * worldPerT;
       vec3 p = origin + dir * t;
       if (FAST != 0 && t >= tChecked) {
         ivec3 b = ivec3(floor(p)) >> VS_OCC_SHIFT;
@@ -164,10 +168,8 @@ void main() {
         if (!(tExit > t)) tExit = t;  // grazing or degenerate: decide again at the next sample
         bool inGrid = all(greaterThanEqual(b, ivec3(0))) && all(lessThan(b, occDims));
         if (inGrid && (occupancy.v[b.x + occDims.x * (b.y + occDims.y * b.z)] & occupiedBit) == 0u) {
-          // Jump to the first sample past the block's exit (samples keep their
-          // positions: the same j -> t map as without skipping).
-          int next = int(floor((tExit - span.x) / dt - 0.5)) + 1;
-          j = max(next, j + 1) - 1;
+          // This sample and every other one inside the block add exactly nothing.
+          iterSkipTo(it, t, tExit);
           continue;
         }
         tChecked = tExit;

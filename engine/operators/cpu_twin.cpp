@@ -1,5 +1,7 @@
 #include "operators/cpu_twin.hpp"
 
+#include "operators/traversal.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -92,16 +94,15 @@ double CpuTwin::marchPixel(size_t view, int px, int py, bool needsTransmittance,
   auto [t0, t1] = intersectBox(origin, dir, lo, hi);
   t0 = std::max(t0, 0.0);
   double T = 1.0, tau = 0.0;
-  if (!(t1 > t0)) return T;
-  int n = std::max(1, int(std::ceil((t1 - t0) * indexPerT / settings_.stepIndex())));
-  double dt = (t1 - t0) / n;
-  double ds = dt * worldPerT;
+  bool terminated = false;
   Taps taps;
-  for (int j = 0; j < n; ++j) {
-    basisTaps(origin + dir * (t0 + (j + 0.5) * dt), taps);
+  forEachSample(settings_, origin, dir, t0, t1, indexPerT, [&](double t, double dt) {
+    if (terminated) return;
+    double ds = dt * worldPerT;
+    basisTaps(origin + dir * t, taps);
     if (!needsTransmittance) {
       visit(taps, 0.0, ds);
-      continue;
+      return;
     }
     // Same structure as ray_march.comp: T_j = exp(-tau_j), alpha_j = 1 - exp(-sigma_j ds).
     double sigmaDs = sampleScalar(medium_.sigmaT, taps) * ds;
@@ -109,9 +110,9 @@ double CpuTwin::marchPixel(size_t view, int px, int py, bool needsTransmittance,
     if (wT > 0.0) visit(taps, wT, ds);
     tau += sigmaDs;
     T = std::exp(-tau);
-    if (T < settings_.minTransmittance) return 0.0;
-  }
-  return T;
+    if (T < settings_.minTransmittance) terminated = true;
+  });
+  return terminated ? 0.0 : T;
 }
 
 const std::vector<double>& CpuTwin::computeInscatter(const std::vector<LightDirection>& lights) {
@@ -127,14 +128,10 @@ const std::vector<double>& CpuTwin::computeInscatter(const std::vector<LightDire
       auto [lo, hi] = basisSupport(settings_.basis, g.dims());
       auto [t0, t1] = intersectBox(x, dir, lo, hi);
       double tau = 0.0;
-      if (t1 > 0.0) {
-        int n = std::max(1, int(std::ceil(t1 * glm::length(dir) / settings_.stepIndex())));
-        double dt = t1 / n;
-        for (int j = 0; j < n; ++j) {
-          basisTaps(x + dir * ((j + 0.5) * dt), taps);
-          tau += sampleScalar(medium_.sigmaT, taps) * dt;
-        }
-      }
+      forEachSample(settings_, x, dir, 0.0, t1, glm::length(dir), [&](double t, double dt) {
+        basisTaps(x + dir * t, taps);
+        tau += sampleScalar(medium_.sigmaT, taps) * dt;
+      });
       L += light.weight * std::exp(-tau);
     }
     for (int c = 0; c < 3; ++c) lscat_[size_t(s) * 3 + c] = L[c];

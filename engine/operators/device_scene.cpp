@@ -93,7 +93,7 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
   p.stepIndex = float(settings.stepIndex());
   vk::DeviceBuffer paramBuf(ctx_, sizeof(p), "inscatter params");
   paramBuf.upload(&p, sizeof(p));
-  vk::Kernel kernel(ctx_, "inscatter", {0, int32_t(settings.basis), settings.naive ? 0 : 1}, sizeof(gpu::InscatterPush));
+  vk::Kernel kernel(ctx_, "inscatter", {0, int32_t(settings.basis), settings.naive ? 0 : 1, int32_t(settings.traversal)}, sizeof(gpu::InscatterPush));
   // Chunks of lights per dispatch keep each invocation short (GPU watchdogs; and
   // lavapipe was seen to return too small sums for one dispatch with thousands of
   // lights per thread, while chunked dispatches agree with the CPU twin).

@@ -28,4 +28,12 @@ Basis parseBasis(const std::string& s) {
   throw SettingError("basis must be trilinear or box, got \"" + s + "\"");
 }
 
+const char* name(Traversal t) { return t == Traversal::Exact ? "exact" : "march"; }
+
+Traversal parseTraversal(const std::string& s) {
+  if (s == "march") return Traversal::March;
+  if (s == "exact") return Traversal::Exact;
+  throw SettingError("traversal must be march or exact, got \"" + s + "\"");
+}
+
 }  // namespace volstyle

@@ -22,9 +22,22 @@ inline int unknownBlocks(Linearisation l) { return l == Linearisation::Joint ? 2
 enum class Basis { Trilinear = VS_BASIS_TRILINEAR, Box = VS_BASIS_BOX };
 Basis parseBasis(const std::string& s);  // "trilinear" | "box"
 
+// How a ray is cut into samples (engine/operators/traversal.hpp, shaders/include/volstyle/traversal.glsl).
+//  March: n equal steps of at most stepIndex, one midpoint sample each.
+//  Exact: Amanatides-Woo over the basis cells (box: voxels; trilinear: the cells
+//    between 8 voxel centres). Box: one sample per voxel segment, exact for the
+//    piecewise-constant field. Trilinear: each cell segment split into
+//    ceil(length / stepIndex) parts with 2-point Gauss-Legendre nodes, so the
+//    optical depth (a cubic along the ray) and hence T at every sub-segment end is
+//    exact; only the radiance integral inside a part keeps a quadrature error.
+enum class Traversal { March = VS_TRAVERSAL_MARCH, Exact = VS_TRAVERSAL_EXACT };
+const char* name(Traversal t);
+Traversal parseTraversal(const std::string& s);  // "march" | "exact"
+
 struct MarchSettings {
   double stepsPerVoxel = 2.0;     // ray-march samples per voxel length (index space)
   Basis basis = Basis::Trilinear;
+  Traversal traversal = Traversal::March;
   double minTransmittance = 0.0;  // stop a ray once T falls below (0 = never)
   // The reference path of ray_march.comp: every sample marched, one atomic add per
   // basis weight and channel in Wᵀ. Kept for the benchmark (speed-ups are measured

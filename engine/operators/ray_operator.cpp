@@ -57,7 +57,7 @@ const vk::Kernel& RayOperator::kernel(bool adjoint, int mode) {
   auto& k = kernels_[{adjoint, mode}];
   if (!k)
     k = std::make_unique<vk::Kernel>(scene_.context(), adjoint ? "ray_march_adjoint" : "ray_march_forward",
-                                     std::vector<int32_t>{mode, int32_t(settings_.basis), settings_.naive ? 0 : 1}, sizeof(gpu::MarchPush));
+                                     std::vector<int32_t>{mode, int32_t(settings_.basis), settings_.naive ? 0 : 1, int32_t(settings_.traversal)}, sizeof(gpu::MarchPush));
   return *k;
 }
 

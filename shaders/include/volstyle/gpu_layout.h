@@ -50,6 +50,10 @@ struct ivec4 { int32_t x, y, z, w; };
 #define VS_SC_MODE 0
 #define VS_SC_BASIS 1
 #define VS_SC_FAST 2  // 1: empty-space skipping, aggregated Wᵀ atomics; 0: the naive reference path
+#define VS_SC_TRAVERSAL 3  // VS_TRAVERSAL_*: how rays are cut into samples (traversal.glsl)
+
+#define VS_TRAVERSAL_MARCH 0  // equal steps, midpoint samples
+#define VS_TRAVERSAL_EXACT 1  // Amanatides-Woo over basis cells (exact for box)
 
 // What the march computes (forward) or accumulates (adjoint).
 #define VS_MODE_RENDER 0      // full single-scattering render (forward only)
