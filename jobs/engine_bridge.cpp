@@ -83,6 +83,7 @@ std::vector<volstyle::DirectionalLight> lightsFor(const JobSpec& spec) {
 MarchSettings marchSettingsFor(const RenderSettings& r) {
   return {.stepsPerVoxel = r.stepsPerVoxel,
           .basis = r.basis == jobs::Basis::Box ? volstyle::Basis::Box : volstyle::Basis::Trilinear,
+          .traversal = r.traversal == jobs::Traversal::Exact ? volstyle::Traversal::Exact : volstyle::Traversal::March,
           .minTransmittance = r.earlyTerminationTransmittance};
 }
 

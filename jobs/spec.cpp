@@ -46,6 +46,7 @@ std::string_view toString(SolveMethod m) {
 }
 std::string_view toString(Basis b) { return b == Basis::Trilinear ? "trilinear" : "box"; }
 std::string_view toString(Precision p) { return p == Precision::Fp32 ? "fp32" : "fp16"; }
+std::string_view toString(Traversal t) { return t == Traversal::March ? "march" : "exact"; }
 std::string_view toString(RenderKind k) {
   switch (k) {
     case RenderKind::Targets: return "targets";
@@ -73,6 +74,7 @@ constexpr std::array<Unknowns, 4> kUnknowns{Unknowns::Emission, Unknowns::Albedo
 constexpr std::array<SolveMethod, 3> kMethods{SolveMethod::Bounded, SolveMethod::Cgls, SolveMethod::CglsClamp};
 constexpr std::array<Basis, 2> kBases{Basis::Trilinear, Basis::Box};
 constexpr std::array<Precision, 2> kPrecisions{Precision::Fp32, Precision::Fp16};
+constexpr std::array<Traversal, 2> kTraversals{Traversal::March, Traversal::Exact};
 constexpr std::array<RenderKind, 3> kRenderKinds{RenderKind::Targets, RenderKind::Novel, RenderKind::Volume};
 
 // ----- small vector maths ----------------------------------------------------------
@@ -604,6 +606,7 @@ class Checker {
     if (auto r = member(d, "render"); r && r->is_object()) {
       readNumber(*r, "steps_per_voxel", spec_.render.stepsPerVoxel);
       readEnum(*r, "basis", spec_.render.basis, kBases);
+      readEnum(*r, "traversal", spec_.render.traversal, kTraversals);
       readEnum(*r, "precision", spec_.render.precision, kPrecisions);
       readNumber(*r, "early_termination_transmittance", spec_.render.earlyTerminationTransmittance);
     }
@@ -1055,6 +1058,7 @@ json toJson(const JobSpec& s) {
 
   j["render"] = {{"steps_per_voxel", s.render.stepsPerVoxel},
                  {"basis", toString(s.render.basis)},
+                 {"traversal", toString(s.render.traversal)},
                  {"precision", toString(s.render.precision)},
                  {"early_termination_transmittance", s.render.earlyTerminationTransmittance}};
 

@@ -205,10 +205,12 @@ struct SolveSpec {
 
 enum class Basis { Trilinear, Box };
 enum class Precision { Fp32, Fp16 };
+enum class Traversal { March, Exact };  ///< equal-step ray march | exact cell walk (engine/operators/traversal.hpp)
 
 struct RenderSettings {
   double stepsPerVoxel = 2.0;
   Basis basis = Basis::Trilinear;
+  Traversal traversal = Traversal::March;
   Precision precision = Precision::Fp32;
   double earlyTerminationTransmittance = 0.0;  ///< 0 = off
 
@@ -357,6 +359,7 @@ std::string_view toString(Unknowns);
 std::string_view toString(SolveMethod);
 std::string_view toString(Basis);
 std::string_view toString(Precision);
+std::string_view toString(Traversal);
 std::string_view toString(RenderKind);
 
 }  // namespace volstyle::jobs
