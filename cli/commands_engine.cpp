@@ -9,6 +9,7 @@
 #include "scene/camera.hpp"
 #include "scene/lighting.hpp"
 #include "vk/context.hpp"
+#include "vk/device_selection.hpp"
 #include "volume/vdb_io.hpp"
 
 #include <fmt/format.h>
@@ -22,28 +23,43 @@ namespace {
 
 struct DevicesArgs {
   bool json = false;
+  std::string device = "auto";
+  bool allowCpu = false, noCpuFallback = false;
 };
 
+// Lists every device, then what a job on this node would run on and why: the
+// same policy (vk/device_selection.hpp) over the same list and environment.
 void runDevices(const DevicesArgs& a) {
   auto devices = vk::Context::listDevices();
-  if (devices.empty()) {
+  if (devices.empty())
     std::cout << "no Vulkan devices found (install mesa-vulkan-drivers for lavapipe, or a GPU driver)\n";
-    return;
-  }
   for (const auto& d : devices) {
-    std::cout << fmt::format("[{}] {}\n    type: {}  uuid: {}\n    driver: {}  api: {}\n"
+    std::cout << fmt::format("[{}] {}\n    type: {}  uuid: {}  vendor: 0x{:04x}{}  pci: {}\n    driver: {}  api: {}\n"
                              "    maxStorageBufferRange: {} MiB  maxMemoryAllocationSize: {} MiB  subgroupSize: {}\n"
                              "    usable: {}\n",
-                             d.index, d.name, d.type, d.uuid, d.driver, d.apiVersion, d.maxStorageBufferRange >> 20,
+                             d.index, d.name, d.type, d.uuid, d.vendorId, d.vendorId == vk::kVendorNvidia ? " (NVIDIA)" : "",
+                             d.pciBusId.empty() ? "-" : d.pciBusId, d.driver, d.apiVersion, d.maxStorageBufferRange >> 20,
                              d.maxMemoryAllocationSize >> 20, d.subgroupSize, d.usable ? "yes" : "no");
     for (const auto& r : d.rejectReasons) std::cout << "    rejected: " << r << "\n";
   }
-  try {
-    vk::Context ctx(vk::ContextOptions{});
-    std::cout << fmt::format("auto selects [{}] {} ({})\n", ctx.selected().index, ctx.selected().name, ctx.selectionReason());
-  } catch (const vk::NoUsableDevice& e) {
-    std::cout << "auto selects nothing: " << e.what() << "\n";
-  }
+  vk::SelectionRequest req;
+  req.selector = a.device;
+  req.selectorOrigin = "--device";
+  req.allowCpu = !a.noCpuFallback;  // as a job with the default allow_cpu_fallback (true)
+  req.farm = vk::FarmEnvironment::fromProcess();
+  const auto env = req.farm.describe();
+  std::cout << "farm GPU assignment: " << (env.empty() ? std::string("none (no CUDA_VISIBLE_DEVICES, SLURM_STEP_GPUS, "
+                                                                     "SLURM_JOB_GPUS or _CONDOR_AssignedGPUs)")
+                                                       : fmt::format("{}", fmt::join(env, "  ")))
+            << "\n";
+  const vk::DeviceChoice c = vk::chooseDevice(devices, req);
+  for (const auto& n : c.notes) std::cout << "note: " << n << "\n";
+  if (c.ok())
+    std::cout << fmt::format("a job with device \"{}\"{} runs on [{}] {}: {}\n", a.device,
+                             a.noCpuFallback ? " and no CPU fallback" : "", *c.index, devices[*c.index].name, c.reason);
+  else
+    std::cout << fmt::format("a job with device \"{}\"{} cannot run here (exit 4): {}\n", a.device,
+                             a.noCpuFallback ? " and no CPU fallback" : "", c.failure);
 }
 
 struct RenderArgs {
@@ -109,9 +125,17 @@ void addEngineCommands(CLI::App& app) {
   auto devArgs = std::make_shared<DevicesArgs>();
   auto* dev = app.add_subcommand("devices", "List Vulkan devices, their UUIDs, limits, and whether volstyle can use each")
                   ->fallthrough();
+  dev->add_option("--device", devArgs->device,
+                  "Show what a job with this device selector would use: auto, an index, a UUID (GPU-...) or a name "
+                  "substring")
+      ->capture_default_str();
+  dev->add_flag("--no-cpu-fallback", devArgs->noCpuFallback, "Show the choice without CPU fallback");
   dev->footer("A device is usable when it offers Vulkan 1.2, shaderInt64, bufferDeviceAddress and\n"
-              "shaderBufferFloat32AtomicAdd. 'auto' prefers discrete, then integrated, then CPU (lavapipe).\n"
-              "Select one elsewhere with --device INDEX|UUID|NAME-SUBSTRING.");
+              "shaderBufferFloat32AtomicAdd. Selection: an explicit --device / job \"device\" (index as listed here,\n"
+              "UUID or GPU-UUID as nvidia-smi prints it, or a name substring), else the farm's assignment\n"
+              "(CUDA_VISIBLE_DEVICES, SLURM_STEP_GPUS, SLURM_JOB_GPUS, _CONDOR_AssignedGPUs; CUDA indices count\n"
+              "NVIDIA devices in PCI bus order), else auto (discrete, integrated, then CPU). A CPU device\n"
+              "(lavapipe) is used as a fallback only when allowed. The last line says which device and why.");
   dev->callback([devArgs] { runDevices(*devArgs); });
 
   auto a = std::make_shared<RenderArgs>();

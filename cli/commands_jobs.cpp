@@ -7,7 +7,9 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include "cli/device_flags.hpp"
 #include "jobs/exit_codes.hpp"
+#include "jobs/frame_jobs.hpp"
 #include "jobs/progress.hpp"
 #include "jobs/spool.hpp"
 #include "jobs/worker.hpp"
@@ -94,6 +96,8 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
   {
     struct Args {
       std::string job, base, out, progress = "auto", logLevel = "info";
+      std::optional<int> frame;
+      DeviceFlags device;
     };
     auto a = std::make_shared<Args>();
     CLI::App* cmd = app.add_subcommand(
@@ -110,8 +114,13 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
     cmd->add_option("--progress", a->progress, "Progress style on stdout: auto (bar on a terminal, else alf), alf, bar, log, none")
         ->check(CLI::IsMember({"auto", "alf", "bar", "log", "none"}))
         ->capture_default_str();
+    cmd->add_option("--frame", a->frame,
+                    "Frame job: run only this frame (exit 2 if it is not in the job's frames); without it every "
+                    "frame runs in order, each published on its own");
+    addDeviceFlags(cmd, a->device);
     addLogLevel(cmd, a->logLevel);
     cmd->footer(footer("  volstyle run shots/cloud.json\n"
+                       "  volstyle run smoke_seq.json --frame 17 --device GPU-8932f937 --no-cpu-fallback\n"
                        "  volstyle run cloud.json --base /show/seq010 --out /tmp/cloud_test\n"
                        "  volstyle run cloud.json --progress alf   # force farm-style progress lines"));
     cmd->callback(guarded([a, shared] {
@@ -123,6 +132,8 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
       if (!a->out.empty()) ro.outDir = fs::path(a->out);
       ro.hooks = shared->options.hooks;
       ro.progress = parseProgressStyle(a->progress).value_or(ProgressStyle::Auto);
+      ro.frame = a->frame;
+      ro.deviceOverrides = a->device.overrides();
       finish(runJobOnce(ro, shared->executor, stop));
     }));
   }
@@ -217,9 +228,18 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
       }
       try {
         Spool spool(a->spool);
-        const std::string ticket = spool.submit(toJson(*r.spec), r.spec->jobId);
-        std::cout << ticket << "\n";
-        spdlog::info("submitted {} to {}", ticket, spool.root().string());
+        // A frame job becomes one ticket per frame (each publishes its own directory).
+        std::vector<JobSpec> tickets{*r.spec};
+        if (r.spec->frames) {
+          tickets.clear();
+          for (int f : framesOf(*r.spec)) tickets.push_back(specForFrame(*r.spec, f));
+        }
+        for (const JobSpec& one : tickets) {
+          const std::string ticket = spool.submit(toJson(one), one.jobId);
+          std::cout << ticket << "\n";
+          spdlog::info("submitted {}{} to {}", ticket, one.frame && r.spec->frames ? fmt::format(" (frame {})", *one.frame) : "",
+                       spool.root().string());
+        }
       } catch (const std::exception& e) {
         spdlog::error("cannot submit to {}: {}", a->spool, e.what());
         finish(toInt(ExitCode::Failure));
@@ -235,6 +255,7 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
       double lease = 60.0, poll = 1.0;
       int maxAttempts = 3, maxJobs = 0;
       bool once = false;
+      DeviceFlags device;
     };
     auto a = std::make_shared<Args>();
     CLI::App* cmd = app.add_subcommand(
@@ -267,6 +288,7 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
     cmd->add_option("--progress", a->progress, "Progress style: log (default), alf, bar, none")
         ->check(CLI::IsMember({"auto", "alf", "bar", "log", "none"}))
         ->capture_default_str();
+    addDeviceFlags(cmd, a->device);
     addLogLevel(cmd, a->logLevel);
     cmd->footer(footer("  volstyle serve --spool /farm/spool/volstyle\n"
                        "  volstyle serve --spool /farm/spool --lease 120 --max-attempts 5\n"
@@ -285,6 +307,7 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
       wo.maxJobs = a->maxJobs;
       wo.hooks = shared->options.hooks;
       wo.progress = parseProgressStyle(a->progress).value_or(ProgressStyle::Log);
+      wo.deviceOverrides = a->device.overrides();
       try {
         runWorker(wo, shared->executor, stop);
       } catch (const std::exception& e) {

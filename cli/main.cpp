@@ -5,6 +5,7 @@
 
 #include "commands_colour.hpp"
 #include "commands_demo.hpp"
+#include "commands_frames.hpp"
 #include "commands_jobs.hpp"
 #include "jobs/runner.hpp"
 
@@ -33,6 +34,7 @@ int main(int argc, char** argv) {
   volstyle::cli::addEngineCommands(app);
   volstyle::cli::addJobCommands(app, volstyle::jobs::makeEngineExecutor(), {.hooks = volstyle::jobs::engineHooks()});
   volstyle::cli::addDemoCommand(app);
+  volstyle::cli::addFramesCommand(app);
   volstyle::cli::addColourCommand(app);
   try {
     app.parse(argc, argv);

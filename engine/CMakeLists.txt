@@ -5,6 +5,7 @@ add_subdirectory(solve)
 add_library(volstyle_engine STATIC
   core/version.cpp
   vk/context.cpp
+  vk/device_selection.cpp
   vk/buffer.cpp
   vk/kernel.cpp
   vk/gpu_layout_checks.cpp

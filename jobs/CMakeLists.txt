@@ -25,6 +25,8 @@ endforeach()
 
 add_library(volstyle_jobs STATIC
   durable_fs.cpp
+  frame_jobs.cpp
+  frames.cpp
   progress.cpp
   result.cpp
   schema_validation.cpp

@@ -116,6 +116,7 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
   const auto started = Clock::now();
   nlohmann::json report;
   report["job_id"] = spec.jobId;
+  if (spec.frame) report["frame"] = *spec.frame;  // one frame of a frame job (jobs/frame_jobs.hpp)
   report["software"] = softwareVersion();
   std::vector<std::string> warnings;
 

@@ -15,6 +15,8 @@
 
 #include <fmt/format.h>
 
+#include "jobs/frame_jobs.hpp"
+#include "jobs/frames.hpp"
 #include "jobs/result.hpp"
 #include "jobs/schema_validation.hpp"
 
@@ -262,6 +264,7 @@ class Checker {
   std::vector<std::string> schemaBad_;  // pointers with schema errors
   JobSpec spec_;
   bool stylize_ = true;
+  std::optional<std::vector<int>> frameList_;  // the frames of a frame job (jobs/frames.hpp)
 
   // ----- reporting -----
   void add(Severity s, Kind k, const std::string& pointer, std::string message, std::string expected = {},
@@ -358,8 +361,52 @@ class Checker {
     if (!v || !v->is_string() || v->get<std::string>().empty()) return std::nullopt;
     const std::string written = v->get<std::string>();
     const fs::path resolved = resolve(written);
+    if (hasFramePattern(written)) {
+      if (clean(p)) checkFramePath(p, written, resolved, input);
+      return resolved;
+    }
     if (input && clean(p)) checkInputFile(p, written, resolved);
     return resolved;
+  }
+
+  // ----- frame jobs (jobs/frames.hpp, jobs/frame_jobs.hpp) -----
+  void readFrames(const json& d) {
+    auto f = member(d, "frames");
+    if (!f || !clean("/frames")) return;
+    const std::string text = f->is_string() ? f->get<std::string>() : f->dump();
+    FrameRangeResult r = parseFrameRange(text);
+    if (!r.ok()) {
+      error("/frames", r.error, "a frame range such as \"1-100x2\"", "\"" + text + "\"");
+      return;
+    }
+    if (spec_.frame)
+      error("/frame", "give either frame (one frame, recorded only) or frames (a frame sequence), not both",
+            "frame or frames", "both");
+    spec_.frames = text;
+    frameList_ = std::move(r.frames);
+  }
+
+  // A path with a frame token: only in a frame job; an input must exist for
+  // every frame (missing ones listed compactly).
+  void checkFramePath(const std::string& p, const std::string& written, const fs::path& resolved, bool input) {
+    if (!frameList_) {
+      if (doc_.contains("frames")) return;  // an invalid range, reported at /frames
+      error(p, "\"" + written + "\" holds a frame pattern (#, $F, %d) but the job has no \"frames\" range",
+            "a path without frame tokens, or a top-level \"frames\"", "\"" + written + "\"");
+      return;
+    }
+    if (!input || !opt_.checkFiles) return;
+    const std::vector<int> missing = missingFrameFiles(resolved, *frameList_);
+    if (!missing.empty())
+      add(Severity::Error, Kind::MissingInput, p, missingFramesMessage(written, resolved, missing),
+          "an existing file for every frame", "\"" + written + "\"");
+  }
+
+  // The file of the first frame, for checks that read one file (image sizes,
+  // volume bounds); the path itself for other jobs.
+  fs::path firstFrameFile(const fs::path& file) const {
+    if (!frameList_ || frameList_->empty() || !hasFramePattern(file.string())) return file;
+    return fs::path(substituteFrame(file.string(), frameList_->front()));
   }
 
   void checkInputFile(const std::string& p, const std::string& written, const fs::path& resolved) {
@@ -387,8 +434,8 @@ class Checker {
       c.width = c.height = 0;
       if (auto f = readPath(cam, "from_exr", ptr(p, "from_exr"), true)) c.exrFile = *f;
       std::error_code ec;
-      if (opt_.hooks.exrCamera && clean(ptr(p, "from_exr")) && fs::is_regular_file(c.exrFile, ec)) {
-        ExrCameraResult r = opt_.hooks.exrCamera(c.exrFile);
+      if (opt_.hooks.exrCamera && clean(ptr(p, "from_exr")) && fs::is_regular_file(firstFrameFile(c.exrFile), ec)) {
+        ExrCameraResult r = opt_.hooks.exrCamera(firstFrameFile(c.exrFile));
         if (r.camera) {
           c.cameraToWorld = r.camera->cameraToWorld;
           c.fovYDeg = r.camera->fovYDeg;
@@ -532,6 +579,7 @@ class Checker {
       readInt(d, "frame", frame);
       spec_.frame = frame;
     }
+    readFrames(d);  // before any path: patterned paths are checked per frame
     if (auto dev = member(d, "device")) {
       if (dev->is_string()) spec_.device = dev->get<std::string>();
       if (dev->is_number_integer()) spec_.device = std::to_string(dev->get<long long>());
@@ -627,6 +675,8 @@ class Checker {
         readNumber(*n, "distance_scale", spec_.outputs.novelViews.distanceScale);
       }
     }
+    // Frames of a frame job never share an output directory (frame_jobs.hpp).
+    if (frameList_) spec_.outputs.directory = frameOutputPattern(spec_.outputs.directory);
   }
 
   // `colorspace` of an image input at `p`: the name given (checked against the
@@ -767,7 +817,15 @@ class Checker {
 
     if (clean("/outputs/directory")) {
       std::error_code ec;
-      const fs::path& out = spec_.outputs.directory;
+      // A frame job: every frame's own directory (the first bad one is reported).
+      std::vector<fs::path> outs{spec_.outputs.directory};
+      if (frameList_) {
+        outs.clear();
+        for (int f : *frameList_) outs.emplace_back(substituteFrame(spec_.outputs.directory.string(), f));
+      }
+      const std::size_t errorsBefore = report_.errorCount();
+      for (const fs::path& out : outs) {
+      if (report_.errorCount() > errorsBefore) break;
       const std::string where =
           doc_.contains("outputs") && doc_["outputs"].contains("directory") ? "/outputs/directory" : "/job_id";
       if (fs::exists(out, ec) && !fs::is_directory(out, ec))
@@ -779,11 +837,13 @@ class Checker {
                   " exists and is not a volstyle output directory (no result.json); volstyle replaces its output "
                   "directory as a whole, so choose a new or empty one",
               "a new, empty or earlier volstyle output directory", "a directory with other files");
+      }
     }
   }
 
-  void checkImageSize(const fs::path& file, const std::string& filePtr, const CameraSpec& cam,
+  void checkImageSize(const fs::path& pattern, const std::string& filePtr, const CameraSpec& cam,
                       const std::string& camPtr) {
+    const fs::path file = firstFrameFile(pattern);
     if (!opt_.hooks.imageSize || file.empty() || !clean(filePtr) || !clean(camPtr) || !cam.resolved()) return;
     std::error_code ec;
     if (!fs::is_regular_file(file, ec)) return;
@@ -849,8 +909,10 @@ class Checker {
 
     if (!opt_.hooks.volumeBounds || !clean("/volume")) return;
     std::error_code ec;
-    if (!fs::is_regular_file(spec_.volume.file, ec)) return;
-    const auto bounds = opt_.hooks.volumeBounds(spec_.volume);
+    VolumeSpec firstVolume = spec_.volume;  // a frame job: the first frame's volume
+    firstVolume.file = firstFrameFile(spec_.volume.file);
+    if (!fs::is_regular_file(firstVolume.file, ec)) return;
+    const auto bounds = opt_.hooks.volumeBounds(firstVolume);
     if (!bounds) return;
     for (std::size_t i = 0; i < spec_.views.size(); ++i)
       checkVisibility(*bounds, spec_.views[i].camera, ptr(ptr("/views", i), "camera"));
@@ -995,6 +1057,7 @@ json toJson(const JobSpec& s) {
   j["job_id"] = s.jobId;
   j["task"] = toString(s.task);
   if (s.frame) j["frame"] = *s.frame;
+  if (s.frames) j["frames"] = *s.frames;
   j["device"] = s.device;
   j["allow_cpu_fallback"] = s.allowCpuFallback;
 

@@ -243,6 +243,10 @@ struct JobSpec {
   std::string jobId;
   Task task = Task::Stylize;
   std::optional<int> frame;
+  /// Frame range of a frame job ("1-100x2"; an integer is kept as its text).
+  /// Its paths then hold frame patterns; jobs/frame_jobs.hpp makes the job of
+  /// one frame. Exclusive with `frame`.
+  std::optional<std::string> frames;
   std::string device = "auto";
   bool allowCpuFallback = true;
   VolumeSpec volume;

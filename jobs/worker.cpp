@@ -10,6 +10,7 @@
 #include <spdlog/spdlog.h>
 
 #include "jobs/durable_fs.hpp"
+#include "jobs/frame_jobs.hpp"
 #include "jobs/result.hpp"
 #include "jobs/spool.hpp"
 
@@ -145,8 +146,11 @@ const std::atomic<bool>& installStopSignalHandlers() {
 
 // ----- run ------------------------------------------------------------------------
 
+// One concrete job (a frame job's frame, or a job without frames): stage, run, publish.
+static int runResolvedJob(const JobSpec& spec, const std::vector<std::string>& warnings, const RunOptions& options,
+                          const JobExecutor& executor, const std::atomic<bool>& stop);
+
 int runJobOnce(const RunOptions& options, const JobExecutor& executor, const std::atomic<bool>& stop) {
-  const WorkerId me = WorkerId::forThisProcess();
   ParseOptions po;
   po.base = options.base;
   po.hooks = options.hooks;
@@ -158,7 +162,19 @@ int runJobOnce(const RunOptions& options, const JobExecutor& executor, const std
     return parsed.report.exitCode();
   }
   JobSpec spec = std::move(*parsed.spec);
+  applyDeviceOverrides(spec, options.deviceOverrides);
   if (options.outDir) spec.outputs.directory = fs::absolute(*options.outDir).lexically_normal();
+  if (options.outDir && spec.frames) spec.outputs.directory = frameOutputPattern(spec.outputs.directory);
+  const std::vector<std::string> warnings = warningsOf(parsed.report);
+  // A frame job runs one frame (--frame) or each in turn, each published on its own.
+  return runFrameJob(spec, options.frame, [&](const JobSpec& one) {
+    return runResolvedJob(one, warnings, options, executor, stop);
+  }, stop);
+}
+
+int runResolvedJob(const JobSpec& spec, const std::vector<std::string>& warnings, const RunOptions& options,
+                   const JobExecutor& executor, const std::atomic<bool>& stop) {
+  const WorkerId me = WorkerId::forThisProcess();
   const fs::path finalDir = spec.outputs.directory;
   const std::string tag = "run~" + me.str();
   const fs::path staging = stagingDirFor(finalDir, tag);
@@ -200,7 +216,7 @@ int runJobOnce(const RunOptions& options, const JobExecutor& executor, const std
   info.finishedAt = finished;
   info.outputDirectory = finalDir;
   info.spec = toJson(spec);
-  info.warnings = warningsOf(parsed.report);
+  info.warnings = warnings;
   try {
     durable::syncTree(staging);
     info.outputs = listOutputs(staging);
@@ -402,9 +418,15 @@ class Worker {
       if (code == toInt(ExitCode::InvalidSpec)) return fail(claim, info, code, oneLine(parsed.report));
       return retry(claim, info, code, oneLine(parsed.report), true);
     }
-    const JobSpec& spec = *parsed.spec;
+    JobSpec spec = *parsed.spec;
+    applyDeviceOverrides(spec, opt_.deviceOverrides);
     info.spec = toJson(spec);
     info.frame = spec.frame;
+    if (spec.frames)  // one ticket publishes one directory: `volstyle submit` enqueues a ticket per frame
+      return fail(claim, info, toInt(ExitCode::InvalidSpec),
+                  fmt::format("a frame job (frames \"{}\") cannot run as one ticket: submit it with `volstyle submit`, "
+                              "which enqueues one ticket per frame",
+                              *spec.frames));
     if (claim.stagingDir().empty())
       return retry(claim, info, toInt(ExitCode::Failure), claim.stagingError(), true);
 

@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <optional>
 
+#include "jobs/device_overrides.hpp"
 #include "jobs/executor.hpp"
 #include "jobs/progress.hpp"
 #include "jobs/spec.hpp"
@@ -19,6 +20,10 @@ struct RunOptions {
   std::optional<std::filesystem::path> outDir; ///< overrides outputs.directory (relative to cwd)
   SemanticHooks hooks;
   ProgressStyle progress = ProgressStyle::Auto;
+  /// A frame job: run only this frame (exit 2 if not in its range); unset:
+  /// every frame in order, each published on its own (jobs/frame_jobs.hpp).
+  std::optional<int> frame;
+  DeviceOverrides deviceOverrides;  ///< --device, --allow-cpu / --no-cpu-fallback
 };
 
 /// Validate, execute into a staging directory, publish atomically with
@@ -40,6 +45,7 @@ struct WorkerOptions {
   bool sameHostLiveness = true;  ///< see Spool::RecoveryOptions
   SemanticHooks hooks;
   ProgressStyle progress = ProgressStyle::Log;
+  DeviceOverrides deviceOverrides;  ///< --device, --allow-cpu / --no-cpu-fallback, for every ticket
 };
 
 struct WorkerStats {

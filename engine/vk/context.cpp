@@ -1,4 +1,5 @@
 #include "vk/context.hpp"
+#include "vk/device_selection.hpp"
 
 #include <spdlog/spdlog.h>
 
@@ -31,19 +32,6 @@ std::string typeName(::vk::PhysicalDeviceType t) {
   }
 }
 
-int typeRank(const std::string& type) {  // lower is preferred by "auto"
-  if (type == "discrete") return 0;
-  if (type == "integrated") return 1;
-  if (type == "virtual") return 2;
-  if (type == "cpu") return 3;
-  return 4;
-}
-
-std::string lower(std::string s) {
-  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return std::tolower(c); });
-  return s;
-}
-
 bool hasExtension(const ::vk::raii::PhysicalDevice& pd, const char* name) {
   for (const auto& e : pd.enumerateDeviceExtensionProperties())
     if (std::string(e.extensionName.data()) == name) return true;
@@ -74,6 +62,12 @@ DeviceReport describe(const ::vk::raii::PhysicalDevice& pd, uint32_t index) {
   r.maxStorageBufferRange = props.limits.maxStorageBufferRange;
   r.maxMemoryAllocationSize = chain.get<::vk::PhysicalDeviceMaintenance3Properties>().maxMemoryAllocationSize;
   r.subgroupSize = chain.get<::vk::PhysicalDeviceSubgroupProperties>().subgroupSize;
+  r.vendorId = props.vendorID;
+  if (hasExtension(pd, VK_EXT_PCI_BUS_INFO_EXTENSION_NAME)) {  // CUDA-index order (vk/device_selection.hpp)
+    auto pci = pd.getProperties2<::vk::PhysicalDeviceProperties2, ::vk::PhysicalDevicePCIBusInfoPropertiesEXT>()
+                   .get<::vk::PhysicalDevicePCIBusInfoPropertiesEXT>();
+    r.pciBusId = formatPciBusId(pci.pciDomain, pci.pciBus, pci.pciDevice, pci.pciFunction);
+  }
 
   if (props.apiVersion < VK_API_VERSION_1_2) r.rejectReasons.push_back("Vulkan 1.2 required, device offers " + r.apiVersion);
   if (!computeQueueFamily(pd)) r.rejectReasons.push_back("no compute queue");
@@ -140,41 +134,17 @@ Context::Context(const ContextOptions& options) : validation_(options.validation
   std::vector<DeviceReport> reports;
   for (uint32_t i = 0; i < devices.size(); ++i) reports.push_back(describe(devices[i], i));
 
-  auto summary = [&] {
-    std::string s;
-    for (const auto& r : reports) {
-      s += fmt::format("\n  [{}] {} ({}, {}): ", r.index, r.name, r.type, r.uuid);
-      if (r.usable) s += "usable";
-      for (size_t k = 0; k < r.rejectReasons.size(); ++k) s += (k ? "; " : "") + r.rejectReasons[k];
-    }
-    return s.empty() ? std::string("\n  (no Vulkan devices found; is mesa-vulkan-drivers installed?)") : s;
-  };
-
-  std::optional<uint32_t> chosen;
-  const std::string sel = lower(options.deviceSelector);
-  if (sel.empty() || sel == "auto") {
-    for (const auto& r : reports) {
-      if (!r.usable) continue;
-      if (r.type == "cpu" && !options.allowCpu) continue;
-      if (!chosen || typeRank(r.type) < typeRank(reports[*chosen].type)) chosen = r.index;
-    }
-    if (chosen)
-      selectionReason_ = fmt::format("auto: most capable usable device type ({})", reports[*chosen].type);
-  } else {
-    bool isIndex = std::all_of(sel.begin(), sel.end(), ::isdigit);
-    for (const auto& r : reports) {
-      bool match = isIndex ? (std::to_string(r.index) == sel) : (lower(r.uuid) == sel || lower(r.name).find(sel) != std::string::npos);
-      if (!match) continue;
-      if (!r.usable)
-        throw NoUsableDevice(fmt::format("device '{}' matches [{}] {} but it is not usable:{}", options.deviceSelector,
-                                         r.index, r.name, summary()));
-      chosen = r.index;
-      selectionReason_ = fmt::format("selected by '{}'", options.deviceSelector);
-      break;
-    }
-    if (!chosen) throw NoUsableDevice(fmt::format("no device matches '{}':{}", options.deviceSelector, summary()));
-  }
-  if (!chosen) throw NoUsableDevice("no usable Vulkan device" + std::string(options.allowCpu ? "" : " (CPU devices not allowed)") + ":" + summary());
+  // The policy (explicit selector > farm assignment > auto, CPU fallback only
+  // when allowed) is a pure function: vk/device_selection.hpp.
+  const DeviceChoice choice = chooseDevice(reports, {.selector = options.deviceSelector,
+                                                     .allowCpu = options.allowCpu,
+                                                     .useFarmAssignment = options.useFarmAssignment,
+                                                     .farm = FarmEnvironment::fromProcess()});
+  for (const auto& note : choice.notes) spdlog::warn("device selection: {}", note);
+  if (!choice.ok()) throw NoUsableDevice(choice.failure);
+  const std::optional<uint32_t> chosen = choice.index;
+  selectionReason_ = choice.reason;
+  if (choice.cpuFallback) spdlog::info("device selection: {}", choice.reason);
 
   physical_ = std::move(devices[*chosen]);
   selected_ = reports[*chosen];

@@ -31,6 +31,10 @@ struct DeviceReport {
   uint64_t maxStorageBufferRange = 0;
   uint64_t maxMemoryAllocationSize = 0;
   uint32_t subgroupSize = 0;
+  uint32_t vendorId = 0;   // PCI vendor: 0x10de NVIDIA, 0x1002 AMD, 0x8086 Intel; lavapipe 0x10005 (Mesa)
+  // PCI address from VK_EXT_pci_bus_info as "dddd:bb:dd.f"; empty when the
+  // driver does not offer it (lavapipe). Orders NVIDIA devices like CUDA's PCI_BUS_ID.
+  std::string pciBusId;
   bool usable = false;
   std::vector<std::string> rejectReasons;  // empty when usable
 };
@@ -41,6 +45,9 @@ struct ContextOptions {
   std::string deviceSelector;
   bool allowCpu = true;      // whether "auto" may fall back to a CPU device (lavapipe)
   bool validation = false;   // enable VK_LAYER_KHRONOS_validation and record messages
+  // Honour the farm's GPU assignment (CUDA_VISIBLE_DEVICES, SLURM_*_GPUS, ...)
+  // when deviceSelector is auto; see vk/device_selection.hpp for the policy.
+  bool useFarmAssignment = true;
 };
 
 class Context {
