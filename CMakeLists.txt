@@ -43,6 +43,20 @@ find_package(Threads REQUIRED)
 
 add_compile_options(-Wall -Wextra -Wno-unused-parameter -Wno-missing-field-initializers)
 
+# Sanitizer and fuzzing builds (issue 8; presets asan-ubsan and fuzz in
+# CMakePresets.json, clang). Every target is instrumented; Debian's libraries are
+# not, which ASan and UBSan tolerate. UBSan findings abort (no recovery) so that a
+# test with undefined behaviour fails instead of printing and passing.
+set(VOLSTYLE_SANITIZE "" CACHE STRING "Sanitizers for every target, e.g. address,undefined (clang)")
+option(VOLSTYLE_FUZZ "Instrument for libFuzzer and build the tests/fuzz targets (clang)" OFF)
+if(VOLSTYLE_SANITIZE)
+  add_compile_options(-fsanitize=${VOLSTYLE_SANITIZE} -fno-sanitize-recover=all -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=${VOLSTYLE_SANITIZE})
+endif()
+if(VOLSTYLE_FUZZ)
+  add_compile_options(-fsanitize=fuzzer-no-link)
+endif()
+
 add_subdirectory(shaders)
 add_subdirectory(engine)
 add_subdirectory(jobs)
