@@ -104,6 +104,34 @@ TEST(FramesCli, SequenceExampleRunsOneFrameAsItsOwnTask) {
   }
   std::sort(queued.begin(), queued.end());
   EXPECT_EQ(queued, (std::vector<int>{1, 3, 5, 7, 9, 11, 13, 15}));
+  // serve --no-cpu-fallback on a node given no GPU: every frame's ticket fails with exit 4 (no device).
+  CliResult serve = volstyle("serve --spool " + (base / "spool").string() +
+                                 " --once --max-attempts 1 --no-cpu-fallback --progress none",
+                             kNoGpu);
+  EXPECT_EQ(serve.code, 0) << serve.out;
+  std::vector<int> failedFrames;
+  for (const auto& e : fs::directory_iterator(base / "spool/failed")) {
+    const json m = readJsonFile(e.path() / "result.json");
+    EXPECT_EQ(m["exit_code"], 4) << m.dump(2);
+    failedFrames.push_back(m["frame"].get<int>());
+  }
+  std::sort(failedFrames.begin(), failedFrames.end());
+  EXPECT_EQ(failedFrames, queued) << serve.out;
+  EXPECT_NE(serve.out.find("CPU fallback is not allowed"), std::string::npos) << serve.out;
+  // A frame job dropped into new/ as one file cannot publish one directory per frame: exit 2, says why.
+  fs::create_directories(base / "spool2/new");
+  fs::copy_file(kExample, base / "spool2/new/seq.json");
+  fs::last_write_time(base / "spool2/new/seq.json", fs::file_time_type::clock::now() - std::chrono::seconds(30));
+  CliResult dropped = volstyle("serve --spool " + (base / "spool2").string() + " --once --progress none" + b, kNoFarm);
+  EXPECT_EQ(dropped.code, 0) << dropped.out;
+  int droppedFailed = 0;
+  for (const auto& e : fs::directory_iterator(base / "spool2/failed")) {
+    const json m = readJsonFile(e.path() / "result.json");
+    EXPECT_EQ(m["exit_code"], 2);
+    EXPECT_NE(m["message"].get<std::string>().find("enqueues one ticket per frame"), std::string::npos) << m["message"];
+    ++droppedFailed;
+  }
+  EXPECT_EQ(droppedFailed, 1) << dropped.out;
 
   CliResult notInRange = volstyle("run " + kExample + b + " --frame 4 --progress none", kNoFarm);
   EXPECT_EQ(notInRange.code, 2) << notInRange.out;
