@@ -32,6 +32,8 @@ add_library(volstyle_engine STATIC
   report/contact_sheet.cpp
   report/turntable.cpp
   report/convergence_plot.cpp
+  report/plot_style.cpp
+  report/pareto_chart.cpp
 )
 target_include_directories(volstyle_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 # The shipped OpenColorIO config (colour/volstyle.ocio) is embedded as a string

@@ -119,6 +119,8 @@ const std::vector<double>& CpuTwin::computeInscatter(const std::vector<LightDire
   const auto& g = medium_.grid;
   glm::dmat3 gridFromWorldLin(g.gridFromWorld());
   lscat_.assign(g.slotCount() * 3, 0.0);
+  MarchSettings shadow = settings_;
+  shadow.stepsPerVoxel = 1.0 / settings_.shadowStepIndex();
   Taps taps;
   for (uint32_t s = 0; s < g.slotCount(); ++s) {
     glm::dvec3 x(g.voxelOfSlot(s));
@@ -128,7 +130,7 @@ const std::vector<double>& CpuTwin::computeInscatter(const std::vector<LightDire
       auto [lo, hi] = basisSupport(settings_.basis, g.dims());
       auto [t0, t1] = intersectBox(x, dir, lo, hi);
       double tau = 0.0;
-      forEachSample(settings_, x, dir, 0.0, t1, glm::length(dir), [&](double t, double dt) {
+      forEachSample(shadow, x, dir, 0.0, t1, glm::length(dir), [&](double t, double dt) {
         basisTaps(x + dir * t, taps);
         tau += sampleScalar(medium_.sigmaT, taps) * dt;
       });

@@ -90,7 +90,7 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
   p.brickDims = {b.x, b.y, b.z, 0};
   p.lightCount = uint32_t(samples.size());
   p.slotCount = uint32_t(grid_.slotCount());
-  p.stepIndex = float(settings.stepIndex());
+  p.stepIndex = float(settings.shadowStepIndex());
   vk::DeviceBuffer paramBuf(ctx_, sizeof(p), "inscatter params");
   paramBuf.upload(&p, sizeof(p));
   vk::Kernel kernel(ctx_, "inscatter", {0, int32_t(settings.basis), settings.naive ? 0 : 1, int32_t(settings.traversal)}, sizeof(gpu::InscatterPush));

@@ -3,6 +3,7 @@
 
 #include <volstyle/gpu_layout.h>
 
+#include <algorithm>
 #include <cstddef>
 #include <string>
 
@@ -44,6 +45,10 @@ struct MarchSettings {
   // against it in the same run) and for tests; both paths compute the same W.
   bool naive = false;
   double stepIndex() const { return 1.0 / stepsPerVoxel; }
+  // Shadow rays (the in-scatter field) need only the optical depth, which exact
+  // traversal integrates exactly with one part per cell: more parts would cost
+  // and change nothing. (No cell segment is longer than sqrt 3 < 2.)
+  double shadowStepIndex() const { return traversal == Traversal::Exact ? std::max(2.0, stepIndex()) : stepIndex(); }
 };
 
 // Residual (pixel) vectors hold 4 floats per pixel: RGB and, for full renders,

@@ -1,6 +1,7 @@
 #include "report/convergence_plot.hpp"
 
 #include "core/errors.hpp"
+#include "report/plot_style.hpp"
 
 #include <fmt/format.h>
 
@@ -13,16 +14,11 @@ namespace volstyle::report {
 
 namespace {
 
-// A plot reads best dark on light; colours are Okabe & Ito's colour-blind-safe
-// set (blue, vermillion, bluish green).
-constexpr Rgb kPaper{1.0f, 1.0f, 1.0f};
-constexpr Rgb kInk{0.10f, 0.10f, 0.12f};
-constexpr Rgb kGrid{0.88f, 0.88f, 0.90f};
-constexpr Rgb kAxis{0.35f, 0.35f, 0.38f};
+// Paper, ink, grid and text sizes: report/plot_style.hpp; series colours are
+// Okabe & Ito's colour-blind-safe set (blue, vermillion, bluish green).
+using namespace plot;
 
 constexpr int kWidth = 1400, kHeight = 580;
-constexpr int kMargin = 16;
-constexpr int kTitleSize = 20, kTextSize = 15, kTickSize = 13;
 constexpr int kLeftAxis = 78, kBottomAxis = 56, kPanelGap = 40;
 
 constexpr std::array<ConvergenceSeries, 3> kSeries = {ConvergenceSeries::Objective, ConvergenceSeries::Residual,
@@ -47,15 +43,6 @@ double valueOf(const ConvergencePoint& p, ConvergenceSeries s) {
 }
 
 bool plottable(double v) { return std::isfinite(v) && v > 0; }
-
-// "10⁻³" with Unicode superscripts (DejaVu Sans has them).
-std::string decadeLabel(int e) {
-  static const char* digits[] = {"\u2070", "\u00b9", "\u00b2", "\u00b3", "\u2074",
-                                 "\u2075", "\u2076", "\u2077", "\u2078", "\u2079"};
-  std::string exponent;
-  for (char c : std::to_string(std::abs(e))) exponent += digits[c - '0'];
-  return "10" + std::string(e < 0 ? "\u207b" : "") + exponent;
-}
 
 // A tick step of 1, 2 or 5 × 10^k giving about `target` intervals over `range`.
 double niceStep(double range, int target) {

@@ -6,3 +6,7 @@ target_compile_definitions(volstyle_bench PRIVATE VOLSTYLE_SHARED_DATA="${CMAKE_
 add_executable(volstyle_bench_kernels bench_kernels.cpp)
 target_link_libraries(volstyle_bench_kernels PRIVATE volstyle_engine CLI11::CLI11)
 target_compile_definitions(volstyle_bench_kernels PRIVATE VOLSTYLE_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")
+# The speed-vs-accuracy chart (issue 7 item 5): CSV + PNG; see bench_accuracy.cpp.
+add_executable(volstyle_bench_accuracy bench_accuracy.cpp)
+target_link_libraries(volstyle_bench_accuracy PRIVATE volstyle_engine CLI11::CLI11)
+target_compile_definitions(volstyle_bench_accuracy PRIVATE VOLSTYLE_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")
