@@ -182,10 +182,32 @@ ParetoChart renderParetoChart(const std::vector<ParetoPanel>& panels, const std:
         cv.disc(q.x, q.y, 7.0, kPaper);
       }
       cv.disc(q.x, q.y, 4.5, groupColour(p.group));
-      // Labels right of the point; near the right edge, left of it.
-      bool left = q.x + 8 + font.textWidth(p.label, kLabelSize) > P.area.right();
-      font.draw(cv, int(q.x + (left ? -8 : 8)), int(q.y + font.ascent(kLabelSize) / 2), p.label, kLabelSize, kInk,
-                left ? Align::Right : Align::Left);
+    }
+    // Labels right of their point (left of it near the right edge), moved up or
+    // down by whole lines until they overlap no label placed before them.
+    std::vector<Rect> placed;
+    auto overlaps = [&](const Rect& r) {
+      for (const auto& o : placed)
+        if (r.x < o.right() && o.x < r.right() && r.y < o.bottom() && o.y < r.bottom()) return true;
+      return false;
+    };
+    const int lineH = kLabelSize + 2;
+    for (const auto& p : panel.points) {
+      if (!plottable(p)) continue;
+      auto q = P.toPixel(p.seconds, p.error);
+      const int w = font.textWidth(p.label, kLabelSize);
+      const bool left = q.x + 8 + w > P.area.right();
+      const int x = left ? int(q.x) - 8 - w : int(q.x) + 8;
+      Rect r{x, int(q.y) - lineH / 2, w, lineH};
+      for (int k : {0, 1, -1, 2, -2, 3, -3}) {
+        Rect t{r.x, r.y + k * lineH, r.w, r.h};
+        if (!overlaps(t)) {
+          r = t;
+          break;
+        }
+      }
+      placed.push_back(r);
+      font.draw(cv, r.x, r.y + lineH / 2 + font.ascent(kLabelSize) / 2, p.label, kLabelSize, kInk);
     }
   }
   font.draw(cv, kMargin, height - kMargin - 4, font.elide(footnote, kTickSize, width - 2 * kMargin), kTickSize, kAxis);

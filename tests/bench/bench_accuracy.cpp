@@ -3,9 +3,9 @@
 // in one run and writes a CSV and a chart (x: time, y: error, log-log; each point
 // labelled, the default ringed, the Pareto front drawn).
 //
-// Scene: ../shared/data/gaffer_smoke.vdb resampled to a longest side of 48 voxels
-// (--quick: 32), environment rooftop_small.hdr, 4 training views and 2 held-out
-// views (64^2; --quick 40^2).
+// Scene: ../shared/data/gaffer_smoke.vdb resampled to a longest side of 40 voxels
+// (--quick: 24), environment rooftop_small.hdr, 4 training views and 2 held-out
+// views (48^2; --quick 32^2).
 //
 // Knobs swept: traversal (march | exact), basis (trilinear | box), steps per
 // voxel, light directions, solver iterations (precision: fp32 only, item 2 not
@@ -242,7 +242,7 @@ int main(int argc, char** argv) {
   std::string out = "docs", device;
   bool quick = false;
   int repeats = 3;
-  app.add_flag("--quick", quick, "~2 min: 32^3 grid, 40^2 views, fewer configurations, 1 repeat");
+  app.add_flag("--quick", quick, "~2 min: 24-voxel grid, 32^2 views, fewer configurations, 1 repeat");
   app.add_option("--out", out, "directory for accuracy_chart.csv and accuracy_chart.png")->capture_default_str();
   app.add_option("--volume", volume, "VDB (density grid 'density')")->capture_default_str();
   app.add_option("--environment", hdr, "environment map")->capture_default_str();
@@ -257,7 +257,7 @@ int main(int argc, char** argv) {
   }
   std::filesystem::create_directories(out);
 
-  const int res = quick ? 32 : 48, px = quick ? 40 : 64;
+  const int res = quick ? 24 : 40, px = quick ? 32 : 48;
   volstyle::vk::Context ctx(volstyle::vk::ContextOptions{.deviceSelector = device});
   Medium m = readVdb(volume, {.densityScale = 1.0, .maxResolution = res});
   EnvironmentMap env = EnvironmentMap::load(hdr, 1.0f, 0.0, UpAxis::Y);
@@ -369,7 +369,7 @@ int main(int argc, char** argv) {
 
   double oTri = fittedOrder(rows, MarchTrilinear, true), oBox = fittedOrder(rows, MarchBox, true);
   std::string foot = fmt::format(
-      "{}: {}^3 voxels, {} training + {} held-out views of {}^2, lavapipe, medians of {}.  Camera-march error alone vs step h: "
+      "{}: longest side {} voxels, {} training + {} held-out views of {}^2, lavapipe, medians of {}.  Camera-march error alone vs step h: "
       "march trilinear h^{:.2f}, march box h^{:.2f}.  Box points are measured against the box reference.",
       std::filesystem::path(volume).filename().string(), res, train.size(), heldout.size(), px, repeats, oTri, oBox);
   const std::filesystem::path pngPath = std::filesystem::path(out) / "accuracy_chart.png";
