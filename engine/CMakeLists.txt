@@ -7,6 +7,7 @@ add_library(volstyle_engine STATIC
   vk/context.cpp
   vk/device_selection.cpp
   vk/buffer.cpp
+  vk/fault_injection.cpp
   vk/kernel.cpp
   vk/gpu_layout_checks.cpp
   volume/sparse_grid.cpp

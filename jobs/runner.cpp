@@ -6,7 +6,9 @@
 #include "jobs/engine_bridge.hpp"
 #include "jobs/job_outputs.hpp"
 #include "stylize/stylize.hpp"
+#include "vk/buffer.hpp"
 #include "vk/context.hpp"
+#include "vk/device_faults.hpp"
 #include "volume/vdb_io.hpp"
 
 #include <fmt/format.h>
@@ -303,6 +305,8 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
   }
   const double seconds = secondsSince(started);
   metrics["seconds_total"] = seconds;
+  // Measured peak of Vulkan buffers, beside the estimate (jobs/resource_limits.hpp).
+  metrics["memory_measured"]["device_peak_bytes"] = vk::DeviceBuffer::peakBytes();
   report["metrics"] = metrics;
   report["warnings"] = warnings;
   out.writeJson("report.json", report);
@@ -332,6 +336,15 @@ JobExecutor makeEngineExecutor() {
       return JobOutcome::failed(ExitCode::InvalidSpec, e.what());
     } catch (const vk::NoUsableDevice& e) {
       return JobOutcome::retry(ExitCode::NoDevice, e.what());
+    } catch (const vk::DeviceFault& e) {
+      // Device lost or out of device memory: the device failed this job, not the
+      // spec; retry (exit 4: preferably on another node). The attempt limit
+      // bounds a job that exhausts every device it meets.
+      return JobOutcome::retry(ExitCode::NoDevice, std::string("device fault, retry on another device: ") + e.what());
+    } catch (const ::vk::DeviceLostError& e) {  // raised where the engine does not translate it
+      return JobOutcome::retry(ExitCode::NoDevice, std::string("device fault, retry on another device: Vulkan device lost: ") + e.what());
+    } catch (const ::vk::OutOfDeviceMemoryError& e) {
+      return JobOutcome::retry(ExitCode::NoDevice, std::string("device fault, retry on another device: out of device memory: ") + e.what());
     }
   };
 }

@@ -1,5 +1,8 @@
 #include "vk/buffer.hpp"
 
+#include "vk/device_faults.hpp"
+#include "vk/fault_injection.hpp"
+
 #include <fmt/format.h>
 
 #include <cstring>
@@ -28,9 +31,16 @@ DeviceBuffer::DeviceBuffer(const Context& ctx, size_t bytes, std::string label) 
   ::vk::MemoryAllocateFlagsInfo flags(::vk::MemoryAllocateFlagBits::eDeviceAddress);
   ::vk::MemoryAllocateInfo alloc(req.size, type, &flags);
   try {
+    faults::beforeAllocate();  // test seam: throws ::vk::OutOfDeviceMemoryError when injected
     memory_ = ::vk::raii::DeviceMemory(ctx.device(), alloc);
+  } catch (const ::vk::OutOfDeviceMemoryError& e) {
+    throw OutOfDeviceMemory(fmt::format("out of device memory allocating {} MiB for '{}' on {}: {}", req.size >> 20,
+                                        label_, ctx.selected().name, e.what()));
+  } catch (const ::vk::OutOfHostMemoryError& e) {
+    throw OutOfDeviceMemory(fmt::format("out of host memory allocating {} MiB of device memory for '{}' on {}: {}",
+                                        req.size >> 20, label_, ctx.selected().name, e.what()));
   } catch (const ::vk::SystemError& e) {
-    throw std::runtime_error(fmt::format("out of device memory allocating {} MiB for '{}': {}", req.size >> 20, label_, e.what()));
+    throw std::runtime_error(fmt::format("cannot allocate {} MiB for '{}': {}", req.size >> 20, label_, e.what()));
   }
   buffer_.bindMemory(*memory_, 0);
   mapped_ = memory_.mapMemory(0, bytes_);

@@ -1,6 +1,9 @@
 #include "vk/context.hpp"
 #include "vk/device_selection.hpp"
 
+#include "vk/device_faults.hpp"
+#include "vk/fault_injection.hpp"
+
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
@@ -75,7 +78,9 @@ DeviceReport describe(const ::vk::raii::PhysicalDevice& pd, uint32_t index) {
   if (!feats.get<::vk::PhysicalDeviceFeatures2>().features.shaderInt64) r.rejectReasons.push_back("shaderInt64 not supported");
   if (!feats.get<::vk::PhysicalDeviceVulkan12Features>().bufferDeviceAddress)
     r.rejectReasons.push_back("bufferDeviceAddress not supported");
-  if (!hasExtension(pd, VK_EXT_SHADER_ATOMIC_FLOAT_EXTENSION_NAME)) {
+  if (faults::hideFloatAtomics()) {
+    r.rejectReasons.push_back("shaderBufferFloat32AtomicAdd not supported (needed for the adjoint Wᵀ; hidden by VOLSTYLE_INJECT_FAULT)");
+  } else if (!hasExtension(pd, VK_EXT_SHADER_ATOMIC_FLOAT_EXTENSION_NAME)) {
     r.rejectReasons.push_back("VK_EXT_shader_atomic_float missing (needed for the adjoint's float atomics)");
   } else {
     auto af = pd.getFeatures2<::vk::PhysicalDeviceFeatures2, ::vk::PhysicalDeviceShaderAtomicFloatFeaturesEXT>();
@@ -179,8 +184,15 @@ void Context::submitAndWait(const std::function<void(const ::vk::raii::CommandBu
   cmd.end();
   ::vk::raii::Fence fence(device_, ::vk::FenceCreateInfo{});
   ::vk::CommandBuffer raw = *cmd;
-  queue_.submit(::vk::SubmitInfo({}, {}, raw), *fence);
-  while (device_.waitForFences({*fence}, VK_TRUE, UINT64_MAX) == ::vk::Result::eTimeout) {
+  try {
+    faults::beforeSubmit();  // test seam: throws ::vk::DeviceLostError when injected
+    queue_.submit(::vk::SubmitInfo({}, {}, raw), *fence);
+    while (device_.waitForFences({*fence}, VK_TRUE, UINT64_MAX) == ::vk::Result::eTimeout) {
+    }
+  } catch (const ::vk::DeviceLostError& e) {
+    // Nothing on this device can be trusted any more; the job's runner retries it.
+    throw DeviceLost(fmt::format("Vulkan device lost on [{}] {} ({}) while running submitted work: {}", selected_.index,
+                                 selected_.name, selected_.uuid, e.what()));
   }
 }
 
