@@ -8,6 +8,7 @@
 #include <spdlog/spdlog.h>
 
 #include "cli/device_flags.hpp"
+#include "cli/guard_flags.hpp"
 #include "jobs/exit_codes.hpp"
 #include "jobs/frame_jobs.hpp"
 #include "jobs/progress.hpp"
@@ -98,6 +99,7 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
       std::string job, base, out, progress = "auto", logLevel = "info";
       std::optional<int> frame;
       DeviceFlags device;
+      GuardFlags guard;
     };
     auto a = std::make_shared<Args>();
     CLI::App* cmd = app.add_subcommand(
@@ -118,6 +120,7 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
                     "Frame job: run only this frame (exit 2 if it is not in the job's frames); without it every "
                     "frame runs in order, each published on its own");
     addDeviceFlags(cmd, a->device);
+    addGuardFlags(cmd, a->guard, /*serve=*/false);
     addLogLevel(cmd, a->logLevel);
     cmd->footer(footer("  volstyle run shots/cloud.json\n"
                        "  volstyle run smoke_seq.json --frame 17 --device GPU-8932f937 --no-cpu-fallback\n"
@@ -134,7 +137,17 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
       ro.progress = parseProgressStyle(a->progress).value_or(ProgressStyle::Auto);
       ro.frame = a->frame;
       ro.deviceOverrides = a->device.overrides();
-      finish(runJobOnce(ro, shared->executor, stop));
+      // Confinement and limits (cli/guard_flags.hpp); a bad setting is exit 2.
+      jobs::ResourceLimits limits;
+      try {
+        ro.paths = pathPolicyFrom(a->guard, std::nullopt);
+        limits = limitsFrom(a->guard, /*serve=*/false);
+      } catch (const std::invalid_argument& e) {
+        spdlog::error("{}", e.what());
+        finish(toInt(ExitCode::InvalidSpec));
+      }
+      ro.hooks = probeVolumesFirst(confineHooks(ro.hooks, ro.paths), shared->options.volumeFootprint, limits.maxHostBytes);
+      finish(runJobOnce(ro, withResourceLimits(shared->executor, limits, shared->options.volumeFootprint), stop));
     }));
   }
 
@@ -256,6 +269,7 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
       int maxAttempts = 3, maxJobs = 0;
       bool once = false;
       DeviceFlags device;
+      GuardFlags guard;
     };
     auto a = std::make_shared<Args>();
     CLI::App* cmd = app.add_subcommand(
@@ -289,6 +303,7 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
         ->check(CLI::IsMember({"auto", "alf", "bar", "log", "none"}))
         ->capture_default_str();
     addDeviceFlags(cmd, a->device);
+    addGuardFlags(cmd, a->guard, /*serve=*/true);
     addLogLevel(cmd, a->logLevel);
     cmd->footer(footer("  volstyle serve --spool /farm/spool/volstyle\n"
                        "  volstyle serve --spool /farm/spool --lease 120 --max-attempts 5\n"
@@ -308,8 +323,20 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
       wo.hooks = shared->options.hooks;
       wo.progress = parseProgressStyle(a->progress).value_or(ProgressStyle::Log);
       wo.deviceOverrides = a->device.overrides();
+      // Confinement (on by default for serve) and limits: cli/guard_flags.hpp.
+      jobs::ResourceLimits limits;
       try {
-        runWorker(wo, shared->executor, stop);
+        wo.paths = pathPolicyFrom(a->guard, fs::path(a->spool));
+        limits = limitsFrom(a->guard, /*serve=*/true);
+      } catch (const std::invalid_argument& e) {
+        spdlog::error("{}", e.what());
+        finish(toInt(ExitCode::InvalidSpec));
+      }
+      wo.hooks = probeVolumesFirst(confineHooks(wo.hooks, wo.paths), shared->options.volumeFootprint, limits.maxHostBytes);
+      spdlog::info("limits per job: {}", limits.describe());
+      const JobExecutor limited = withResourceLimits(shared->executor, limits, shared->options.volumeFootprint);
+      try {
+        runWorker(wo, limited, stop);
       } catch (const std::exception& e) {
         spdlog::error("worker stopped: {}", e.what());
         finish(toInt(ExitCode::Failure));

@@ -15,6 +15,7 @@
 #include <CLI/CLI.hpp>
 
 #include "jobs/executor.hpp"
+#include "jobs/resource_limits.hpp"
 #include "jobs/spec.hpp"
 
 namespace volstyle::cli {
@@ -23,6 +24,9 @@ struct JobCommandOptions {
   /// Engine-backed semantic checks (image size, camera vs volume bounds) used
   /// by run/validate/submit/serve; leave empty to skip those checks.
   jobs::SemanticHooks hooks;
+  /// Reads a job's volume footprint for the memory estimate of run/serve
+  /// (jobs/volume_footprint.hpp); empty: no memory check.
+  jobs::FootprintReader volumeFootprint;
 };
 
 void addJobCommands(CLI::App& app, jobs::JobExecutor executor, JobCommandOptions options = {});

@@ -8,6 +8,7 @@
 #include "commands_frames.hpp"
 #include "commands_jobs.hpp"
 #include "jobs/runner.hpp"
+#include "jobs/volume_footprint.hpp"
 
 #include <CLI/CLI.hpp>
 #include <spdlog/sinks/stdout_color_sinks.h>
@@ -16,6 +17,8 @@
 #include <iostream>
 
 int main(int argc, char** argv) {
+  // The sandboxed VDB probe of the memory estimate (jobs/volume_footprint.hpp): not a user command.
+  if (argc >= 2 && argv[1] == volstyle::jobs::kFootprintProbeCommand) return volstyle::jobs::footprintProbeMain(argc, argv);
   // Logs go to stderr with a level prefix; stdout carries results and progress lines.
   auto logger = spdlog::stderr_color_mt("volstyle");
   logger->set_pattern("[%l] %v");
@@ -32,7 +35,9 @@ int main(int argc, char** argv) {
     if (verbose) spdlog::set_level(spdlog::level::debug);
   });
   volstyle::cli::addEngineCommands(app);
-  volstyle::cli::addJobCommands(app, volstyle::jobs::makeEngineExecutor(), {.hooks = volstyle::jobs::engineHooks()});
+  volstyle::cli::addJobCommands(app, volstyle::jobs::makeEngineExecutor(),
+                                {.hooks = volstyle::jobs::engineHooks(),
+                                 .volumeFootprint = volstyle::jobs::readVolumeFootprint});
   volstyle::cli::addDemoCommand(app);
   volstyle::cli::addFramesCommand(app);
   volstyle::cli::addColourCommand(app);

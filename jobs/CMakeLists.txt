@@ -33,6 +33,11 @@ add_library(volstyle_jobs STATIC
   spec.cpp
   spool.cpp
   worker.cpp
+  # Hostile inputs (issue 8): path confinement and resource limits.
+  confinement.cpp
+  duplicate_outputs.cpp
+  json_limits.cpp
+  resource_limits.cpp
   ${_jobs_generated})
 
 # Headers are included as "jobs/spec.hpp": the repository root is the include root.
@@ -47,5 +52,5 @@ target_link_libraries(volstyle_jobs
 
 # The engine-backed executor (jobs/runner.cpp): the only part of jobs/ that
 # links the engine, so everything above stays testable without a device.
-add_library(volstyle_runner STATIC runner.cpp engine_bridge.cpp job_outputs.cpp)
+add_library(volstyle_runner STATIC runner.cpp engine_bridge.cpp job_outputs.cpp volume_footprint.cpp)
 target_link_libraries(volstyle_runner PUBLIC volstyle_jobs volstyle_engine)

@@ -17,6 +17,7 @@
 
 #include "jobs/frame_jobs.hpp"
 #include "jobs/frames.hpp"
+#include "jobs/json_limits.hpp"
 #include "jobs/result.hpp"
 #include "jobs/schema_validation.hpp"
 
@@ -971,10 +972,21 @@ ParseResult parseJobText(std::string_view text, const std::string& displayName, 
     return true;
   };
 
+  // Deep nesting would overflow the stack in dump / schema validation (jobs/json_limits.hpp).
+  if (auto deep = excessiveJsonNesting(text)) {
+    ParseResult r;
+    Diagnostic d;
+    d.file = displayName;
+    d.message = "invalid JSON: " + *deep;
+    d.expected = fmt::format("at most {} nested arrays/objects", kMaxJsonDepth);
+    d.found = "deeper nesting";
+    r.report.diagnostics.push_back(d);
+    return r;
+  }
   json doc;
   try {
     doc = json::parse(text.begin(), text.end(), cb, /*allow_exceptions=*/true, /*ignore_comments=*/false);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, and out_of_range (406) for numbers like 1e400
     std::string what = e.what();
     // "[json.exception.parse_error.101] parse error at line 3, column 5: ..." -> "parse error at line 3, ..."
     if (auto pos = what.find("] "); pos != std::string::npos) what = what.substr(pos + 2);

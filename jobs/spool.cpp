@@ -15,6 +15,7 @@
 
 #include "jobs/durable_fs.hpp"
 #include "jobs/exit_codes.hpp"
+#include "jobs/json_limits.hpp"
 #include "jobs/result.hpp"
 
 namespace volstyle::jobs {
@@ -78,7 +79,7 @@ std::vector<std::string> listNames(const fs::path& dir) {
 
 std::optional<json> readJson(const fs::path& p) {
   auto text = durable::readFile(p);
-  if (!text) return std::nullopt;
+  if (!text || excessiveJsonNesting(*text)) return std::nullopt;  // too deep to handle safely
   json j = json::parse(*text, nullptr, /*allow_exceptions=*/false);
   if (j.is_discarded()) return std::nullopt;
   return j;
@@ -411,6 +412,9 @@ std::optional<Claim> Spool::claimNext(const WorkerId& me) {
       if (!fs::exists(src, ec)) continue;  // taken by another worker meanwhile
       c.specError_ = "cannot read spec.json of the ticket";
       c.spec_ = nullptr;
+    } else if (auto deep = excessiveJsonNesting(*text)) {
+      c.spec_ = nullptr;
+      c.specError_ = "invalid JSON: " + *deep;
     } else {
       c.spec_ = json::parse(*text, nullptr, false);
       if (c.spec_.is_discarded()) {
@@ -418,7 +422,8 @@ std::optional<Claim> Spool::claimNext(const WorkerId& me) {
         try {
           const json strict = json::parse(*text);
           (void)strict;
-        } catch (const json::parse_error& e) {
+        } catch (const json::exception& e) {  // parse_error, and out_of_range for 1e400
+
           std::string what = e.what();
           if (auto pos = what.find("] "); pos != std::string::npos) what = what.substr(pos + 2);
           c.specError_ = "invalid JSON: " + what;
@@ -430,7 +435,10 @@ std::optional<Claim> Spool::claimNext(const WorkerId& me) {
     // The staging directory exists BEFORE the claim does: a recoverer that
     // finds no staging directory for a claim knows it was published or revoked.
     c.outputDir_ = outputDirOf(c.spec_);
-    if (!c.outputDir_.empty()) {
+    if (!c.outputDir_.empty() && outputGuard_ && !outputGuard_(c.outputDir_)) {
+      // Outside the worker's output roots: create nothing there; the worker fails the ticket.
+      c.stagingError_ = "the output directory is outside the allowed output roots: " + c.outputDir_.string();
+    } else if (!c.outputDir_.empty()) {
       const fs::path staging = stagingDirFor(c.outputDir_, c.entry_.claimName());
       std::error_code ec;
       fs::create_directories(c.outputDir_.parent_path(), ec);
@@ -477,7 +485,8 @@ bool completeAdoption(const fs::path& root, const fs::path& adoptDir, const std:
                       const Spool::Resolver& resolve) {
   auto text = durable::readFile(adoptDir / kDroppedFile);
   if (!text) return false;
-  json raw = json::parse(*text, nullptr, false);
+  // Too deep to handle safely (jobs/json_limits.hpp): kept as text like invalid JSON.
+  json raw = excessiveJsonNesting(*text) ? json(json::value_t::discarded) : json::parse(*text, nullptr, false);
   std::string specText = *text;  // invalid JSON stays as is: the worker reports it
   std::string jobId = ticket.substr(0, ticket.find('+'));
   if (!raw.is_discarded()) {

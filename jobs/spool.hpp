@@ -177,6 +177,10 @@ class Spool {
   /// Claim the oldest queued ticket: create its staging directory, then
   /// rename new/<entry> to cur/<entry~owner>. std::nullopt if the queue is empty.
   std::optional<Claim> claimNext(const WorkerId& me);
+  /// Output directories claimNext may create a staging directory for; others
+  /// get a stagingError and nothing is created (path confinement,
+  /// jobs/confinement.hpp). Unset: every absolute directory.
+  void setOutputGuard(std::function<bool(const std::filesystem::path&)> allowed) { outputGuard_ = std::move(allowed); }
 
   /// Turn bare *.json files dropped into new/ (older than minAge, so a file
   /// still being copied is left alone) into tickets. `resolve` maps the raw
@@ -209,6 +213,7 @@ class Spool {
 
  private:
   std::filesystem::path root_;
+  std::function<bool(const std::filesystem::path&)> outputGuard_;
   std::optional<SpoolEvent> recoverEntry(const WorkerId& me, const EntryName& grabbed, const RecoveryOptions& options);
   bool ownerStale(const WorkerId& owner, const RecoveryOptions& options, std::filesystem::file_time_type now) const;
   void sweep(const WorkerId& me, const RecoveryOptions& options, std::filesystem::file_time_type now);

@@ -10,6 +10,7 @@
 #include <spdlog/spdlog.h>
 
 #include "jobs/durable_fs.hpp"
+#include "jobs/duplicate_outputs.hpp"
 #include "jobs/frame_jobs.hpp"
 #include "jobs/result.hpp"
 #include "jobs/spool.hpp"
@@ -141,6 +142,9 @@ const std::atomic<bool>& installStopSignalHandlers() {
   sa.sa_flags = SA_RESTART;
   ::sigaction(SIGTERM, &sa, nullptr);
   ::sigaction(SIGINT, &sa, nullptr);
+  // A file-size limit (ulimit -f) or a full quota must fail the write with
+  // EFBIG, not kill the worker: the job is then requeued, nothing published.
+  ::signal(SIGXFSZ, SIG_IGN);
   return gStop;
 }
 
@@ -168,7 +172,13 @@ int runJobOnce(const RunOptions& options, const JobExecutor& executor, const std
   const std::vector<std::string> warnings = warningsOf(parsed.report);
   // A frame job runs one frame (--frame) or each in turn, each published on its own.
   return runFrameJob(spec, options.frame, [&](const JobSpec& one) {
-    return runResolvedJob(one, warnings, options, executor, stop);
+    // Path confinement per frame (each frame names its own files): exit 2.
+    ConfinedJob confined = confineJobPaths(one, options.paths, options.jobFile.string());
+    if (!confined.spec) {
+      for (const auto& d : confined.errors) spdlog::error("{}", d.format());
+      return toInt(ExitCode::InvalidSpec);
+    }
+    return runResolvedJob(*confined.spec, warnings, options, executor, stop);
   }, stop);
 }
 
@@ -247,6 +257,11 @@ class Worker {
     const milliseconds interval =
         opt_.heartbeatInterval.count() > 0 ? opt_.heartbeatInterval : std::max<milliseconds>(opt_.lease / 4, milliseconds(10));
     spool_.registerWorker(me_, opt_.lease);
+    // Nothing is created outside the output roots, not even a staging directory.
+    if (opt_.paths.enabled) {
+      spool_.setOutputGuard([paths = opt_.paths](const fs::path& dir) { return outputAllowed(dir, paths); });
+      spdlog::info("worker {}: {}", me_.str(), opt_.paths.describe());
+    }
     spdlog::info("worker {} serving spool {} (lease {:.1f}s, heartbeat {:.1f}s, max attempts {})", me_.str(),
                  spool_.root().string(), opt_.lease.count() / 1000.0, interval.count() / 1000.0, opt_.maxAttempts);
     {
@@ -420,6 +435,11 @@ class Worker {
     }
     JobSpec spec = *parsed.spec;
     applyDeviceOverrides(spec, opt_.deviceOverrides);
+    // Hostile inputs (jobs/confinement.hpp, jobs/duplicate_outputs.hpp): paths
+    // checked after resolving, the job runs on the resolved ones; no two
+    // tickets in flight share an output directory.
+    if (std::string why = guardTicket(spool_, claim, spec, opt_.paths); !why.empty())
+      return fail(claim, info, toInt(ExitCode::InvalidSpec), why);
     info.spec = toJson(spec);
     info.frame = spec.frame;
     if (spec.frames)  // one ticket publishes one directory: `volstyle submit` enqueues a ticket per frame

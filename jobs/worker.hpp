@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <optional>
 
+#include "jobs/confinement.hpp"
 #include "jobs/device_overrides.hpp"
 #include "jobs/executor.hpp"
 #include "jobs/progress.hpp"
@@ -24,6 +25,7 @@ struct RunOptions {
   /// every frame in order, each published on its own (jobs/frame_jobs.hpp).
   std::optional<int> frame;
   DeviceOverrides deviceOverrides;  ///< --device, --allow-cpu / --no-cpu-fallback
+  PathPolicy paths;                 ///< input/output roots (jobs/confinement.hpp); off by default for run
 };
 
 /// Validate, execute into a staging directory, publish atomically with
@@ -46,6 +48,7 @@ struct WorkerOptions {
   SemanticHooks hooks;
   ProgressStyle progress = ProgressStyle::Log;
   DeviceOverrides deviceOverrides;  ///< --device, --allow-cpu / --no-cpu-fallback, for every ticket
+  PathPolicy paths;                 ///< input/output roots (jobs/confinement.hpp); the CLI turns it on for serve
 };
 
 struct WorkerStats {
