@@ -20,6 +20,7 @@
 #include "jobs/json_limits.hpp"
 #include "jobs/result.hpp"
 #include "jobs/schema_validation.hpp"
+#include "jobs/utf8_text.hpp"
 
 namespace volstyle::jobs {
 
@@ -993,7 +994,7 @@ ParseResult parseJobText(std::string_view text, const std::string& displayName, 
     ParseResult r;
     Diagnostic d;
     d.file = displayName;
-    d.message = "invalid JSON: " + what;
+    d.message = "invalid JSON: " + validUtf8(what);  // the message quotes the raw bytes read
     d.expected = "a JSON document";
     d.found = "a syntax error";
     r.report.diagnostics.push_back(d);
