@@ -15,8 +15,9 @@
 //            twin with exact traversal (trilinear: 16 Gauss parts per cell),
 //            in-scatter from 1024 light directions (4x the default) with exact traversal (computed
 //            on the device: it matches the twin to ~1e-7, tests/accuracy);
-//            also, as march_error, with the reference's in-scatter uploaded: the
-//            camera march alone, whose fitted order in h is printed;
+//            also, as march_error, the config's camera march in the double twin
+//            with the reference's in-scatter: the quadrature error alone, whose
+//            fitted order in h is printed;
 //            time = in-scatter + 20 x (W + Wᵀ), joint emission+albedo, medians of
 //            --repeats runs;
 //  target    the solve's final target-view residual (stylize's finalTargetResidual);
@@ -82,7 +83,7 @@ struct Row {
   Config c;
   double inscatter = 0, w = 0, wt = 0, time = 0;
   double forward = NAN, target = NAN, heldout = NAN;
-  double marchOnly = NAN;  // forward error with the reference's in-scatter: the camera march alone
+  double marchOnly = NAN;  // twin, reference in-scatter: the camera march's quadrature error alone
 };
 
 double seconds(auto&& f) {
@@ -180,11 +181,11 @@ Row forwardRow(const volstyle::vk::Context& ctx, DeviceScene& scene, const Mediu
   auto dev = pixels.view<const float>();
   row.forward = relRmsRgb(ref, std::vector<double>(dev.begin(), dev.end()));
   {
-    std::vector<float> ls(refLscat.begin(), refLscat.end());
-    scene.lscat.upload(ls.data(), ls.size() * 4);
-    op.render(pixels);
-    auto devRef = pixels.view<const float>();
-    row.marchOnly = relRmsRgb(ref, std::vector<double>(devRef.begin(), devRef.end()));
+    // The camera march alone, in the double-precision twin with the reference's
+    // in-scatter: quadrature error only, no float rounding and no light sampling.
+    CpuTwin twin(m, env, cams, ms);
+    twin.setInscatter(refLscat);
+    row.marchOnly = relRmsRgb(ref, twin.render());
   }
   std::vector<float> a(m.emission.values);
   a.insert(a.end(), m.albedo.values.begin(), m.albedo.values.end());
