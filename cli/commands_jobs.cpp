@@ -9,6 +9,7 @@
 
 #include "cli/device_flags.hpp"
 #include "cli/guard_flags.hpp"
+#include "cli/submit_slurm_options.hpp"
 #include "jobs/exit_codes.hpp"
 #include "jobs/frame_jobs.hpp"
 #include "jobs/progress.hpp"
@@ -206,6 +207,8 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
     struct Args {
       std::string job, spool, base, logLevel = "info";
       bool allowMissing = false;
+      std::vector<std::string> jobs;  // the positional JOB.json list; spool mode takes one
+      slurm::SlurmSubmitRequest slurm;
     };
     auto a = std::make_shared<Args>();
     CLI::App* cmd = app.add_subcommand(
@@ -213,18 +216,41 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
         "Validate a job spec and enqueue it atomically in a spool directory (written in SPOOL/tmp, fsynced, "
         "renamed into SPOOL/new). What is enqueued is the RESOLVED spec: defaults filled in and every relative "
         "path made absolute against --base, so the job no longer depends on where it was submitted from. Prints "
-        "the ticket name on stdout. Invalid specs are not enqueued.");
-    cmd->add_option("JOB.json", a->job, "The job spec")->required();
-    cmd->add_option("--spool", a->spool, "Spool directory (created if missing)")->required();
+        "the ticket name on stdout. Invalid specs are not enqueued. With --slurm the resolved specs go into a "
+        "submission directory instead and one Slurm job array runs them, a task per job (or per frame of a frame "
+        "job); the array job id is printed.");
+    cmd->add_option("JOB.json", a->jobs, "The job spec (with --slurm: one or more)")->required();
+    cmd->add_option("--spool", a->spool, "Spool directory (created if missing); required without --slurm");
     cmd->add_option("--base", a->base, kBaseHelp);
     cmd->add_flag("--allow-missing-inputs", a->allowMissing,
                   "Enqueue even if input files do not exist yet (e.g. written by an upstream farm job)");
+    addSlurmSubmitOptions(cmd, a->slurm);
     addLogLevel(cmd, a->logLevel);
     cmd->footer(footer("  volstyle submit --spool /farm/spool/volstyle cloud.json\n"
-                       "  ticket=$(volstyle submit --spool /farm/spool cloud.json --base /show/seq010)",
+                       "  ticket=$(volstyle submit --spool /farm/spool cloud.json --base /show/seq010)\n"
+                       "  volstyle submit --slurm -p cpu --time 1:00:00 --slurm-dir /farm/slurm/seq010 shots/*.json\n"
+                       "  volstyle submit --slurm --dry-run smoke_seq.json   # a frame job: one array task per frame",
                        kSubmitExitCodes));
     cmd->callback(guarded([a, shared] {
       applyLogLevel(a->logLevel);
+      if (a->slurm.enabled) {
+        if (!a->spool.empty()) {
+          spdlog::error("submit: --spool and --slurm exclude each other");
+          finish(toInt(ExitCode::InvalidSpec));
+        }
+        a->slurm.jobs = a->jobs;
+        a->slurm.parse.base = a->base;
+        a->slurm.parse.checkFiles = !a->allowMissing;
+        a->slurm.parse.hooks = shared->options.hooks;
+        finish(slurm::submitJobs(a->slurm, std::cout));
+        return;
+      }
+      if (a->spool.empty() || a->jobs.size() != 1) {
+        spdlog::error("submit: {}", a->spool.empty() ? "--spool DIR is required (or --slurm)"
+                                                     : "a spool submission takes one JOB.json (--slurm takes several)");
+        finish(toInt(ExitCode::InvalidSpec));
+      }
+      a->job = a->jobs.front();
       ParseOptions po;
       po.base = a->base;
       po.checkFiles = !a->allowMissing;

@@ -38,6 +38,9 @@ add_library(volstyle_jobs STATIC
   duplicate_outputs.cpp
   json_limits.cpp
   resource_limits.cpp
+  # Farm (issue 9): Slurm job arrays (script text; sbatch submission).
+  slurm.cpp
+  slurm_submit.cpp
   ${_jobs_generated})
 
 # Headers are included as "jobs/spec.hpp": the repository root is the include root.
