@@ -46,11 +46,17 @@ add_compile_options(-Wall -Wextra -Wno-unused-parameter -Wno-missing-field-initi
 # Sanitizer and fuzzing builds (issue 8; presets asan-ubsan and fuzz in
 # CMakePresets.json, clang). Every target is instrumented; Debian's libraries are
 # not, which ASan and UBSan tolerate. UBSan findings abort (no recovery) so that a
-# test with undefined behaviour fails instead of printing and passing.
+# test with undefined behaviour fails instead of printing and passing. Except the
+# alignment check: TBB's concurrent_hash_map (inlined from OpenVDB's headers into
+# our code) downcasts its tagged sentinel pointers, and a non-recoverable check
+# dies even when suppressed; it stays fatal through UBSAN_OPTIONS=halt_on_error=1
+# (the presets and scripts set it), with that one third-party frame suppressed in
+# tests/sanitizers/ubsan.supp.
 set(VOLSTYLE_SANITIZE "" CACHE STRING "Sanitizers for every target, e.g. address,undefined (clang)")
 option(VOLSTYLE_FUZZ "Instrument for libFuzzer and build the tests/fuzz targets (clang)" OFF)
 if(VOLSTYLE_SANITIZE)
-  add_compile_options(-fsanitize=${VOLSTYLE_SANITIZE} -fno-sanitize-recover=all -fno-omit-frame-pointer)
+  add_compile_options(-fsanitize=${VOLSTYLE_SANITIZE} -fno-sanitize-recover=all -fsanitize-recover=alignment
+                      -fno-omit-frame-pointer)
   add_link_options(-fsanitize=${VOLSTYLE_SANITIZE})
 endif()
 if(VOLSTYLE_FUZZ)

@@ -147,7 +147,7 @@ std::string Diagnostic::format() const {
   if (!pointer.empty()) out += pointer + ": ";
   if (severity == Severity::Warning) out += "warning: ";
   out += message;
-  return out;
+  return oneLine(out);  // field names from the spec may hold control characters
 }
 
 json Diagnostic::toJson() const {

@@ -39,4 +39,21 @@ inline std::string validUtf8(std::string_view text) {
   return out;
 }
 
+/// `text` on one line: control characters (a JSON key may hold "\n") written
+/// as \n, \r, \t or \xNN, so that a diagnostic naming a field stays one log
+/// line (found by fuzz_spec: a key "\nviro[ment" split the "unknown field" line).
+inline std::string oneLine(std::string_view text) {
+  std::string out;
+  out.reserve(text.size());
+  for (const char ch : text) {
+    const auto c = static_cast<unsigned char>(ch);
+    if (c == '\n') out += "\\n";
+    else if (c == '\r') out += "\\r";
+    else if (c == '\t') out += "\\t";
+    else if (c < 0x20 || c == 0x7F) out += fmt::format("\\x{:02X}", c);
+    else out += ch;
+  }
+  return out;
+}
+
 }  // namespace volstyle::jobs
