@@ -10,7 +10,8 @@
 //    ends FAILED with exit 2 and no requeue; a task whose input vanished
 //    exits 3, is requeued once (--max-requeues 1) and then FAILED.
 //  * FrameRange: one frame job over 8 frames of a generated animated volume
-//    (one VDB per frame) runs as an 8-task array, every frame publishes.
+//    (`volstyle demo`'s smoke sequence, one VDB per frame) runs as an 8-task
+//    array, every frame publishes its own output directory.
 //
 // Both print the array's task states. Skipped only when slurm-wlm/munge are
 // not installed; when daemons cannot start the test FAILS with their logs.
@@ -314,22 +315,28 @@ TEST_F(SlurmClusterTest, JobArray) {
 
 TEST_F(SlurmClusterTest, FrameRange) {
   ASSERT_TRUE(cluster_);
-  // An animated volume: frames 1..8, one VDB each (a different cloud per frame).
+  // An animated volume: `volstyle demo` writes the frame job's smoke
+  // sequence (a drifting, pulsing plume), one VDB per frame.
   const fs::path data = work_ / "data";
-  for (int f = 1; f <= 8; ++f) writeCloud(data / fmt::format("anim/cloud.{:04}.vdb", f), 16, 100 + f);
+  fs::create_directories(data);
   const fs::path out = work_ / "out/anim";
-  json job = renderJob("anim", "anim/cloud.####.vdb", out);
+  json job = renderJob("anim", "anim/smoke.####.vdb", out);
   job["frames"] = "1-8";
   writeJson(data / "anim.json", job);
-  CommandResult frames = runCommand({kVolstyle, "frames", (data / "anim.json").string(), "--base", data.string()});
-  ASSERT_EQ(frames.status, 0) << frames.err;
-  EXPECT_EQ(frames.out, "1\n2\n3\n4\n5\n6\n7\n8\n");
+  CommandResult demo = runCommand({kVolstyle, "demo", "--job", (data / "anim.json").string(), "--base", data.string(),
+                                   "--resolution", "16"});
+  ASSERT_EQ(demo.status, 0) << demo.out << demo.err;
+  for (int f = 1; f <= 8; ++f) ASSERT_TRUE(fs::exists(data / fmt::format("anim/smoke.{:04}.vdb", f))) << demo.out;
 
   const fs::path sub = work_ / "submission";
   const std::string id = submit({"--base", data.string(), "--slurm-dir", sub.string(), (data / "anim.json").string()});
   ASSERT_FALSE(id.empty());
   // The script asks for --array=1-8: the array indices are the frames.
   EXPECT_NE(readText(sub / "volstyle.sbatch").find("#SBATCH --array=1-8\n"), std::string::npos);
+  std::string expectedTasks;
+  for (int f = 1; f <= 8; ++f) expectedTasks += fmt::format("{}\t{}\t{}\n", f, (sub / "jobs/0001_anim.json").string(), f);
+  const std::string taskList = readText(sub / "tasks.tsv");
+  EXPECT_EQ(taskList.substr(taskList.find('\n') + 1), expectedTasks);
 
   auto m = waitForAll(*cluster_, id, 8, 120s);
   std::map<long, std::string> labels;
