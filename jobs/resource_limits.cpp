@@ -40,10 +40,11 @@ constexpr u64 kResidualVectors = 9;
 // upper bounds, preconditioner download, solution download, the device
 // space's initial values).
 constexpr u64 kHostUnknownVectors = 7;
-// Resident memory of a volstyle process before any job data: the binary,
-// Vulkan loader + lavapipe (LLVM), OCIO config, fonts. Measured with
-// tests/hostile (peak RSS of a 16^3 render job on Debian 12, lavapipe).
-constexpr u64 kProcessBaselineBytes = 160ull << 20;
+// Resident memory of a volstyle process besides job data: the binary, Vulkan
+// loader + lavapipe (LLVM JIT), OCIO config, fonts, allocator slack. Measured
+// (tests/hostile EstimateIsCloseToMeasuredPeaks, Debian 12, lavapipe): peak
+// RSS 252 MiB for a 24^3 stylize job holding ~10 MiB of job data.
+constexpr u64 kProcessBaselineBytes = 240ull << 20;
 
 u64 pixelsOf(const CameraSpec& c) {
   // A FromExr camera not read at validation time: its size is unknown here

@@ -16,6 +16,7 @@
 #include "jobs/durable_fs.hpp"
 #include "jobs/exit_codes.hpp"
 #include "jobs/json_limits.hpp"
+#include "jobs/utf8_text.hpp"
 #include "jobs/result.hpp"
 
 namespace volstyle::jobs {
@@ -41,6 +42,9 @@ bool validJobIdChar(char c) {
 std::string sanitizeJobId(std::string s) {
   for (char& c : s)
     if (!validJobIdChar(c)) c = '_';
+  // A leading dot would make the ticket a hidden name that no listing sees:
+  // queued for ever (found by the hostile corpus, job_id "../../evil").
+  if (!s.empty() && s.front() == '.') s.front() = '_';
   if (s.empty()) s = "job";
   if (s.size() > 128) s.resize(128);
   return s;
@@ -423,10 +427,10 @@ std::optional<Claim> Spool::claimNext(const WorkerId& me) {
           const json strict = json::parse(*text);
           (void)strict;
         } catch (const json::exception& e) {  // parse_error, and out_of_range for 1e400
-
           std::string what = e.what();
           if (auto pos = what.find("] "); pos != std::string::npos) what = what.substr(pos + 2);
-          c.specError_ = "invalid JSON: " + what;
+          // The message quotes raw bytes; the result manifest must stay valid UTF-8.
+          c.specError_ = "invalid JSON: " + validUtf8(what);
         }
         if (c.specError_.empty()) c.specError_ = "invalid JSON";
       }

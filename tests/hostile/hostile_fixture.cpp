@@ -76,6 +76,7 @@ std::string sanitizedJobId(const std::string& id) {
   std::string s = id;
   for (char& c : s)
     if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '.' || c == '_' || c == '-')) c = '_';
+  if (!s.empty() && s.front() == '.') s.front() = '_';
   if (s.empty()) s = "job";
   return s;
 }

@@ -9,6 +9,7 @@
 #include "hostile_fixture.hpp"
 
 #include "io/image_io.hpp"
+#include "jobs/exit_codes.hpp"
 #include "jobs/spool.hpp"
 #include "volume/generate.hpp"
 #include "volume/vdb_io.hpp"
@@ -100,16 +101,16 @@ TEST(ResourceLimits, WallClockLimitStopsALongSolveAndFailsIt) {
                      (w.root / "jobs/long.json").string() + " >/dev/null"),
             0);
   const auto t0 = std::chrono::steady_clock::now();
-  EXPECT_EQ(runShell(kCli + " serve --once --poll 0.05 --max-seconds 3 --log-level warn --spool " + w.spool.string() +
+  EXPECT_EQ(runShell(kCli + " serve --once --poll 0.05 --max-seconds 1 --log-level warn --spool " + w.spool.string() +
                      " 2>" + (w.root / "serve.log").string()),
             0);
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   const auto failed = HostileWorld::listTree(w.spool / "failed");
   ASSERT_FALSE(failed.empty()) << "the job was not failed";
   const json r = readJson(w.spool / "failed" / failed.front() / "result.json");
-  std::printf("  wall-clock: serve took %.1f s with --max-seconds 3: %s\n", seconds, r["message"].get<std::string>().c_str());
+  std::printf("  wall-clock: serve took %.1f s with --max-seconds 1: %s\n", seconds, r["message"].get<std::string>().c_str());
   EXPECT_EQ(r["exit_code"], 1);
-  EXPECT_NE(r["message"].get<std::string>().find("wall-clock limit of 3 s (--max-seconds)"), std::string::npos);
+  EXPECT_NE(r["message"].get<std::string>().find("wall-clock limit of 1 s (--max-seconds)"), std::string::npos);
   EXPECT_LT(seconds, 60.0);
   EXPECT_FALSE(fs::exists(w.out / "long_solve"));
 }
@@ -150,8 +151,9 @@ TEST(ResourceLimits, DiskFullWhileWritingResultsPublishesNothingAndRequeues) {
   ASSERT_FALSE(history.empty());
   const std::string message = history.back()["message"];
   std::printf("  disk full: requeued as %s: %s\n", entry.c_str(), message.c_str());
-  EXPECT_EQ(history.back()["exit_code"], 1);
-  EXPECT_NE(message.find("File too large"), std::string::npos) << message;
+  // Retryable (the engine reports a failed image write as exit 3), naming the file it could not write.
+  EXPECT_TRUE(volstyle::jobs::isRetryable(history.back()["exit_code"].get<int>())) << history.back().dump();
+  EXPECT_NE(message.find("cannot write"), std::string::npos) << message;
   EXPECT_FALSE(fs::exists(w.out / "disk_full")) << "a partial output was published";
   for (const auto& p : HostileWorld::listTree(w.out)) EXPECT_EQ(p.find(".partial~"), std::string::npos) << p;
   for (const auto& p : HostileWorld::listTree(w.root / "out")) EXPECT_EQ(p.find("disk_full"), std::string::npos) << p;
