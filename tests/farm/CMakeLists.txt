@@ -2,7 +2,7 @@
 #   test_farm_slurm_script: pure script/array generation + the batch script run
 #     by bash with a fake volstyle and scontrol (label farm, ~5 s).
 #   test_farm_slurm_cluster: real munged/slurmctld/slurmd on localhost, real
-#     `volstyle submit --slurm` (label farm;slurm, ~90 s; needs root and the
+#     `volstyle submit --slurm` (label farm, ~75 s; needs root and the
 #     slurm-wlm + munge packages, skipped only when those are absent).
 find_package(GTest REQUIRED)
 include(GoogleTest)
@@ -23,4 +23,4 @@ target_link_libraries(test_farm_slurm_cluster PRIVATE volstyle_engine volstyle_f
 add_dependencies(test_farm_slurm_cluster volstyle)
 target_compile_definitions(test_farm_slurm_cluster PRIVATE VOLSTYLE_BINARY="$<TARGET_FILE:volstyle>")
 # Each test starts its own cluster (own ports, own munge socket), so the two may run in parallel.
-gtest_discover_tests(test_farm_slurm_cluster DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 400 LABELS "farm;slurm")
+gtest_discover_tests(test_farm_slurm_cluster DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 400 LABELS farm)
