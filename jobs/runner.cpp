@@ -332,6 +332,10 @@ JobExecutor makeEngineExecutor() {
       return JobOutcome::retry(ExitCode::Failure, "stopped at an iteration boundary on request; retry later");
     } catch (const InputError& e) {
       return JobOutcome::retry(ExitCode::MissingInput, e.what());
+    } catch (const OutputError& e) {
+      // Disk full, quota, permissions: nothing is published (the staging
+      // directory is discarded); another attempt, maybe on another node, may work.
+      return JobOutcome::retry(ExitCode::Failure, std::string("cannot write the job's outputs: ") + e.what());
     } catch (const SettingError& e) {
       return JobOutcome::failed(ExitCode::InvalidSpec, e.what());
     } catch (const vk::NoUsableDevice& e) {

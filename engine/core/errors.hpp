@@ -22,6 +22,20 @@ class InputError : public std::runtime_error {
   std::string problem_;
 };
 
+// An output file that cannot be written (disk full, quota, permissions, a
+// vanished directory). Not the job's fault and not its inputs': the runner
+// reports it as exit 1 (retry, maybe elsewhere), never as a missing input.
+// what() is one line: "<file>: <problem>".
+class OutputError : public std::runtime_error {
+ public:
+  OutputError(const std::filesystem::path& file, const std::string& problem)
+      : std::runtime_error(file.string() + ": " + problem), file_(file) {}
+  const std::filesystem::path& file() const { return file_; }
+
+ private:
+  std::filesystem::path file_;
+};
+
 // A setting that cannot work (bad camera, zero resolution, ...). what() names the setting.
 class SettingError : public std::runtime_error {
  public:

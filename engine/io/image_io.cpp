@@ -103,7 +103,7 @@ void writeExr(const fs::path& file, const ImageRGBA& img, const ImageMetadata& m
   }
   writeAtomically(file, [&](const fs::path& tmp) {
     auto out = OIIO::ImageOutput::create(tmp.string());
-    if (!out) throw InputError(file, "cannot create image writer (" + OIIO::geterror() + ")");
+    if (!out) throw OutputError(file, "cannot create image writer (" + OIIO::geterror() + ")");
     OIIO::ImageSpec spec(img.width, img.height, 4, OIIO::TypeDesc::FLOAT);
     spec.channelnames = {"R", "G", "B", "A"};
     spec.alpha_channel = 3;
@@ -120,7 +120,7 @@ void writeExr(const fs::path& file, const ImageRGBA& img, const ImageMetadata& m
     if (chroma) spec.attribute("chromaticities", OIIO::TypeDesc(OIIO::TypeDesc::FLOAT, 8), chroma->data());
     for (const auto& [k, m] : metadata.matrices) spec.attribute(k, OIIO::TypeMatrix44, &m[0][0]);
     if (!out->open(tmp.string(), spec) || !out->write_image(OIIO::TypeDesc::FLOAT, pixels->data()) || !out->close())
-      throw InputError(file, "cannot write EXR (" + out->geterror() + ")");
+      throw OutputError(file, "cannot write EXR (" + out->geterror() + ")");
   });
 }
 
@@ -184,12 +184,12 @@ void writePng(const fs::path& file, const ImageRGBA& img, int bitsPerSample) {
     }
   writeAtomically(file, [&](const fs::path& tmp) {
     auto out = OIIO::ImageOutput::create(tmp.string());
-    if (!out) throw InputError(file, "cannot create PNG writer");
+    if (!out) throw OutputError(file, "cannot create PNG writer");
     const auto type = bitsPerSample == 8 ? OIIO::TypeDesc::UINT8 : OIIO::TypeDesc::UINT16;
     OIIO::ImageSpec spec(img.width, img.height, 3, type);
     const void* data = bitsPerSample == 8 ? static_cast<const void*>(px8.data()) : px16.data();
     if (!out->open(tmp.string(), spec) || !out->write_image(type, data) || !out->close())
-      throw InputError(file, "cannot write PNG (" + out->geterror() + ")");
+      throw OutputError(file, "cannot write PNG (" + out->geterror() + ")");
   });
 }
 

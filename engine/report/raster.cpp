@@ -192,13 +192,13 @@ ImageRGBA Canvas::toImage() const {
 }
 
 void writePng(const std::filesystem::path& file, const Canvas& canvas) {
-  if (canvas.width() <= 0 || canvas.height() <= 0) throw InputError(file, "nothing to write: the image is empty");
+  if (canvas.width() <= 0 || canvas.height() <= 0) throw OutputError(file, "nothing to write: the image is empty");
   auto out = OIIO::ImageOutput::create(file.string());
-  if (!out) throw InputError(file, "cannot create an image writer: " + OIIO::geterror());
+  if (!out) throw OutputError(file, "cannot create an image writer: " + OIIO::geterror());
   OIIO::ImageSpec spec(canvas.width(), canvas.height(), 3, OIIO::TypeDesc::UINT8);
   std::vector<uint8_t> px = canvas.toRgb8();
   if (!out->open(file.string(), spec) || !out->write_image(OIIO::TypeDesc::UINT8, px.data()) || !out->close())
-    throw InputError(file, "cannot write the image: " + out->geterror());
+    throw OutputError(file, "cannot write the image: " + out->geterror());
 }
 
 // ---------------------------------------------------------------- text

@@ -103,9 +103,9 @@ void writeTurntableGif(const std::filesystem::path& file, const std::vector<Turn
                        const TurntableGifOptions& options) {
   const std::vector<Canvas> canvases = renderTurntableGifFrames(frames, options);
   auto out = OIIO::ImageOutput::create(file.string());
-  if (!out) throw InputError(file, "cannot create an image writer: " + OIIO::geterror());
+  if (!out) throw OutputError(file, "cannot create an image writer: " + OIIO::geterror());
   if (canvases.size() > 1 && !out->supports("multiimage"))
-    throw InputError(file, fmt::format("the {} writer cannot hold several frames", out->format_name()));
+    throw OutputError(file, fmt::format("the {} writer cannot hold several frames", out->format_name()));
   OIIO::ImageSpec spec(canvases[0].width(), canvases[0].height(), 3, OIIO::TypeDesc::UINT8);
   // GIF stores a delay per frame in 1/100 s; a rational of hundredths keeps it exact.
   const int fps[2] = {std::max(1, int(std::lround(options.framesPerSecond * 100.0))), 100};
@@ -117,9 +117,9 @@ void writeTurntableGif(const std::filesystem::path& file, const std::vector<Turn
     const bool opened = i == 0 ? out->open(file.string(), spec)
                                : out->open(file.string(), spec, OIIO::ImageOutput::AppendSubimage);
     if (!opened || !out->write_image(OIIO::TypeDesc::UINT8, px.data()))
-      throw InputError(file, fmt::format("cannot write frame {}: {}", i, out->geterror()));
+      throw OutputError(file, fmt::format("cannot write frame {}: {}", i, out->geterror()));
   }
-  if (!out->close()) throw InputError(file, "cannot finish the GIF: " + out->geterror());
+  if (!out->close()) throw OutputError(file, "cannot finish the GIF: " + out->geterror());
 }
 
 int countSubimages(const std::filesystem::path& file) {

@@ -151,8 +151,8 @@ TEST(ResourceLimits, DiskFullWhileWritingResultsPublishesNothingAndRequeues) {
   ASSERT_FALSE(history.empty());
   const std::string message = history.back()["message"];
   std::printf("  disk full: requeued as %s: %s\n", entry.c_str(), message.c_str());
-  // Retryable (the engine reports a failed image write as exit 3), naming the file it could not write.
-  EXPECT_TRUE(volstyle::jobs::isRetryable(history.back()["exit_code"].get<int>())) << history.back().dump();
+  // Retryable: exit 1 (a failed write is an OutputError, not a missing input), naming the file it could not write.
+  EXPECT_EQ(history.back()["exit_code"].get<int>(), 1) << history.back().dump();
   EXPECT_NE(message.find("cannot write"), std::string::npos) << message;
   EXPECT_FALSE(fs::exists(w.out / "disk_full")) << "a partial output was published";
   for (const auto& p : HostileWorld::listTree(w.out)) EXPECT_EQ(p.find(".partial~"), std::string::npos) << p;

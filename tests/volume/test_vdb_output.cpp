@@ -210,13 +210,13 @@ TEST(VdbOutput, AlbedoAndEmissionCanBeLeftOut) {
   EXPECT_EQ(file.getMetadata()->metaValue<std::string>("creator"), softwareVersion());
 }
 
-TEST(VdbOutput, UnwritableDestinationIsAnInputErrorAndLeavesNothing) {
+TEST(VdbOutput, UnwritableDestinationIsAnOutputErrorAndLeavesNothing) {
   Medium m = homogeneousBox(4, 1.0);
   fs::path f = tempDir() / "no_such_dir" / "volume.vdb";
   try {
     writeVdb(f, m);
     ADD_FAILURE() << "no error";
-  } catch (const InputError& e) {
+  } catch (const OutputError& e) {
     EXPECT_NE(std::string(e.what()).find("cannot write OpenVDB file"), std::string::npos) << e.what();
   }
   EXPECT_FALSE(fs::exists(f));
