@@ -3,11 +3,13 @@
 // recorded in every result manifest). Farm managers key retry policy on them:
 //
 //   0 done           the job finished and its outputs are published
-//   1 failure        any other failure (crash, I/O error, interrupted): retry
+//   1 failure        any other failure (crash, I/O error, outputs not writable,
+//                    interrupted, over the wall-clock limit): retry
 //   2 invalid_spec   the job spec is wrong: do NOT retry, fix the spec
 //   3 missing_input  an input file is missing or unreadable: retry later
-//   4 no_device      no usable GPU / Vulkan device (and no CPU fallback allowed):
-//                    retry on another node
+//   4 no_device      no usable GPU / Vulkan device (and no CPU fallback allowed),
+//                    or the device failed the job (lost, out of memory): retry
+//                    on another node
 
 #include <string_view>
 
@@ -42,7 +44,7 @@ constexpr std::string_view exitCodeDescription(int code) {
     case 0: return "done: the job finished and its outputs are published";
     case 2: return "invalid spec: fix the job spec, do not retry";
     case 3: return "missing input: an input file is missing or unreadable; retry later";
-    case 4: return "no usable device: no GPU matched and CPU fallback is off; retry on another node";
+    case 4: return "no usable device (no GPU matched and CPU fallback is off), or the device was lost / ran out of memory; retry on another node";
     default: return "other failure (crash, I/O error, interrupted); retry";
   }
 }
@@ -57,6 +59,6 @@ inline constexpr std::string_view kExitCodeHelp =
     "  1  other failure (crash, I/O error, interrupted): retry\n"
     "  2  invalid spec: fix the spec, do not retry\n"
     "  3  missing input file: retry later\n"
-    "  4  no usable device: retry on another node\n";
+    "  4  no usable device, or device lost / out of device memory: retry on another node\n";
 
 }  // namespace volstyle::jobs
