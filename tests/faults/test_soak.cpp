@@ -10,7 +10,7 @@
 //    and the EXR reads back;
 //  * the one worker that is never killed holds as many file descriptors and (to
 //    within a bound) as much memory at the end as after its warm-up.
-// Sizes: VOLSTYLE_SOAK_JOBS (default 100), VOLSTYLE_SOAK_SUBMITTERS (4),
+// Sizes: VOLSTYLE_SOAK_JOBS (default 250), VOLSTYLE_SOAK_SUBMITTERS (4),
 // VOLSTYLE_SOAK_KILL_MS (mean ms between kills, 4000), VOLSTYLE_SOAK_SECONDS
 // (deadline, 900). The figures are printed as one [  SOAK    ] line.
 #include "io/image_io.hpp"
@@ -58,7 +58,7 @@ struct WorkerSlot {
 }  // namespace
 
 TEST(Soak, ThreeWorkersHundredsOfJobsRandomKills) {
-  const int jobs = envInt("VOLSTYLE_SOAK_JOBS", 100);
+  const int jobs = envInt("VOLSTYLE_SOAK_JOBS", 250);
   const int submitters = std::max(1, envInt("VOLSTYLE_SOAK_SUBMITTERS", 4));
   const int killMeanMs = std::max(50, envInt("VOLSTYLE_SOAK_KILL_MS", 4000));
   const auto deadline = Clock::now() + std::chrono::seconds(envInt("VOLSTYLE_SOAK_SECONDS", 900));
