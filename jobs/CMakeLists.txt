@@ -24,6 +24,7 @@ foreach(_name IN LISTS _jobs_schemas)
 endforeach()
 
 add_library(volstyle_jobs STATIC
+  child_output.cpp
   durable_fs.cpp
   frame_jobs.cpp
   frames.cpp

@@ -1,12 +1,11 @@
 #include "jobs/slurm_submit.hpp"
 
-#include <poll.h>
+#include "jobs/child_output.hpp"
+
 #include <spawn.h>
 #include <sys/stat.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
-#include <array>
 #include <cerrno>
 #include <cstring>
 #include <stdexcept>
@@ -27,14 +26,9 @@ namespace fs = std::filesystem;
 
 namespace {
 
-struct Captured {
-  int status = -1;  ///< exit status, or 128+N when killed by signal N
-  std::string out, err;
-};
-
 // Runs argv[0] from PATH with stdout and stderr captured (both read through
-// poll so a chatty child cannot block on a full pipe).
-Captured runCaptured(const std::vector<std::string>& argv) {
+// poll so a chatty child cannot block on a full pipe; see child_output.hpp).
+ChildOutput runCaptured(const std::vector<std::string>& argv) {
   int outPipe[2], errPipe[2];
   if (::pipe(outPipe) != 0) throw std::runtime_error(fmt::format("pipe: {}", std::strerror(errno)));
   if (::pipe(errPipe) != 0) {
@@ -61,32 +55,7 @@ Captured runCaptured(const std::vector<std::string>& argv) {
     ::close(errPipe[0]);
     throw std::runtime_error(fmt::format("cannot run {}: {}", argv[0], std::strerror(rc)));
   }
-  Captured c;
-  std::array<pollfd, 2> fds{pollfd{outPipe[0], POLLIN, 0}, pollfd{errPipe[0], POLLIN, 0}};
-  int open = 2;
-  char buf[4096];
-  while (open > 0) {
-    if (::poll(fds.data(), fds.size(), -1) < 0) {
-      if (errno == EINTR) continue;
-      break;
-    }
-    for (int i = 0; i < 2; ++i) {
-      if (fds[i].fd < 0 || !(fds[i].revents & (POLLIN | POLLHUP | POLLERR))) continue;
-      const ssize_t n = ::read(fds[i].fd, buf, sizeof buf);
-      if (n > 0) {
-        (i == 0 ? c.out : c.err).append(buf, size_t(n));
-      } else if (n == 0 || errno != EINTR) {
-        ::close(fds[i].fd);
-        fds[i].fd = -1;
-        --open;
-      }
-    }
-  }
-  int st = 0;
-  while (::waitpid(pid, &st, 0) < 0 && errno == EINTR) {
-  }
-  c.status = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
-  return c;
+  return collectChild(pid, outPipe[0], errPipe[0]);
 }
 
 std::string trimmed(std::string s) {
@@ -162,7 +131,7 @@ void writeSubmission(const Submission& s, const std::vector<PlannedJob>& jobs) {
 
 std::string submitToSlurm(Submission& s, const std::string& sbatch) {
   const std::vector<std::string> argv{sbatch, "--parsable", s.script.string()};
-  Captured c = runCaptured(argv);
+  ChildOutput c = runCaptured(argv);
   if (c.status != 0)
     throw std::runtime_error(fmt::format("{} --parsable {} failed (exit {}): {}", sbatch, s.script.string(), c.status,
                                          trimmed(c.err).empty() ? "(no message)" : trimmed(c.err)));

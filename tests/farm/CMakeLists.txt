@@ -9,7 +9,7 @@ include(GoogleTest)
 
 add_library(volstyle_farm_testing STATIC slurm_cluster.cpp)
 target_include_directories(volstyle_farm_testing PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(volstyle_farm_testing PUBLIC fmt::fmt)
+target_link_libraries(volstyle_farm_testing PUBLIC volstyle_jobs fmt::fmt)
 target_compile_features(volstyle_farm_testing PUBLIC cxx_std_20)
 
 add_executable(test_farm_slurm_script test_slurm_script.cpp)

@@ -1,9 +1,10 @@
 #include "slurm_cluster.hpp"
 
+#include "jobs/child_output.hpp"
+
 #include <arpa/inet.h>
 #include <fcntl.h>
 #include <netinet/in.h>
-#include <poll.h>
 #include <signal.h>
 #include <spawn.h>
 #include <sys/socket.h>
@@ -89,29 +90,10 @@ CommandResult runCommandTo(const std::vector<std::string>& argv, const std::map<
     r.err = fmt::format("cannot run {}: {}", argv[0], std::strerror(rc));
     return r;
   }
-  std::array<pollfd, 2> fds{pollfd{outPipe[0], POLLIN, 0}, pollfd{errPipe[0], POLLIN, 0}};
-  int open = 2;
-  char buf[4096];
-  while (open > 0) {
-    if (::poll(fds.data(), fds.size(), -1) < 0) {
-      if (errno == EINTR) continue;
-      break;
-    }
-    for (int i = 0; i < 2; ++i) {
-      if (fds[i].fd < 0 || !(fds[i].revents & (POLLIN | POLLHUP | POLLERR))) continue;
-      const ssize_t n = ::read(fds[i].fd, buf, sizeof buf);
-      if (n > 0) (i == 0 ? r.out : r.err).append(buf, size_t(n));
-      else if (n == 0 || errno != EINTR) {
-        ::close(fds[i].fd);
-        fds[i].fd = -1;
-        --open;
-      }
-    }
-  }
-  int st = 0;
-  while (::waitpid(pid, &st, 0) < 0 && errno == EINTR) {
-  }
-  r.status = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+  const jobs::ChildOutput c = jobs::collectChild(pid, outPipe[0], errPipe[0]);
+  r.status = c.status;
+  r.out = c.out;
+  r.err = c.err;
   return r;
 }
 
