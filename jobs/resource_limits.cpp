@@ -86,8 +86,9 @@ u64 mul(u64 a, u64 b) {
   return a * b;
 }
 
-Terms hostTerms(const JobSpec& spec, const VolumeFootprint& v) {
-  const u64 slots = mul(v.bricks, kBrickVoxels);
+// Pixels of the job's views and of its novel-view ring (square, at the first
+// view's width as the runner renders them; 256 when there is no view).
+std::pair<u64, u64> pixelCounts(const JobSpec& spec) {
   u64 viewPixels = 0;
   for (const auto& view : spec.views) viewPixels += pixelsOf(view.camera);
   u64 novelPixels = 0;
@@ -95,6 +96,12 @@ Terms hostTerms(const JobSpec& spec, const VolumeFootprint& v) {
     const u64 res = spec.views.empty() || !spec.views.front().camera.resolved() ? 256 : u64(spec.views.front().camera.width);
     novelPixels = mul(u64(spec.outputs.novelViews.count), res * res);
   }
+  return {viewPixels, novelPixels};
+}
+
+Terms hostTerms(const JobSpec& spec, const VolumeFootprint& v) {
+  const u64 slots = mul(v.bricks, kBrickVoxels);
+  const auto [viewPixels, novelPixels] = pixelCounts(spec);
   const bool stylize = spec.task == Task::Stylize;
   const u64 unk = mul(slots, u64(unknownsPerSlot(spec)));
 
@@ -125,13 +132,7 @@ Terms hostTerms(const JobSpec& spec, const VolumeFootprint& v) {
 
 Terms deviceTerms(const JobSpec& spec, const VolumeFootprint& v) {
   const u64 slots = mul(v.bricks, kBrickVoxels);
-  u64 viewPixels = 0;
-  for (const auto& view : spec.views) viewPixels += pixelsOf(view.camera);
-  u64 novelPixels = 0;
-  if (spec.outputs.wants(RenderKind::Novel) && spec.outputs.novelViews.count > 0) {
-    const u64 res = spec.views.empty() || !spec.views.front().camera.resolved() ? 256 : u64(spec.views.front().camera.width);
-    novelPixels = mul(u64(spec.outputs.novelViews.count), res * res);
-  }
+  const auto [viewPixels, novelPixels] = pixelCounts(spec);
   Terms t;
   // sigma_t, emission, albedo, in-scatter: 1 + 3 + 3 + 3 floats per slot.
   t.add("volume fields", mul(slots, 10 * kFloat));
