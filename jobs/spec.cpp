@@ -1,5 +1,6 @@
 #include "jobs/spec.hpp"
 
+#include <charconv>
 #include <unistd.h>
 
 #include <algorithm>
@@ -302,8 +303,15 @@ class Checker {
     const std::string v = it->get<std::string>();
     std::smatch m;
     if (!std::regex_match(v, m, re)) return true;  // pattern error from the schema
-    const int major = std::stoi(m[1].str());
-    const int minor = std::stoi(m[2].str());
+    // Digits only (the regex); a part too long for an int is as unsupported as
+    // any other number (std::stoi would throw out_of_range: a fuzz finding).
+    const auto versionPart = [](const std::string& digits) {
+      int value = 0;
+      const auto r = std::from_chars(digits.data(), digits.data() + digits.size(), value);
+      return r.ec == std::errc() ? value : std::numeric_limits<int>::max();
+    };
+    const int major = versionPart(m[1].str());
+    const int minor = versionPart(m[2].str());
     if (major != kSchemaMajor) {
       error("/schema_version",
             fmt::format("unsupported schema_version \"{}\": this volstyle reads schema_version {}.x", v, kSchemaMajor),
