@@ -7,6 +7,7 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include "cli/base_option.hpp"
 #include "jobs/exit_codes.hpp"
 #include "jobs/frame_jobs.hpp"
 #include "jobs/frames.hpp"
@@ -26,7 +27,7 @@ void addFramesCommand(CLI::App& app) {
       "(`volstyle run JOB.json --frame F`). A job without frames prints nothing. Input files are not checked "
       "(use `volstyle validate`), so this is fast enough for a farm submitter.");
   cmd->add_option("JOB.json", a->job, "The job spec")->required();
-  cmd->add_option("--base", a->base, "Base directory for relative paths in the spec (default: the current directory)");
+  addBaseOption(cmd, a->base);
   cmd->add_flag("--slurm-array", a->slurm,
                 "Print one line in sbatch --array syntax instead (\"1-3,7\": runs of consecutive frames as A-B)");
   cmd->footer(

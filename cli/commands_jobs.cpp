@@ -7,6 +7,7 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include "cli/base_option.hpp"
 #include "cli/device_flags.hpp"
 #include "cli/guard_flags.hpp"
 #include "cli/submit_slurm_options.hpp"
@@ -27,10 +28,6 @@ struct Shared {
   JobExecutor executor;
   JobCommandOptions options;
 };
-
-const char* kBaseHelp =
-    "Base directory for relative paths in the spec (default: the current directory). "
-    "Paths never resolve against the spec file's own location.";
 
 void finish(int code) {
   std::fflush(stdout);
@@ -111,7 +108,7 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
         "complete. Progress goes to stdout as ALF_PROGRESS n% lines (a bar on a terminal), the log to stderr. "
         "SIGTERM/SIGINT stop the job at the next iteration boundary and publish nothing (exit 1).");
     cmd->add_option("JOB.json", a->job, "The job spec")->required();
-    cmd->add_option("--base", a->base, kBaseHelp);
+    addBaseOption(cmd, a->base);
     cmd->add_option("--out", a->out,
                     "Output directory, overriding outputs.directory (relative to the current directory)");
     cmd->add_option("--progress", a->progress, "Progress style on stdout: auto (bar on a terminal, else alf), alf, bar, log, none")
@@ -165,7 +162,7 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
         "errors), and semantic checks (views, cameras, colour spaces, input files exist, image sizes). Every "
         "problem is printed at once on stdout, one per line, as FILE: /json/pointer: message.");
     cmd->add_option("JOB.json", a->job, "The job spec")->required();
-    cmd->add_option("--base", a->base, kBaseHelp);
+    addBaseOption(cmd, a->base);
     cmd->add_flag("--json", a->json, "Print the report as JSON ({ok, exit_code, diagnostics[]})");
     cmd->add_flag("--print-resolved", a->printResolved,
                   "If valid, print the resolved spec (defaults filled in, absolute paths) on stdout");
@@ -221,7 +218,7 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
         "job); the array job id is printed.");
     cmd->add_option("JOB.json", a->jobs, "The job spec (with --slurm: one or more)")->required();
     cmd->add_option("--spool", a->spool, "Spool directory (created if missing); required without --slurm");
-    cmd->add_option("--base", a->base, kBaseHelp);
+    addBaseOption(cmd, a->base);
     cmd->add_flag("--allow-missing-inputs", a->allowMissing,
                   "Enqueue even if input files do not exist yet (e.g. written by an upstream farm job)");
     addSlurmSubmitOptions(cmd, a->slurm);
