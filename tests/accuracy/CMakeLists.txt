@@ -6,6 +6,7 @@
 #  test_pareto_chart     the chart's Pareto front and drawing. <1 s.
 add_executable(test_accuracy
   ${CMAKE_SOURCE_DIR}/tests/engine/device_fixture.cpp
+  ${CMAKE_SOURCE_DIR}/tests/engine/dot_product_check.cpp
   test_exact_traversal.cpp
   test_march_convergence.cpp
   test_pareto_chart.cpp

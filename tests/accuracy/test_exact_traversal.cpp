@@ -6,6 +6,7 @@
 //    segment, at its midpoint), so unlike the march (tests/engine/
 //    test_forward_vs_twin.cpp) it is held to the same 1e-4 relative RMS as trilinear.
 #include "device_fixture.hpp"
+#include "dot_product_check.hpp"
 
 #include "operators/cpu_twin.hpp"
 #include "operators/device_scene.hpp"
@@ -15,16 +16,10 @@
 
 #include <cmath>
 #include <iostream>
-#include <random>
 
 namespace volstyle::test {
 namespace {
 
-double dotD(const std::vector<double>& a, const std::vector<double>& b) {
-  double s = 0;
-  for (size_t i = 0; i < a.size(); ++i) s += a[i] * b[i];
-  return s;
-}
 std::vector<double> toDouble(std::span<const float> v) { return {v.begin(), v.end()}; }
 
 struct ExactCase {
@@ -37,52 +32,12 @@ class ExactDotProduct : public DeviceTest, public ::testing::WithParamInterface<
 
 TEST_P(ExactDotProduct, AdjointIsExactTranspose) {
   const auto [lin, basis, naive] = GetParam();
-  const uint64_t seed = testSeed();
-  std::cout << "seed " << seed << " (replay with VOLSTYLE_SEED=" << seed << ")\n";
-  std::mt19937_64 rng(seed);
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
-
-  Medium m = proceduralCloud(20, 4.0, 3);
-  EnvironmentMap env = EnvironmentMap::constant({1.0f, 0.9f, 0.8f});
-  MarchSettings settings{.stepsPerVoxel = 1.5, .basis = basis, .traversal = Traversal::Exact, .naive = naive};
-  auto views = ringCameras({0, 0, 0}, 3.5, 25.0, 2, {0, 1, 0}, 40.0, 24, 20, 17.0);
-
-  DeviceScene scene(context(), m, env);
-  scene.computeInscatter(sampleLightDirections(env, {}, 16, 2), settings);
-  RayOperator op(scene, views, settings);
-  CpuTwin twin(m, env, views, settings);
-  auto lscat = scene.downloadInscatter();
-  twin.setInscatter(toDouble(lscat));
-
-  std::vector<double> x(op.unknownSize(lin)), y(op.residualSize());
-  for (auto& v : x) v = u(rng);
-  for (size_t i = 0; i < y.size(); ++i) y[i] = (i % 4 == 3) ? 0.0 : u(rng);
-
-  auto Wx = twin.applyW(lin, x);
-  auto Wty = twin.applyWt(lin, y);
-  double scale = std::sqrt(dotD(Wx, Wx)) * std::sqrt(dotD(y, y));
-  double twinErr = std::abs(dotD(Wx, y) - dotD(x, Wty)) / scale;
-
-  std::vector<float> xf(x.begin(), x.end()), yf(y.begin(), y.end());
-  vk::DeviceBuffer xb(context(), xf.size() * 4, "x"), yb(context(), yf.size() * 4, "y");
-  vk::DeviceBuffer wxb(context(), yf.size() * 4, "Wx"), wtyb(context(), xf.size() * 4, "Wty");
-  xb.upload(xf.data(), xf.size() * 4);
-  yb.upload(yf.data(), yf.size() * 4);
-  op.applyW(lin, xb, wxb);
-  op.applyWt(lin, yb, wtyb);
-  auto wx = toDouble(wxb.view<const float>());
-  auto wty = toDouble(wtyb.view<const float>());
-  std::vector<double> xr(xf.begin(), xf.end()), yr(yf.begin(), yf.end());
-  double devErr = std::abs(dotD(wx, yr) - dotD(xr, wty)) / (std::sqrt(dotD(wx, wx)) * std::sqrt(dotD(yr, yr)));
-  // The device W itself is the twin's W (not just some self-consistent pair).
-  double wErr = relativeRms(Wx, wx);
-
-  std::cout << name(lin) << (basis == Basis::Box ? " box" : " trilinear") << (naive ? " naive" : " fast")
-            << ": dot-product twin " << twinErr << ", device " << devErr << "; W device vs twin " << wErr << "\n";
-  EXPECT_GT(scale, 0.0);
-  EXPECT_LE(twinErr, 1e-12);
-  EXPECT_LE(devErr, 1e-5);
-  EXPECT_LE(wErr, 1e-4);
+  const MarchSettings settings{.stepsPerVoxel = 1.5, .basis = basis, .traversal = Traversal::Exact, .naive = naive};
+  const DotProductErrors e = checkDotProduct(standardDotProductScene(), settings, lin);
+  EXPECT_GT(e.scale, 0.0);
+  EXPECT_LE(e.twin, 1e-12);
+  EXPECT_LE(e.device, 1e-5);
+  EXPECT_LE(e.wDeviceVsTwin, 1e-4);
 }
 
 std::vector<ExactCase> exactCases() {
@@ -95,10 +50,7 @@ std::vector<ExactCase> exactCases() {
 }
 
 INSTANTIATE_TEST_SUITE_P(Exact, ExactDotProduct, ::testing::ValuesIn(exactCases()), [](const auto& info) {
-  std::string n = name(info.param.lin);
-  for (auto& c : n)
-    if (c == '+') c = '_';
-  return n + (info.param.basis == Basis::Box ? "_box" : "_trilinear") + (info.param.naive ? "_naive" : "");
+  return caseName(info.param.lin, info.param.basis) + (info.param.naive ? "_naive" : "");
 });
 
 std::vector<Camera> framingCameras(const Medium& m, int count, int res) {

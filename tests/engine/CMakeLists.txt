@@ -1,5 +1,6 @@
 add_executable(test_engine
   device_fixture.cpp
+  dot_product_check.cpp
   test_forward_vs_twin.cpp
   test_adjoint.cpp
   test_analytic.cpp
