@@ -20,6 +20,9 @@ add_library(volstyle_engine STATIC
   operators/device_scene.cpp
   operators/ray_operator.cpp
   operators/cpu_twin.cpp
+  operators/storage_precision.cpp
+  operators/half_packer.cpp
+  operators/storage_decision.cpp
   linalg/device_vectors.cpp
   solve/device_space.cpp
   stylize/stylize.cpp

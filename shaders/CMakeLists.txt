@@ -48,6 +48,7 @@ volstyle_shader(NAME inscatter         SOURCE inscatter.comp)
 volstyle_shader(NAME vector_ops        SOURCE vector_ops.comp)
 volstyle_shader(NAME vector_dot        SOURCE vector_dot.comp)
 volstyle_shader(NAME laplacian         SOURCE laplacian.comp)
+volstyle_shader(NAME pack_half         SOURCE pack_half.comp)
 
 # Registry: name -> words, generated from the list above.
 set(registry ${VOLSTYLE_SPIRV_DIR}/shader_registry.cpp)

@@ -15,6 +15,8 @@ layout(local_size_x = 64) in;
 layout(constant_id = VS_SC_BASIS) const int BASIS = VS_BASIS_TRILINEAR;
 layout(constant_id = VS_SC_FAST) const int FAST = 1;  // skip 4^3 blocks without extinction (exact: they add 0 to tau)
 layout(constant_id = VS_SC_TRAVERSAL) const int TRAVERSAL = VS_TRAVERSAL_MARCH;
+layout(constant_id = VS_SC_PRECISION) const uint PRECISION = 0u;  // VS_HALF_SIGMA_T: sigma_t stored as halves
+const bool HALF_SIGMA = (PRECISION & VS_HALF_SIGMA_T) != 0u;
 layout(buffer_reference, std430, buffer_reference_align = 16) readonly buffer InscatterParamsRef { InscatterParams p; };
 layout(buffer_reference, std430, buffer_reference_align = 16) readonly buffer LightRef { LightSample v[]; };
 layout(push_constant) uniform Push { InscatterPush pc; };
@@ -29,7 +31,6 @@ void main() {
             ivec3(local & 7u, (local >> 3) & 7u, local >> 6);
   vec3 x = vec3(v);
   UintRef brickTable = UintRef(P.brickTable);
-  FloatRef sigmaT = FloatRef(P.sigmaT);
   ivec3 gridDims = P.gridDims.xyz, brickDims = P.brickDims.xyz;
   LightRef lights = LightRef(P.lights);
   UintRef occupancy = UintRef(P.occupancy);
@@ -65,7 +66,7 @@ void main() {
         BasisTaps taps;
         if (FAST != 0) basisTapsFast(brickTable, gridDims, brickDims, p, BASIS, taps);
         else basisTaps(brickTable, gridDims, brickDims, p, BASIS, taps);
-        tau += sampleScalar(sigmaT, taps) * ds;
+        tau += sampleScalar(P.sigmaT, taps, HALF_SIGMA) * ds;
       }
     }
     L += ls.weight.rgb * exp(-tau);

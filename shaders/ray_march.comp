@@ -34,6 +34,16 @@ layout(constant_id = VS_SC_MODE) const int MODE = VS_MODE_RENDER;
 layout(constant_id = VS_SC_BASIS) const int BASIS = VS_BASIS_TRILINEAR;
 layout(constant_id = VS_SC_FAST) const int FAST = 1;
 layout(constant_id = VS_SC_TRAVERSAL) const int TRAVERSAL = VS_TRAVERSAL_MARCH;
+layout(constant_id = VS_SC_PRECISION) const uint PRECISION = 0u;  // VS_HALF_* bits: fields stored as packed halves
+const bool HALF_SIGMA = (PRECISION & VS_HALF_SIGMA_T) != 0u;
+const bool HALF_EMISSION = (PRECISION & VS_HALF_EMISSION) != 0u;
+const bool HALF_ALBEDO = (PRECISION & VS_HALF_ALBEDO) != 0u;
+const bool HALF_LSCAT = (PRECISION & VS_HALF_LSCAT) != 0u;
+#if VS_ADJOINT
+const bool HALF_UNKNOWN = false;  // Wᵀ writes fp32 gradients
+#else
+const bool HALF_UNKNOWN = (PRECISION & VS_HALF_UNKNOWN) != 0u;
+#endif
 
 layout(buffer_reference, std430, buffer_reference_align = 16) readonly buffer MarchParamsRef { MarchParams p; };
 layout(push_constant) uniform Push { MarchPush pc; };
@@ -185,25 +195,25 @@ void main() {
         if (fastScatter) holdOrFlush(unknown, held, cell, taps, y * ds, vec3(0.0), 0u, false);
         else scatterRGB(unknown, taps, 0u, y * ds);
 #else
-        acc += ds * sampleRGB(unknown, taps, 0u);
+        acc += ds * sampleRGB(P.unknown, taps, 0u, HALF_UNKNOWN);
 #endif
         continue;
       }
-      float sigma = sampleScalar(FloatRef(P.sigmaT), taps);
+      float sigma = sampleScalar(P.sigmaT, taps, HALF_SIGMA);
       float wT = T * oneMinusExpNeg(sigma * ds);
       if (wT > 0.0) {
         if (MODE == VS_MODE_RENDER) {
 #if !VS_ADJOINT
-          vec3 le = sampleRGB(FloatRef(P.emission), taps, 0u);
-          vec3 rho = sampleRGB(FloatRef(P.albedo), taps, 0u);
-          vec3 ls = sampleRGB(FloatRef(P.lscat), taps, 0u);
+          vec3 le = sampleRGB(P.emission, taps, 0u, HALF_EMISSION);
+          vec3 rho = sampleRGB(P.albedo, taps, 0u, HALF_ALBEDO);
+          vec3 ls = sampleRGB(P.lscat, taps, 0u, HALF_LSCAT);
           acc += wT * (le + rho * ls);
 #endif
         }
 #if VS_ADJOINT
         if (fastScatter && MODE != VS_MODE_RENDER) {
           // One held cell for both blocks of JOINT; albedo alone uses block 0.
-          vec3 ls = (MODE == VS_MODE_EMISSION) ? vec3(0.0) : sampleRGB(FloatRef(P.lscat), taps, 0u);
+          vec3 ls = (MODE == VS_MODE_EMISSION) ? vec3(0.0) : sampleRGB(P.lscat, taps, 0u, HALF_LSCAT);
           vec3 yw1 = (MODE == VS_MODE_ALBEDO) ? y * wT * ls : y * wT;
           holdOrFlush(unknown, held, cell, taps, yw1, y * wT * ls, albedoBase, useSecond);
         } else
@@ -213,15 +223,15 @@ void main() {
 #if VS_ADJOINT
             scatterRGB(unknown, taps, 0u, y * wT);
 #else
-            acc += wT * sampleRGB(unknown, taps, 0u);
+            acc += wT * sampleRGB(P.unknown, taps, 0u, HALF_UNKNOWN);
 #endif
           }
           if (MODE == VS_MODE_ALBEDO || MODE == VS_MODE_JOINT) {
-            vec3 ls = sampleRGB(FloatRef(P.lscat), taps, 0u);
+            vec3 ls = sampleRGB(P.lscat, taps, 0u, HALF_LSCAT);
 #if VS_ADJOINT
             scatterRGB(unknown, taps, albedoBase, y * wT * ls);
 #else
-            acc += wT * ls * sampleRGB(unknown, taps, albedoBase);
+            acc += wT * ls * sampleRGB(P.unknown, taps, albedoBase, HALF_UNKNOWN);
 #endif
           }
         }

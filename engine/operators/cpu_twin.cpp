@@ -34,6 +34,26 @@ CpuTwin::CpuTwin(const Medium& medium, const EnvironmentMap& env, std::vector<Ca
     pixelCount_ += v.pixelCount();
   }
   lscat_.assign(medium_.grid.slotCount() * 3, 0.0);
+  const StoragePrecision& st = settings_.storage;
+  if (st.sigmaT == Precision::Fp16 || st.emission == Precision::Fp16 || st.albedo == Precision::Fp16) {
+    stored_ = std::make_unique<Medium>(medium_);
+    auto round = [](Precision p, VoxelField& f) {
+      for (float& v : f.values) v = stored(p, v);
+    };
+    round(st.sigmaT, stored_->sigmaT);
+    round(st.emission, stored_->emission);
+    round(st.albedo, stored_->albedo);
+  }
+}
+
+void CpuTwin::roundInscatterToStorage() {
+  if (settings_.storage.lscat != Precision::Fp16) return;
+  for (double& v : lscat_) v = roundToHalf(float(v));
+}
+
+void CpuTwin::setInscatter(std::vector<double> lscat) {
+  lscat_ = std::move(lscat);
+  roundInscatterToStorage();
 }
 
 void CpuTwin::basisTaps(glm::dvec3 p, Taps& out) const {
@@ -105,7 +125,7 @@ double CpuTwin::marchPixel(size_t view, int px, int py, bool needsTransmittance,
       return;
     }
     // Same structure as ray_march.comp: T_j = exp(-tau_j), alpha_j = 1 - exp(-sigma_j ds).
-    double sigmaDs = sampleScalar(medium_.sigmaT, taps) * ds;
+    double sigmaDs = sampleScalar(fields().sigmaT, taps) * ds;
     double wT = T * -std::expm1(-sigmaDs);
     if (wT > 0.0) visit(taps, wT, ds);
     tau += sigmaDs;
@@ -132,12 +152,13 @@ const std::vector<double>& CpuTwin::computeInscatter(const std::vector<LightDire
       double tau = 0.0;
       forEachSample(shadow, x, dir, 0.0, t1, glm::length(dir), [&](double t, double dt) {
         basisTaps(x + dir * t, taps);
-        tau += sampleScalar(medium_.sigmaT, taps) * dt;
+        tau += sampleScalar(fields().sigmaT, taps) * dt;
       });
       L += light.weight * std::exp(-tau);
     }
     for (int c = 0; c < 3; ++c) lscat_[size_t(s) * 3 + c] = L[c];
   }
+  roundInscatterToStorage();
   return lscat_;
 }
 
@@ -149,7 +170,7 @@ std::vector<double> CpuTwin::render() const {
       for (int px = 0; px < cam.width; ++px) {
         glm::dvec3 acc(0.0);
         double T = marchPixel(v, px, py, true, [&](const Taps& t, double wT, double) {
-          acc += wT * (sampleRGB(medium_.emission, t) + sampleRGB(medium_.albedo, t) * sampleRGB(lscat_, 0, t));
+          acc += wT * (sampleRGB(fields().emission, t) + sampleRGB(fields().albedo, t) * sampleRGB(lscat_, 0, t));
         });
         glm::dvec3 bg = env_.radiance(glm::dmat3(cam.worldFromCamera) * cam.directionCamera(px, py));
         size_t k = (pixelOffset_[v] + size_t(py) * cam.width + px) * kPixelComponents;
@@ -160,7 +181,14 @@ std::vector<double> CpuTwin::render() const {
   return out;
 }
 
-std::vector<double> CpuTwin::applyW(Linearisation l, const std::vector<double>& x) const {
+std::vector<double> CpuTwin::applyW(Linearisation l, const std::vector<double>& xIn) const {
+  // fp16 unknowns: the device packs its fp32 x to halves before the march.
+  std::vector<double> xHalf;
+  if (settings_.storage.unknown == Precision::Fp16) {
+    xHalf.resize(xIn.size());
+    for (size_t i = 0; i < xIn.size(); ++i) xHalf[i] = roundToHalf(float(xIn[i]));
+  }
+  const std::vector<double>& x = xHalf.empty() ? xIn : xHalf;
   std::vector<double> y(residualSize(), 0.0);
   const size_t albedoBase = l == Linearisation::Joint ? medium_.grid.slotCount() * 3 : 0;
   const bool needsT = l != Linearisation::Extinction;

@@ -13,6 +13,7 @@
 #include "volume/medium.hpp"
 
 #include <array>
+#include <memory>
 #include <vector>
 
 namespace volstyle {
@@ -26,9 +27,15 @@ class CpuTwin {
   size_t unknownSize(Linearisation l) const { return medium_.grid.slotCount() * 3 * unknownBlocks(l); }
   const std::vector<Camera>& views() const { return views_; }
 
+  // Storage precision (settings.storage) is modelled, not imitated: a field stored as
+  // fp16 on the device is read here rounded to half exactly as the device rounds it
+  // (roundToHalf), everything else stays double. Lscat is computed in double and then
+  // rounded like the device's fp32 sum (float, then half); setInscatter rounds alike;
+  // applyW reads x rounded to half when storage.unknown is fp16.
+
   // Lscat per slot (RGB) from the given light directions; also kept for later calls.
   const std::vector<double>& computeInscatter(const std::vector<LightDirection>& lights);
-  void setInscatter(std::vector<double> lscat) { lscat_ = std::move(lscat); }
+  void setInscatter(std::vector<double> lscat);
   const std::vector<double>& inscatter() const { return lscat_; }
 
   // Full render of every view: RGB radiance and transmittance per pixel.
@@ -55,7 +62,12 @@ class CpuTwin {
   glm::dvec3 sampleRGB(const std::vector<double>& f, size_t base, const Taps& t) const;
   glm::dvec3 sampleRGB(const VoxelField& f, const Taps& t) const;
 
+  // The fields as stored: medium_ itself, or a copy rounded to half where storage says fp16.
+  const Medium& fields() const { return stored_ ? *stored_ : medium_; }
+  void roundInscatterToStorage();
+
   const Medium& medium_;
+  std::unique_ptr<Medium> stored_;
   const EnvironmentMap& env_;
   std::vector<Camera> views_;
   std::vector<size_t> pixelOffset_;

@@ -16,19 +16,30 @@ vk::DeviceBuffer makeBuffer(const vk::Context& ctx, const std::vector<T>& data, 
   if (!data.empty()) b.upload(data.data(), data.size() * sizeof(T));
   return b;
 }
+
+// A field as its storage precision says: floats, or halves packed two per word
+// (rounded on the host with the same integer steps the device uses).
+vk::DeviceBuffer makeField(const vk::Context& ctx, Precision p, const std::vector<float>& values, const char* label) {
+  if (p == Precision::Fp32) return makeBuffer(ctx, values, label);
+  return makeBuffer(ctx, packHalves(values), label);
+}
 }  // namespace
 
-DeviceScene::DeviceScene(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env)
-    : ctx_(ctx), grid_(medium.grid), env_(env) {
+DeviceScene::DeviceScene(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
+                         StoragePrecision storage)
+    : storage_(storage), packer_(ctx), ctx_(ctx), grid_(medium.grid), env_(env) {
   if (grid_.slotCount() >= (size_t(1) << 32) / 6)
     throw std::runtime_error(fmt::format("volume has {} voxel slots; at most {} are addressable", grid_.slotCount(),
                                          (size_t(1) << 32) / 6));
   brickTable = makeBuffer(ctx, grid_.brickTable(), "brick table");
   brickCoords = makeBuffer(ctx, grid_.brickCoords(), "brick coordinates");
-  sigmaT = makeBuffer(ctx, medium.sigmaT.values, "sigma_t");
-  emission = makeBuffer(ctx, medium.emission.values, "emission");
-  albedo = makeBuffer(ctx, medium.albedo.values, "albedo");
-  lscat = vk::DeviceBuffer(ctx, grid_.slotCount() * 3 * sizeof(float), "in-scatter");
+  sigmaT = makeField(ctx, storage_.sigmaT, medium.sigmaT.values, "sigma_t");
+  emission = makeField(ctx, storage_.emission, medium.emission.values, "emission");
+  albedo = makeField(ctx, storage_.albedo, medium.albedo.values, "albedo");
+  const size_t lscatCount = grid_.slotCount() * 3;
+  lscat = vk::DeviceBuffer(
+      ctx, storage_.lscat == Precision::Fp16 ? HalfPacker::packedBytes(lscatCount) : lscatCount * sizeof(float),
+      "in-scatter");
   lscat.fillZero();
   std::vector<gpu::vec4> texels;
   for (const auto& p : env_.pixels()) texels.push_back({p.r, p.g, p.b, 0.0f});
@@ -62,10 +73,19 @@ void DeviceScene::updateOccupancy(const std::vector<float>& sigma) {
   else occupancy.upload(occ.data(), occ.size() * sizeof(uint32_t));
 }
 
-void DeviceScene::uploadAlbedo(const VoxelField& rho) { albedo.upload(rho.values.data(), rho.values.size() * 4); }
-void DeviceScene::uploadEmission(const VoxelField& le) { emission.upload(le.values.data(), le.values.size() * 4); }
+void DeviceScene::uploadField(vk::DeviceBuffer& buf, Precision p, const std::vector<float>& values) {
+  if (p == Precision::Fp32) {
+    buf.upload(values.data(), values.size() * sizeof(float));
+  } else {
+    std::vector<uint32_t> words = packHalves(values);
+    buf.upload(words.data(), words.size() * sizeof(uint32_t));
+  }
+}
+
+void DeviceScene::uploadAlbedo(const VoxelField& rho) { uploadField(albedo, storage_.albedo, rho.values); }
+void DeviceScene::uploadEmission(const VoxelField& le) { uploadField(emission, storage_.emission, le.values); }
 void DeviceScene::uploadSigmaT(const VoxelField& s) {
-  sigmaT.upload(s.values.data(), s.values.size() * 4);
+  uploadField(sigmaT, storage_.sigmaT, s.values);
   updateOccupancy(s.values);  // the skipping promise depends on where sigma_t is zero
 }
 
@@ -82,7 +102,12 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
   p.brickTable = brickTable.address();
   p.brickCoords = brickCoords.address();
   p.sigmaT = sigmaT.address();
-  p.lscatOut = lscat.address();
+  // The light sum accumulates in fp32 (chunks add to it); an fp16 in-scatter field
+  // is packed from it afterwards and the fp32 buffer let go.
+  const bool half = storage_.lscat == Precision::Fp16;
+  vk::DeviceBuffer accum;
+  if (half) accum = vk::DeviceBuffer(ctx_, grid_.slotCount() * 3 * sizeof(float), "in-scatter accumulation");
+  p.lscatOut = half ? accum.address() : lscat.address();
   p.lights = lightBuf.address();
   p.occupancy = occupancy.address();
   glm::ivec3 d = grid_.dims(), b = grid_.brickDims();
@@ -93,7 +118,7 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
   p.stepIndex = float(settings.shadowStepIndex());
   vk::DeviceBuffer paramBuf(ctx_, sizeof(p), "inscatter params");
   paramBuf.upload(&p, sizeof(p));
-  vk::Kernel kernel(ctx_, "inscatter", {0, int32_t(settings.basis), settings.naive ? 0 : 1, int32_t(settings.traversal)}, sizeof(gpu::InscatterPush));
+  vk::Kernel kernel(ctx_, "inscatter", {0, int32_t(settings.basis), settings.naive ? 0 : 1, int32_t(settings.traversal), int32_t(storage_.halfMask())}, sizeof(gpu::InscatterPush));
   // Chunks of lights per dispatch keep each invocation short (GPU watchdogs; and
   // lavapipe was seen to return too small sums for one dispatch with thousands of
   // lights per thread, while chunked dispatches agree with the CPU twin).
@@ -109,12 +134,19 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
       gpu::InscatterPush push{paramBuf.address(), first, count, first > 0 ? 1u : 0u, 0};
       r.dispatch1D(kernel, push, grid_.slotCount(), 64);
     }
+    if (half) packer_.record(r, accum, lscat, grid_.slotCount() * 3);
     r.finish();
   });
 }
 
 std::vector<float> DeviceScene::downloadInscatter() const {
   std::vector<float> out(grid_.slotCount() * 3);
+  if (storage_.lscat == Precision::Fp16) {
+    std::vector<uint32_t> words((out.size() + 1) / 2);
+    lscat.download(words.data(), words.size() * sizeof(uint32_t));
+    for (size_t i = 0; i < out.size(); ++i) out[i] = floatFromHalfBits(uint16_t(words[i / 2] >> (16 * (i & 1))));
+    return out;
+  }
   lscat.download(out.data(), out.size() * sizeof(float));
   return out;
 }

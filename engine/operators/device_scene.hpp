@@ -2,6 +2,7 @@
 // and the environment map, in buffers the operators address directly.
 #pragma once
 
+#include "operators/half_packer.hpp"
 #include "operators/march_settings.hpp"
 #include "scene/lighting.hpp"
 #include "vk/buffer.hpp"
@@ -14,12 +15,17 @@ namespace volstyle {
 
 class DeviceScene {
  public:
-  DeviceScene(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env);
+  // `storage`: which fields are stored as packed halves (its `unknown` member is
+  // the RayOperator's business); default all fp32.
+  DeviceScene(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env, StoragePrecision storage = {});
 
   const vk::Context& context() const { return ctx_; }
   const SparseGrid& grid() const { return grid_; }
   const EnvironmentMap& environment() const { return env_; }
   size_t slotCount() const { return grid_.slotCount(); }
+  const StoragePrecision& storage() const { return storage_; }
+  // Bytes of the four march-read fields as stored (sigma_t, emission, albedo, in-scatter).
+  size_t fieldBytes() const { return sigmaT.size() + emission.size() + albedo.size() + lscat.size(); }
 
   void uploadAlbedo(const VoxelField& rho);
   void uploadEmission(const VoxelField& le);
@@ -27,8 +33,10 @@ class DeviceScene {
 
   // Lscat for every stored voxel from `lights` (isotropic phase), on the device.
   void computeInscatter(const std::vector<LightDirection>& lights, const MarchSettings& settings);
+  // Lscat as the march reads it (widened from halves when stored as fp16).
   std::vector<float> downloadInscatter() const;
 
+  // sigmaT, lscat, emission, albedo: float[] or, per storage(), packed halves (uint[]).
   vk::DeviceBuffer brickTable, brickCoords, sigmaT, lscat, emission, albedo, envMap;
   // VS_OCC_* bits per 4^3 block (gpu_layout.h), recomputed on uploadSigmaT.
   vk::DeviceBuffer occupancy;
@@ -40,6 +48,9 @@ class DeviceScene {
 
  private:
   void updateOccupancy(const std::vector<float>& sigmaT);
+  void uploadField(vk::DeviceBuffer& buf, Precision p, const std::vector<float>& values);
+  StoragePrecision storage_;
+  HalfPacker packer_;
   double skippableFraction_ = 0.0;
   const vk::Context& ctx_;
   SparseGrid grid_;

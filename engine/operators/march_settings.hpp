@@ -1,6 +1,8 @@
 // Settings and enums shared by the device operators and their CPU twin.
 #pragma once
 
+#include "operators/storage_precision.hpp"
+
 #include <volstyle/gpu_layout.h>
 
 #include <algorithm>
@@ -44,6 +46,9 @@ struct MarchSettings {
   // basis weight and channel in Wᵀ. Kept for the benchmark (speed-ups are measured
   // against it in the same run) and for tests; both paths compute the same W.
   bool naive = false;
+  // fp32 or fp16 storage per field group (storage_precision.hpp). DeviceScene stores
+  // its fields as these say; RayOperator and CpuTwin read them accordingly.
+  StoragePrecision storage;
   double stepIndex() const { return 1.0 / stepsPerVoxel; }
   // Shadow rays (the in-scatter field) need only the optical depth, which exact
   // traversal integrates exactly with one part per cell: more parts would cost

@@ -3,6 +3,7 @@
 #include "linalg/device_vectors.hpp"
 
 #include <cmath>
+#include <stdexcept>
 
 namespace volstyle {
 
@@ -14,6 +15,14 @@ gpu::vec4 row3(const glm::dmat3& m, int r) { return {float(m[0][r]), float(m[1][
 RayOperator::RayOperator(DeviceScene& scene, std::vector<Camera> views, MarchSettings settings)
     : scene_(scene), views_(std::move(views)), settings_(settings),
       vectors_(std::make_unique<DeviceVectors>(scene.context())) {
+  // The fields are stored as the scene says; settings that say otherwise would make
+  // the CPU twin (which reads settings.storage) model another operator.
+  StoragePrecision fields = settings_.storage;
+  fields.unknown = scene_.storage().unknown;
+  if (!(fields == scene_.storage()))
+    throw std::logic_error("RayOperator: settings.storage (" + describe(settings_.storage) +
+                           ") disagrees with the scene's field storage (" + describe(scene_.storage()) + ")");
+  if (settings_.storage.unknown == Precision::Fp16) packer_ = std::make_unique<HalfPacker>(scene_.context());
   const SparseGrid& g = scene_.grid();
   const EnvironmentMap& env = scene_.environment();
   for (const auto& cam : views_) {
@@ -57,7 +66,8 @@ const vk::Kernel& RayOperator::kernel(bool adjoint, int mode) {
   auto& k = kernels_[{adjoint, mode}];
   if (!k)
     k = std::make_unique<vk::Kernel>(scene_.context(), adjoint ? "ray_march_adjoint" : "ray_march_forward",
-                                     std::vector<int32_t>{mode, int32_t(settings_.basis), settings_.naive ? 0 : 1, int32_t(settings_.traversal)}, sizeof(gpu::MarchPush));
+                                     std::vector<int32_t>{mode, int32_t(settings_.basis), settings_.naive ? 0 : 1, int32_t(settings_.traversal),
+                                                          int32_t(settings_.storage.halfMask() & (adjoint ? ~VS_HALF_UNKNOWN : ~0u))}, sizeof(gpu::MarchPush));
   return *k;
 }
 
@@ -87,7 +97,18 @@ void RayOperator::recordRender(vk::Recorder& r, vk::DeviceBuffer& pixels) {
 }
 
 void RayOperator::recordW(vk::Recorder& r, Linearisation l, const vk::DeviceBuffer& x, vk::DeviceBuffer& y) {
-  recordMarch(r, Pass::Forward, int(l), x.address(), y.address());
+  if (!packer_) {
+    recordMarch(r, Pass::Forward, int(l), x.address(), y.address());
+    return;
+  }
+  // Sized once for the largest unknown space (Joint), so a batch that records W for
+  // several linearisations never frees a buffer an earlier dispatch still reads.
+  const size_t n = unknownSize(l);
+  if (!packedUnknown_.valid())
+    packedUnknown_ = vk::DeviceBuffer(scene_.context(), HalfPacker::packedBytes(unknownSize(Linearisation::Joint)),
+                                      "unknowns (fp16)");
+  packer_->record(r, x, packedUnknown_, n);
+  recordMarch(r, Pass::Forward, int(l), packedUnknown_.address(), y.address());
 }
 
 void RayOperator::recordWt(vk::Recorder& r, Linearisation l, const vk::DeviceBuffer& y, vk::DeviceBuffer& x) {

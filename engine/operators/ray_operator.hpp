@@ -37,7 +37,8 @@ class RayOperator {
 
   // Full single-scattering render of every view into `pixels` (residualSize floats).
   void render(vk::DeviceBuffer& pixels);
-  // y = W x.
+  // y = W x. With settings().storage.unknown == Fp16, W reads x rounded to half (a
+  // packed copy made on the device first); Wᵀ always writes fp32.
   void applyW(Linearisation l, const vk::DeviceBuffer& x, vk::DeviceBuffer& y);
   // x = Wᵀ y (x is overwritten).
   void applyWt(Linearisation l, const vk::DeviceBuffer& y, vk::DeviceBuffer& x);
@@ -63,6 +64,8 @@ class RayOperator {
   std::map<std::pair<bool, int>, std::unique_ptr<vk::Kernel>> kernels_;
   std::map<Pass, vk::DeviceBuffer> paramBuffers_;
   std::unique_ptr<DeviceVectors> vectors_;
+  std::unique_ptr<HalfPacker> packer_;  // fp16 unknowns only
+  vk::DeviceBuffer packedUnknown_;      // x as packed halves, for the forward W
 };
 
 }  // namespace volstyle

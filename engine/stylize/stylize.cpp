@@ -270,7 +270,7 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   const SparseGrid& grid = medium.grid;
   const size_t slots = grid.slotCount();
 
-  DeviceScene scene(ctx, medium, env);
+  DeviceScene scene(ctx, medium, env, settings.march.storage);  // fp16 fields as decided (storage_decision.hpp)
   auto t0 = std::chrono::steady_clock::now();
   scene.computeInscatter(sampleLightDirections(env, lights, settings.lightDirections, settings.lightSeed), settings.march);
   result.inscatterSeconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -556,7 +556,7 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
 std::vector<ImageRGBA> renderViews(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
                                    const std::vector<DirectionalLight>& lights, const std::vector<Camera>& cameras,
                                    const MarchSettings& march, int lightDirections, uint64_t lightSeed) {
-  DeviceScene scene(ctx, medium, env);
+  DeviceScene scene(ctx, medium, env, march.storage);
   scene.computeInscatter(sampleLightDirections(env, lights, lightDirections, lightSeed), march);
   return renderViews(scene, cameras, march);
 }

@@ -20,6 +20,7 @@ static_assert(sizeof(InscatterParams) == 96);
 static_assert(sizeof(LightSample) == 32);
 static_assert(sizeof(InscatterPush) == 24);
 static_assert(offsetof(VectorOpPush, alpha) == 40 && sizeof(VectorOpPush) == 56);
+static_assert(offsetof(PackHalfPush, count) == 16 && sizeof(PackHalfPush) == 24);
 static_assert(offsetof(ReducePush, count) == 40 && sizeof(ReducePush) == 48);
 static_assert(offsetof(LaplacianPush, gridDims) == 32 && offsetof(LaplacianPush, slotCount) == 64);
 static_assert(sizeof(LaplacianPush) == 80);

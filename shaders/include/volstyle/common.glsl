@@ -94,6 +94,68 @@ vec3 sampleRGB(FloatRef field, BasisTaps taps, uint base) {
   return s;
 }
 
+// ---- Half storage (VS_HALF_* in gpu_layout.h; engine/operators/storage_precision.hpp).
+// A half field is uint words holding two IEEE halves each: element i sits in bits
+// 16*(i&1) of word i/2, so unpackHalf2x16(word)[i&1] widens it (exactly). An RGB
+// voxel (3 halves) spans two words, read as one 4-half window: 2 loads per tap where
+// fp32 needs 3; a scalar field needs 1 load per tap either way, but half the bytes.
+float loadHalf(UintRef field, uint i) {
+  vec2 h = unpackHalf2x16(field.v[i >> 1]);
+  return (i & 1u) == 0u ? h.x : h.y;
+}
+
+vec3 loadHalf3(UintRef field, uint i) {
+  uint w = i >> 1;
+  vec4 h = vec4(unpackHalf2x16(field.v[w]), unpackHalf2x16(field.v[w + 1u]));
+  return (i & 1u) == 0u ? h.xyz : h.yzw;
+}
+
+// The fp32 field loads and their half twins, chosen by `packedHalf` (a specialization
+// constant at every call site, so the unused branch compiles away).
+float sampleScalar(uint64_t field, BasisTaps taps, bool packedHalf) {
+  if (!packedHalf) return sampleScalar(FloatRef(field), taps);
+  UintRef h = UintRef(field);
+  float s = 0.0;
+  for (int c = 0; c < taps.count; ++c)
+    if (taps.slot[c] != VS_INVALID) s += taps.weight[c] * loadHalf(h, taps.slot[c]);
+  return s;
+}
+
+vec3 sampleRGB(uint64_t field, BasisTaps taps, uint base, bool packedHalf) {
+  if (!packedHalf) return sampleRGB(FloatRef(field), taps, base);
+  UintRef h = UintRef(field);
+  vec3 s = vec3(0.0);
+  for (int c = 0; c < taps.count; ++c) {
+    uint slot = taps.slot[c];
+    if (slot != VS_INVALID) s += taps.weight[c] * loadHalf3(h, base + slot * 3u);
+  }
+  return s;
+}
+
+// float -> half bits, round to nearest even, saturating at +-65504, NaN -> NaN: the
+// integer steps of halfBits() in storage_precision.cpp, so host and device round
+// alike (packHalf2x16's rounding mode is left to the implementation).
+uint halfBits(float x) {
+  uint f = floatBitsToUint(x);
+  uint sgn = (f >> 16) & 0x8000u;
+  uint a = f & 0x7FFFFFFFu;
+  if (a > 0x7F800000u) return sgn | 0x7E00u;
+  if (a >= 0x477FE000u) return sgn | 0x7BFFu;
+  if (a >= 0x38800000u) {
+    uint h = (a - 0x38000000u) >> 13;
+    uint rest = a & 0x1FFFu;
+    if (rest > 0x1000u || (rest == 0x1000u && (h & 1u) != 0u)) ++h;
+    return sgn | h;
+  }
+  uint shift = 126u - (a >> 23);
+  if (shift > 24u) return sgn;
+  uint m = (a & 0x7FFFFFu) | 0x800000u;
+  uint q = m >> shift;
+  uint rest = m & ((1u << shift) - 1u), halfway = 1u << (shift - 1u);
+  if (rest > halfway || (rest == halfway && (q & 1u) != 0u)) ++q;
+  return sgn | q;
+}
+
 // Support of the basis functions of voxels 0..dims-1 along each axis:
 // [basisLo, dims + basisHi]. Box samples then land on voxel centres for
 // axis-aligned rays instead of on the box boundaries.

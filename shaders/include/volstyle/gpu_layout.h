@@ -52,6 +52,17 @@ struct ivec4 { int32_t x, y, z, w; };
 #define VS_SC_FAST 2  // 1: empty-space skipping, aggregated Wᵀ atomics; 0: the naive reference path
 #define VS_SC_TRAVERSAL 3  // VS_TRAVERSAL_*: how rays are cut into samples (traversal.glsl)
 
+#define VS_SC_PRECISION 4  // VS_HALF_* bits: which fields are stored as packed halves (ray_march, inscatter)
+
+// Storage precision per field group (engine/operators/storage_precision.hpp): a set
+// bit means the field is stored as IEEE halves, two per 32-bit word (element i in
+// bits 16*(i&1) of word i/2), read with unpackHalf2x16; every sum stays fp32.
+#define VS_HALF_SIGMA_T 1u
+#define VS_HALF_EMISSION 2u
+#define VS_HALF_ALBEDO 4u
+#define VS_HALF_LSCAT 8u
+#define VS_HALF_UNKNOWN 16u  // x as the forward W reads it (a packed copy; Wᵀ writes fp32)
+
 #define VS_TRAVERSAL_MARCH 0  // equal steps, midpoint samples
 #define VS_TRAVERSAL_EXACT 1  // Amanatides-Woo over basis cells (exact for box)
 
@@ -153,6 +164,15 @@ struct VectorOpPush {
   float beta;
   uint count;
   uint op;
+};
+
+// fp32 -> packed halves (pack_half.comp): words[i] = halves (2i, 2i+1) of values,
+// rounded to nearest even and saturated at +-65504 (halfBits in common.glsl).
+struct PackHalfPush {
+  VS_ADDR values;  // float[count]
+  VS_ADDR words;   // uint[(count + 1) / 2]
+  uint count;
+  uint pad0;
 };
 
 // Partial reductions (vector_dot.comp): partials[group] = sum over its chunk.

@@ -1,0 +1,58 @@
+#include "operators/storage_decision.hpp"
+
+#include <fmt/format.h>
+
+namespace volstyle {
+
+namespace {
+// Applies the rule to one field; on failure records why and keeps fp32.
+void decide(Precision& group, const char* what, std::span<const float> values, std::vector<std::string>& fallbacks) {
+  const HalfVerdict v = halfStorageVerdict(measureHalfStorage(values));
+  if (v.ok) return;
+  group = Precision::Fp32;
+  fallbacks.push_back(fmt::format("fp16 storage refused for {}: {}; it is stored as fp32", what, v.reason));
+}
+
+// A bound the field may reach (not measurable before the device computes it).
+void decideBound(Precision& group, const char* what, double bound, const std::string& why,
+                 std::vector<std::string>& fallbacks) {
+  if (bound <= kHalfMax) return;
+  group = Precision::Fp32;
+  fallbacks.push_back(fmt::format("fp16 storage refused for {}: {}, above 65504, the largest half; it is stored as fp32",
+                                  what, why));
+}
+}  // namespace
+
+StorageDecision decideStoragePrecision(const Medium& medium, Precision requested, const StorageScene& scene) {
+  StorageDecision d;
+  d.storage = StoragePrecision::uniform(requested);
+  if (requested == Precision::Fp32) return d;
+  StoragePrecision& s = d.storage;
+  decide(s.sigmaT, "sigma_t (extinction)", medium.sigmaT.values, d.fallbacks);
+  decide(s.emission, "emission", medium.emission.values, d.fallbacks);
+  decide(s.albedo, "albedo", medium.albedo.values, d.fallbacks);
+  decideBound(s.lscat, "the in-scatter field", scene.inscatterUpperBound,
+              fmt::format("the lights add up to {:.4g}", scene.inscatterUpperBound), d.fallbacks);
+  if (!scene.solves) return d;
+  // The unknowns start from the medium's own field and move toward the targets.
+  const size_t before = d.fallbacks.size();
+  switch (scene.unknowns) {
+    case Linearisation::Emission: decide(s.unknown, "the unknowns (emission)", medium.emission.values, d.fallbacks); break;
+    case Linearisation::Albedo: decide(s.unknown, "the unknowns (albedo)", medium.albedo.values, d.fallbacks); break;
+    case Linearisation::Joint:
+      decide(s.unknown, "the unknowns (emission)", medium.emission.values, d.fallbacks);
+      if (s.unknown == Precision::Fp16) decide(s.unknown, "the unknowns (albedo)", medium.albedo.values, d.fallbacks);
+      break;
+    case Linearisation::Extinction:
+      decide(s.unknown, "the unknowns (extinction)", medium.sigmaT.values, d.fallbacks);
+      break;
+  }
+  if (d.fallbacks.size() == before && scene.unknowns != Linearisation::Albedo)
+    decideBound(s.unknown, "the unknowns", scene.targetMax * kUnknownHeadroom,
+                fmt::format("the painted targets reach {:.4g}, and the solve may need {:g} times that",
+                            scene.targetMax, kUnknownHeadroom),
+                d.fallbacks);
+  return d;
+}
+
+}  // namespace volstyle
