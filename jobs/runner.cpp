@@ -5,6 +5,7 @@
 #include "io/target_image.hpp"
 #include "jobs/engine_bridge.hpp"
 #include "jobs/job_outputs.hpp"
+#include "operators/storage_decision.hpp"
 #include "stylize/stylize.hpp"
 #include "vk/buffer.hpp"
 #include "vk/context.hpp"
@@ -30,6 +31,41 @@ using Clock = std::chrono::steady_clock;
 double secondsSince(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
 // The novel-view ring around the volume's box centre, and each camera's azimuth.
+// Storage precision: the job asks (render.precision), the scene decides per field
+// group (operators/storage_decision.hpp). Fallbacks to fp32 are logged, reported as
+// warnings and listed in report.json's "storage_precision".
+StoragePrecision storageFor(const JobSpec& spec, const Medium& medium, const EnvironmentMap& env,
+                            const std::vector<volstyle::DirectionalLight>& lights, const StorageScene& partial,
+                            std::vector<std::string>& warnings, nlohmann::json& report) {
+  StorageScene scene = partial;
+  double envMax = 0.0;
+  for (const auto& p : env.pixels()) envMax = std::max({envMax, double(p.r), double(p.g), double(p.b)});
+  if (env.isConstant()) {
+    const glm::vec3 c = env.constantRadiance();
+    envMax = std::max({double(c.r), double(c.g), double(c.b)});
+  }
+  double directional = 0.0;
+  for (const auto& l : lights) directional += std::max({l.irradiance.x, l.irradiance.y, l.irradiance.z}) / (4.0 * M_PI);
+  scene.inscatterUpperBound = envMax + directional;
+  const volstyle::Precision requested =
+      spec.render.precision == jobs::Precision::Fp16 ? volstyle::Precision::Fp16 : volstyle::Precision::Fp32;
+  const StorageDecision d = decideStoragePrecision(medium, requested, scene);
+  for (const auto& f : d.fallbacks) {
+    spdlog::warn("job {}: {}", spec.jobId, f);
+    warnings.push_back(f);
+  }
+  if (requested == volstyle::Precision::Fp16) spdlog::info("job {}: storage precision: {}", spec.jobId, describe(d.storage));
+  auto nm = [](volstyle::Precision p) { return std::string(volstyle::name(p)); };
+  report["storage_precision"] = {{"requested", nm(requested)},
+                                 {"sigma_t", nm(d.storage.sigmaT)},
+                                 {"emission", nm(d.storage.emission)},
+                                 {"albedo", nm(d.storage.albedo)},
+                                 {"inscatter", nm(d.storage.lscat)},
+                                 {"unknowns", nm(d.storage.unknown)},
+                                 {"fallbacks", d.fallbacks}};
+  return d.storage;
+}
+
 struct NovelRing {
   std::vector<Camera> cameras;
   std::vector<double> azimuthsDeg;
@@ -146,7 +182,7 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
   report["device"] = {{"name", ctx.selected().name}, {"type", ctx.selected().type}, {"uuid", ctx.selected().uuid},
                       {"why", ctx.selectionReason()}};
 
-  const MarchSettings march = marchSettingsFor(spec.render);
+  MarchSettings march = marchSettingsFor(spec.render);  // .storage: decided below, once the targets are known
   std::vector<Camera> viewCams;
   std::vector<std::string> viewNames;
   for (const auto& v : spec.views) {
@@ -167,6 +203,7 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
 
   nlohmann::json metrics;
   if (spec.task == Task::Render) {
+    march.storage = storageFor(spec, medium, env, lights, {.solves = false}, warnings, report);
     progress.update(0.1, "rendering");
     const auto imgs = renderViews(ctx, medium, env, lights, viewCams, march, spec.lighting.lightDirections);
     for (size_t i = 0; i < imgs.size(); ++i) {
@@ -182,6 +219,15 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
     const SolveSpec& sv = *spec.solve;
     const std::vector<TargetView> targets = loadTargets(spec, viewCams, colour, warnings);
     StylizeSettings ss = stylizeSettingsFor(spec);
+    {
+      double targetMax = 0.0;
+      for (const auto& t : targets)
+        for (size_t i = 0; i < t.target.rgba.size(); ++i)
+          if (i % 4 != 3 && std::isfinite(t.target.rgba[i])) targetMax = std::max(targetMax, std::fabs(double(t.target.rgba[i])));
+      march.storage = storageFor(spec, medium, env, lights, {.targetMax = targetMax, .unknowns = ss.unknowns}, warnings,
+                                 report);
+      ss.march.storage = march.storage;
+    }
     nlohmann::json log = nlohmann::json::array();
     std::vector<report::ConvergencePoint> convergence;
     Clock::time_point solveStarted{};

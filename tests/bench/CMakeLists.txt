@@ -10,3 +10,7 @@ target_compile_definitions(volstyle_bench_kernels PRIVATE VOLSTYLE_SHARED_DATA="
 add_executable(volstyle_bench_accuracy bench_accuracy.cpp)
 target_link_libraries(volstyle_bench_accuracy PRIVATE volstyle_engine CLI11::CLI11)
 target_compile_definitions(volstyle_bench_accuracy PRIVATE VOLSTYLE_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")
+# fp32 vs fp16 storage (issue 7 item 2): W, Wᵀ, render time ratios, bytes and error.
+add_executable(volstyle_bench_precision bench_precision.cpp)
+target_link_libraries(volstyle_bench_precision PRIVATE volstyle_engine CLI11::CLI11)
+target_compile_definitions(volstyle_bench_precision PRIVATE VOLSTYLE_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")

@@ -8,8 +8,9 @@
 // views (48^2; --quick 32^2).
 //
 // Knobs swept: traversal (march | exact), basis (trilinear | box), steps per
-// voxel, light directions, solver iterations (precision: fp32 only, item 2 not
-// built). Errors (relative RMS over RGB):
+// voxel, light directions, solver iterations, storage precision (fp32 | fp16:
+// every field and the unknowns as halves, forced, engine/operators/storage_precision.hpp).
+// Errors (relative RMS over RGB):
 //  forward   the device render (the config's own in-scatter and march) against
 //            the converged reference of the same basis: the double-precision CPU
 //            twin with exact traversal (trilinear: 16 Gauss parts per cell),
@@ -61,19 +62,25 @@ struct Config {
   double stepsPerVoxel = 2.0;
   int lights = 256;
   int iterations = 20;
+  Precision precision = Precision::Fp32;
   bool isDefault() const {  // what a job gets without a render section (jobs/spec.hpp RenderSettings, StylizeSettings)
     return traversal == Traversal::March && basis == Basis::Trilinear && stepsPerVoxel == 2.0 && lights == 256 &&
-           iterations == 20;
+           iterations == 20 && precision == Precision::Fp32;
   }
   int group() const {
     return basis == Basis::Trilinear ? (traversal == Traversal::March ? MarchTrilinear : ExactTrilinear)
                                      : (traversal == Traversal::March ? MarchBox : ExactBox);
   }
-  MarchSettings march() const { return {.stepsPerVoxel = stepsPerVoxel, .basis = basis, .traversal = traversal}; }
+  MarchSettings march() const {
+    MarchSettings m{.stepsPerVoxel = stepsPerVoxel, .basis = basis, .traversal = traversal};
+    m.storage = StoragePrecision::uniform(precision);
+    return m;
+  }
   std::string label(bool withIterations) const {
     std::string s = traversal == Traversal::Exact && basis == Basis::Box ? "exact" : fmt::format("{:g} spv", stepsPerVoxel);
     if (lights != 256) s += fmt::format(", {} lights", lights);
     if (withIterations && iterations != 20) s += fmt::format(", {} it", iterations);
+    if (precision == Precision::Fp16) s += ", fp16";
     return s;
   }
 };
@@ -225,7 +232,7 @@ Row solveRow(const volstyle::vk::Context& ctx, const Medium& start, const Enviro
 double fittedOrder(const std::vector<Row>& rows, int group, bool forward) {
   double n = 0, sx = 0, sy = 0, sxx = 0, sxy = 0;
   for (const auto& r : rows) {
-    if (r.c.group() != group || r.c.lights != 256 || r.c.iterations != 20) continue;
+    if (r.c.group() != group || r.c.lights != 256 || r.c.iterations != 20 || r.c.precision != Precision::Fp32) continue;
     double e = forward ? r.marchOnly : r.heldout;
     if (!(e > 0)) continue;
     double x = std::log(1.0 / r.c.stepsPerVoxel), y = std::log(e);
@@ -282,6 +289,11 @@ int main(int argc, char** argv) {
   forward.push_back({Traversal::Exact, Basis::Box, 1});
   for (int l : {16, 64}) forward.push_back({Traversal::March, Basis::Trilinear, 2, l});
   forward.push_back({Traversal::Exact, Basis::Trilinear, 1, 64});
+  // fp16 storage beside the fp32 points of the same settings.
+  for (double s : quick ? std::vector<double>{1, 2} : std::vector<double>{1, 2, 4})
+    forward.push_back({.stepsPerVoxel = s, .precision = Precision::Fp16});
+  forward.push_back({.traversal = Traversal::Exact, .stepsPerVoxel = 1, .precision = Precision::Fp16});
+  forward.push_back({.basis = Basis::Box, .stepsPerVoxel = 2, .precision = Precision::Fp16});
 
   solves.push_back({});  // the default
   for (int it : quick ? std::vector<int>{5, 10} : std::vector<int>{5, 10, 40}) solves.push_back({.iterations = it});
@@ -292,6 +304,8 @@ int main(int argc, char** argv) {
   solves.push_back({Traversal::March, Basis::Box, 2});
   solves.push_back({Traversal::Exact, Basis::Box, 1});
   for (int l : quick ? std::vector<int>{64} : std::vector<int>{32, 64}) solves.push_back({.lights = l});
+  solves.push_back({.precision = Precision::Fp16});
+  solves.push_back({.iterations = 10, .precision = Precision::Fp16});
 
   std::vector<Row> rows;
   auto t0 = std::chrono::steady_clock::now();
@@ -299,14 +313,15 @@ int main(int argc, char** argv) {
 
   // Forward sweep, one reference per basis.
   {
-    DeviceScene scene(ctx, m, env);
+    DeviceScene scene(ctx, m, env), sceneHalf(ctx, m, env, StoragePrecision::uniform(Precision::Fp16));
     for (Basis b : {Basis::Trilinear, Basis::Box}) {
       Reference ref = makeReference(ctx, m, env, b, b == Basis::Box ? 1.0 : (quick ? 8.0 : 16.0));
       std::vector<double> truth = ref.render(m, env, train);
       std::cout << fmt::format("[{:6.1f} s] reference ({}) ready\n", elapsed(), b == Basis::Box ? "box" : "trilinear");
       for (const auto& c : forward) {
         if (c.basis != b) continue;
-        rows.push_back(forwardRow(ctx, scene, m, train, c, truth, ref.lscat, repeats));
+        rows.push_back(forwardRow(ctx, c.precision == Precision::Fp16 ? sceneHalf : scene, m, train, c, truth, ref.lscat,
+                                  repeats));
         const Row& r = rows.back();
         std::cout << fmt::format("[{:6.1f} s] forward {:>6} {:>9} {:>22}: error {:.3e} (march alone {:.3e})  in-scatter {:.4f} s  W {:.4f} s  Wt {:.4f} s  time {:.3f} s\n",
                                  elapsed(), name(c.traversal), b == Basis::Box ? "box" : "trilinear", c.label(false),
@@ -360,9 +375,9 @@ int main(int argc, char** argv) {
     size_t i = k[solve]++;
     auto front = report::paretoFront(pts);
     bool on = std::find(front.begin(), front.end(), i) != front.end();
-    csv << fmt::format("{},\"{}\",{},{},{},{},{},fp32,{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{},{},{}\n", r.sweep,
+    csv << fmt::format("{},\"{}\",{},{},{},{},{},{},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{},{},{}\n", r.sweep,
                        r.c.label(solve), name(r.c.traversal), r.c.basis == Basis::Box ? "box" : "trilinear",
-                       r.c.stepsPerVoxel, r.c.lights, r.c.iterations, r.inscatter, r.w, r.wt, r.time, r.forward,
+                       r.c.stepsPerVoxel, r.c.lights, r.c.iterations, name(r.c.precision), r.inscatter, r.w, r.wt, r.time, r.forward,
                        r.marchOnly, r.target, r.heldout, r.c.isDefault() ? 1 : 0, on ? 1 : 0,
                        report::nearFront(pts, i, 1.25) ? 1 : 0);
   }
