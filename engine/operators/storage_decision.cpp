@@ -28,7 +28,13 @@ StorageDecision decideStoragePrecision(const Medium& medium, Precision requested
   d.storage = StoragePrecision::uniform(requested);
   if (requested == Precision::Fp32) return d;
   StoragePrecision& s = d.storage;
-  decide(s.sigmaT, "sigma_t (extinction)", medium.sigmaT.values, d.fallbacks);
+  {
+    const HalfVerdict v = halfStorageVerdict(measureExtinctionHalfStorage(medium));
+    if (!v.ok) {
+      s.sigmaT = Precision::Fp32;
+      d.fallbacks.push_back(fmt::format("fp16 storage refused for sigma_t (extinction): {}; it is stored as fp32", v.reason));
+    }
+  }
   decide(s.emission, "emission", medium.emission.values, d.fallbacks);
   decide(s.albedo, "albedo", medium.albedo.values, d.fallbacks);
   decideBound(s.lscat, "the in-scatter field", scene.inscatterUpperBound,
@@ -44,7 +50,12 @@ StorageDecision decideStoragePrecision(const Medium& medium, Precision requested
       if (s.unknown == Precision::Fp16) decide(s.unknown, "the unknowns (albedo)", medium.albedo.values, d.fallbacks);
       break;
     case Linearisation::Extinction:
-      decide(s.unknown, "the unknowns (extinction)", medium.sigmaT.values, d.fallbacks);
+      // The unknowns start as sigma_t: they inherit its verdict.
+      if (s.sigmaT == Precision::Fp32) {
+        s.unknown = Precision::Fp32;
+        d.fallbacks.push_back("fp16 storage refused for the unknowns (extinction): they start as sigma_t (above); they "
+                              "are stored as fp32");
+      }
       break;
   }
   if (d.fallbacks.size() == before && scene.unknowns != Linearisation::Albedo)

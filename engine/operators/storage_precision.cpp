@@ -80,6 +80,7 @@ HalfFieldStats measureHalfStorage(std::span<const float> values) {
     s.maxAbs = std::max(s.maxAbs, a);
     s.minNonzeroAbs = s.minNonzeroAbs == 0 ? a : std::min(s.minNonzeroAbs, a);
     const double err = std::fabs(double(roundToHalf(v)) - double(v));
+    s.maxAbsError = std::max(s.maxAbsError, err);
     s.sumAbs += a;
     s.sumAbsError += err;
     s.maxRelError = std::max(s.maxRelError, err / a);
@@ -88,19 +89,52 @@ HalfFieldStats measureHalfStorage(std::span<const float> values) {
   return s;
 }
 
+HalfFieldStats measureExtinctionHalfStorage(const Medium& medium) {
+  HalfFieldStats s = measureHalfStorage(medium.sigmaT.values);
+  const SparseGrid& g = medium.grid;
+  const glm::ivec3 n = g.dims();
+  double worst = 0.0;
+  for (int axis = 0; axis < 3; ++axis) {
+    const double h = glm::length(glm::dvec3(g.worldFromIndex()[axis]));  // world length of one voxel step
+    const int u = (axis + 1) % 3, v = (axis + 2) % 3;
+    for (int j = 0; j < n[v]; ++j)
+      for (int i = 0; i < n[u]; ++i) {
+        double tau = 0.0, tauHalf = 0.0;
+        for (int k = 0; k < n[axis]; ++k) {
+          glm::ivec3 p;
+          p[axis] = k, p[u] = i, p[v] = j;
+          const uint32_t slot = g.slot(p);
+          if (slot == kInvalidSlot) continue;
+          const float sigma = medium.sigmaT.at(slot);
+          if (sigma == 0.0f) continue;
+          tau += double(sigma) * h;
+          tauHalf += double(roundToHalf(sigma)) * h;
+          // |e^-a - e^-b| = e^-min(a,b) (1 - e^-|a-b|), without cancellation.
+          worst = std::max(worst, std::exp(-std::min(tau, tauHalf)) * -std::expm1(-std::fabs(tau - tauHalf)));
+        }
+      }
+  }
+  s.maxTransmittanceError = worst;
+  return s;
+}
+
 HalfVerdict halfStorageVerdict(const HalfFieldStats& s) {
   if (s.overflow > 0)
     return {false, fmt::format("{} of its {} nonzero values exceed 65504, the largest finite half (largest {:.4g}); "
                                "half storage would clip them",
                                s.overflow, s.nonzero, s.maxAbs)};
-  const double share = s.nonzero ? double(s.coarse) / double(s.nonzero) : 0.0;
-  if (share > kHalfMaxCoarseShare)
-    return {false, fmt::format("{:.1f}% of its nonzero values (smallest {:.3g}, largest {:.3g}; {:.1f}% lie below 6.1e-5, "
-                               "half's normal range) would keep fewer than 3 significant digits (relative rounding "
-                               "error above 0.1%, worst {:.1f}%; limit: {:.0f}% of the values)",
-                               100.0 * share, s.minNonzeroAbs, s.maxAbs,
-                               100.0 * double(s.belowNormal) / double(s.nonzero), 100.0 * s.maxRelError,
-                               100.0 * kHalfMaxCoarseShare)};
+  if (s.maxAbsError > kHalfCoarseRelError * s.maxAbs)
+    return {false, fmt::format("its values are all small (largest {:.3g}, below half's normal range from 6.1e-5 "
+                               "up), so half would keep fewer than 3 significant digits even of its largest values "
+                               "(rounding error up to {:.2g}, {:.2g}% of the largest)",
+                               s.maxAbs, s.maxAbsError, 100.0 * s.maxAbsError / s.maxAbs)};
+  if (s.maxTransmittanceError > kHalfMaxTransmittanceError)
+    return {false, fmt::format("half would change the transmittance along some grid lines by up to {:.2g} (limit "
+                               "{:g}): much of its optical depth lies in values below 6.1e-5 (smallest {:.3g}, "
+                               "largest {:.3g}; {:.1f}% of the nonzero values), where half keeps fewer than 3 "
+                               "significant digits, over long paths",
+                               s.maxTransmittanceError, kHalfMaxTransmittanceError, s.minNonzeroAbs, s.maxAbs,
+                               100.0 * double(s.belowNormal) / double(std::max<size_t>(1, s.nonzero)))};
   return {};
 }
 

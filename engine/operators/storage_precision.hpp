@@ -9,6 +9,8 @@
 // whether a field survives half storage.
 #pragma once
 
+#include "volume/medium.hpp"
+
 #include <cstdint>
 #include <span>
 #include <string>
@@ -52,27 +54,37 @@ std::vector<uint32_t> packHalves(std::span<const float> values);
 // How a field fares in half storage, measured by rounding every value.
 struct HalfFieldStats {
   size_t count = 0, nonzero = 0;
-  size_t overflow = 0;   // |v| > 65504 (saturated) or non-finite
+  size_t overflow = 0;     // |v| > 65504 (saturated) or non-finite
   size_t belowNormal = 0;  // 0 < |v| < 2^-14: subnormal or flushed to 0 (exact only if already a half there)
   size_t coarse = 0;       // relative rounding error > kHalfCoarseRelError: fewer than 3 significant digits kept
   double maxAbs = 0, minNonzeroAbs = 0;
+  double maxAbsError = 0;              // largest |half(v) - v|
   double sumAbs = 0, sumAbsError = 0;  // L1 of the values and of their rounding errors
   double maxRelError = 0;              // over nonzero finite values
+  // Extinction only (measureExtinctionHalfStorage): the largest change of the
+  // transmittance from a grid face to any voxel along any grid line (x, y and z,
+  // world step lengths), what a render sees of sigma_t's rounding; -1: not measured.
+  double maxTransmittanceError = -1;
   double l1RelativeError() const { return sumAbs > 0 ? sumAbsError / sumAbs : 0.0; }
 };
 HalfFieldStats measureHalfStorage(std::span<const float> values);
+HalfFieldStats measureExtinctionHalfStorage(const Medium& medium);
 
-// The rule (a pure function of the statistics): half storage is refused for a field
-//  - when any value exceeds 65504 (it would saturate), or
-//  - when more than kHalfMaxCoarseShare of its nonzero values would be rounded by more
-//    than kHalfCoarseRelError relative, i.e. keep fewer than 3 significant digits.
-//    In half's normal range the rounding error is at most 2^-11 = 4.9e-4, so only
-//    values below 6.1e-5 (subnormal) can; a field whose detail lives there (a thin
-//    haze in a scene of large dynamic range) is refused, while one whose small values
-//    are already halves (a VDB saved as half: gaffer_smoke) rounds exactly and passes.
+// The rule (a pure function of the statistics). Half storage is refused for a field
+//  - when any value exceeds 65504 (it would saturate);
+//  - when its largest rounding error exceeds kHalfCoarseRelError of its largest
+//    value: a field so small (largest below ~3e-5) that half keeps fewer than 3
+//    significant digits even of its peak;
+//  - for extinction, when the transmittance along some grid line changes by more
+//    than kHalfMaxTransmittanceError: the optical depth sits in values below 6.1e-5
+//    (subnormal: absolute steps of 6e-8) over long world paths, e.g. a haze of
+//    sigma_t ~1e-6 per metre across kilometres beside a dense cloud of ~1 per metre.
+// Small values alone do not refuse: half's normal range keeps every value within
+// 2^-11 = 4.9e-4, and subnormal ones err by at most 3e-8 absolute, which a render
+// sees only through the optical depth (hence the transmittance test).
 // `reason` says which, in plain words with the numbers, and is empty when ok.
 inline constexpr double kHalfCoarseRelError = 1e-3;
-inline constexpr double kHalfMaxCoarseShare = 0.01;
+inline constexpr double kHalfMaxTransmittanceError = 1e-3;
 struct HalfVerdict {
   bool ok = true;
   std::string reason;

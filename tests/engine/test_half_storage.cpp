@@ -12,11 +12,14 @@
 #include "operators/storage_precision.hpp"
 #include "volume/generate.hpp"
 
+#include <glm/gtc/matrix_transform.hpp>
+
 #include <algorithm>
 #include <bit>
 #include <cmath>
 #include <limits>
 #include <random>
+#include <tuple>
 
 namespace volstyle::test {
 namespace {
@@ -192,18 +195,27 @@ TEST(HalfVerdict, AcceptsOrdinaryFieldsAndRefusesOverflowAndSubnormalDetail) {
   EXPECT_FALSE(vb.ok);
   EXPECT_NE(vb.reason.find("exceed 65504"), std::string::npos) << vb.reason;
 
+  // 5% of the values in the subnormal range: they err by <= 3e-8 absolute, which a
+  // render sees only through the optical depth; without a transmittance measurement
+  // the field passes.
   std::vector<float> haze = ok;
-  for (size_t i = 0; i < 50; ++i) haze[i] = 2e-6f + 1e-7f * float(i);  // 5% in the subnormal range
-  const HalfVerdict vh = halfStorageVerdict(measureHalfStorage(haze));
-  EXPECT_FALSE(vh.ok);
-  EXPECT_NE(vh.reason.find("fewer than 3 significant digits"), std::string::npos) << vh.reason;
+  for (size_t i = 0; i < 50; ++i) haze[i] = 2e-6f + 1e-7f * float(i);
+  const HalfFieldStats sh = measureHalfStorage(haze);
+  EXPECT_EQ(sh.belowNormal, 50u);
+  EXPECT_TRUE(halfStorageVerdict(sh).ok) << halfStorageVerdict(sh).reason;
+  // ... but the transmittance test refuses when the optical depth of such values moves.
+  HalfFieldStats thin = sh;
+  thin.maxTransmittanceError = 2e-3;
+  const HalfVerdict vt = halfStorageVerdict(thin);
+  EXPECT_FALSE(vt.ok);
+  EXPECT_NE(vt.reason.find("transmittance"), std::string::npos) << vt.reason;
 
-  // Small values that are already halves (a VDB saved as half) round exactly: ok.
-  std::vector<float> exact = ok;
-  for (size_t i = 0; i < 50; ++i) exact[i] = roundToHalf(haze[i]);
-  const HalfFieldStats se = measureHalfStorage(exact);
-  EXPECT_EQ(se.belowNormal, 50u);
-  EXPECT_TRUE(halfStorageVerdict(se).ok) << halfStorageVerdict(se).reason;
+  // A field that is small throughout (largest 2e-5): fewer than 3 digits even at its peak.
+  std::vector<float> dim(ok.size());
+  for (size_t i = 0; i < dim.size(); ++i) dim[i] = 2e-5f * float(i + 1) / float(dim.size());
+  const HalfVerdict vd = halfStorageVerdict(measureHalfStorage(dim));
+  EXPECT_FALSE(vd.ok);
+  EXPECT_NE(vd.reason.find("fewer than 3 significant digits"), std::string::npos) << vd.reason;
 }
 
 }  // namespace
@@ -212,18 +224,24 @@ TEST(HalfVerdict, AcceptsOrdinaryFieldsAndRefusesOverflowAndSubnormalDetail) {
 namespace volstyle::test {
 namespace {
 
-// Where fp16 breaks: extinction of large dynamic range (1e-7 .. 10 world^-1, a thin
-// haze around a dense core). Half keeps the core but turns most of the haze into
-// subnormals with 1-2 significant digits. The decision must see it before any
-// device work, keep sigma_t at fp32 (saying so), and keep fp16 for the rest; the
-// error it prevented is measured by forcing fp16 anyway.
+// Where fp16 breaks: extinction of large dynamic range in a large world. A dense
+// core (sigma_t 1e-2 per metre) inside a haze of 8.6e-8 per metre, in a box 240 km
+// across with 10 km voxels: the haze's optical depth (~0.02 across) lives in half's
+// subnormal range, where its value rounds by 31%, always the same way. The decision
+// must see it before any device work, keep sigma_t at fp32 (saying so) and keep fp16
+// for the rest; the error it prevented is measured by forcing fp16 anyway.
 TEST_F(DeviceTest, LargeDynamicRangeExtinctionFallsBackToFp32) {
-  Medium m = proceduralCloud(20, 4.0, 3);
-  for (float& v : m.sigmaT.values)
-    if (v > 0.0f) v = 1e-7f * std::pow(10.0f, 8.0f * std::min(v, 4.0f) / 4.0f);
-  m.setConstantEmission({1.0f, 1.0f, 1.0f});
+  const double h = 1e4;  // metres per voxel
+  SparseGrid grid = SparseGrid::dense({-12, -12, -12}, {24, 24, 24}, glm::scale(glm::dmat4(1.0), glm::dvec3(h)));
+  VoxelField sigma(grid, 1);
+  const float haze = 1.45f * std::ldexp(1.0f, -24);  // between two subnormal halves: rounds to 2^-24
+  for (uint32_t s = 0; s < grid.slotCount(); ++s) {
+    const glm::dvec3 c = glm::dvec3(grid.voxelOfSlot(s)) - 11.5;
+    sigma.at(s) = glm::length(c) < 5.0 ? 1e-2f : haze;
+  }
+  Medium m = Medium::withConstants(grid, sigma, {0.8f, 0.8f, 0.8f}, {1.0f, 1.0f, 1.0f});
   const EnvironmentMap env = EnvironmentMap::constant({0.0f, 0.0f, 0.0f});  // emission alone: pixel = sum T alpha Le
-  const auto views = ringCameras({0, 0, 0}, 3.5, 25.0, 2, {0, 1, 0}, 40.0, 24, 20, 17.0);
+  const auto views = ringCameras({0, 0, 0}, 4.2e5, 25.0, 2, {0, 1, 0}, 40.0, 24, 20, 17.0);
 
   const StorageDecision d = decideStoragePrecision(m, Precision::Fp16, {.inscatterUpperBound = 0.0, .solves = false});
   ASSERT_EQ(d.storage.sigmaT, Precision::Fp32);
@@ -231,7 +249,7 @@ TEST_F(DeviceTest, LargeDynamicRangeExtinctionFallsBackToFp32) {
   EXPECT_EQ(d.storage.albedo, Precision::Fp16);
   ASSERT_EQ(d.fallbacks.size(), 1u);
   EXPECT_NE(d.fallbacks[0].find("sigma_t"), std::string::npos) << d.fallbacks[0];
-  EXPECT_NE(d.fallbacks[0].find("fewer than 3 significant digits"), std::string::npos) << d.fallbacks[0];
+  EXPECT_NE(d.fallbacks[0].find("transmittance"), std::string::npos) << d.fallbacks[0];
   std::cout << "decision: " << d.fallbacks[0] << "\n";
 
   auto render = [&](const StoragePrecision& st) {
@@ -247,19 +265,21 @@ TEST_F(DeviceTest, LargeDynamicRangeExtinctionFallsBackToFp32) {
   const auto ref = render({});
   const auto forced = render(StoragePrecision::uniform(Precision::Fp16));
   const auto decided = render(d.storage);
-  // Per-pixel relative error of the radiance (RGB of pixels the medium covers).
-  auto worst = [&](const std::vector<double>& v) {
+  // Per-pixel relative error of the radiance (RGB of pixels the medium covers), and
+  // the relative RMS over the image.
+  auto errors = [&](const std::vector<double>& v) {
     std::vector<double> rel;
     for (size_t i = 0; i < ref.size(); ++i)
       if (i % 4 != 3 && ref[i] > 0.0) rel.push_back(std::abs(v[i] - ref[i]) / ref[i]);
     std::sort(rel.begin(), rel.end());
-    return std::pair{rel[rel.size() / 2], rel.back()};
+    return std::tuple{rel[rel.size() / 2], rel.back(), relativeRms(ref, v)};
   };
-  const auto [forcedMedian, forcedMax] = worst(forced);
-  const auto [decidedMedian, decidedMax] = worst(decided);
+  const auto [forcedMedian, forcedMax, forcedRms] = errors(forced);
+  const auto [decidedMedian, decidedMax, decidedRms] = errors(decided);
   std::cout << "per-pixel relative error vs fp32: forced fp16 median " << forcedMedian << " max " << forcedMax
-            << "; after the fallback median " << decidedMedian << " max " << decidedMax << "\n";
-  EXPECT_GT(forcedMax, 1e-2) << "the scene must actually break fp16, or the test shows nothing";
+            << " (image relative RMS " << forcedRms << "); after the fallback median " << decidedMedian << " max "
+            << decidedMax << " (RMS " << decidedRms << ")\n";
+  EXPECT_GT(forcedMax, 0.1) << "the scene must actually break fp16, or the test shows nothing";
   EXPECT_LE(decidedMax, 1e-4);
 }
 
@@ -275,6 +295,7 @@ TEST(StorageDecision, ExtinctionBeyondHalfRangeKeepsFp32AndSaysWhy) {
   EXPECT_EQ(d.storage.lscat, Precision::Fp16);
   ASSERT_EQ(d.fallbacks.size(), 2u);
   EXPECT_NE(d.fallbacks[0].find("exceed 65504"), std::string::npos) << d.fallbacks[0];
+  EXPECT_NE(d.fallbacks[1].find("they start as sigma_t"), std::string::npos) << d.fallbacks[1];
   // fp32 requested: nothing measured, nothing said.
   EXPECT_TRUE(decideStoragePrecision(m, Precision::Fp32, {}).fallbacks.empty());
   // Bright targets: the unknowns keep fp32.
@@ -303,11 +324,12 @@ TEST(StorageDecision, RealVolumes) {
     const std::filesystem::path p = sharedData(f);
     if (p.empty()) GTEST_SKIP() << "../shared/data/" << f << " not found: skipping real-data test";
     const Medium m = readVdb(p, {.densityGrid = grid, .densityScale = 1.0});
-    const HalfFieldStats s = measureHalfStorage(m.sigmaT.values);
+    const HalfFieldStats s = measureExtinctionHalfStorage(m);
     const HalfVerdict v = halfStorageVerdict(s);
     std::cout << f << ": " << s.nonzero << " nonzero, max " << s.maxAbs << ", min " << s.minNonzeroAbs << ", "
               << 100.0 * double(s.belowNormal) / double(std::max<size_t>(1, s.nonzero)) << "% below 6.1e-5, L1 rel error "
-              << s.l1RelativeError() << ": " << (v.ok ? "fp16 ok" : v.reason) << "\n";
+              << s.l1RelativeError() << ", transmittance error " << s.maxTransmittanceError << ": "
+              << (v.ok ? "fp16 ok" : v.reason) << "\n";
     EXPECT_TRUE(v.ok) << f << ": real volumes at their own scale keep fp16";
   }
 }

@@ -15,6 +15,7 @@
 #include <csignal>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <set>
 #include <sys/wait.h>
 #include <thread>
@@ -205,6 +206,59 @@ TEST(EndToEnd, ValidateChecksImageSizesAndCamerasAgainstTheVolume) {
   EXPECT_NE(text.find("/views/0/target/file: image is 192x192 pixels but /views/0/camera/resolution is [100, 80]"),
             std::string::npos);
   EXPECT_NE(text.find("/views/1/camera"), std::string::npos);
+}
+
+}  // namespace
+
+namespace {
+
+// render.precision "fp16" through the real binary: a field half would break keeps
+// fp32 and the job says so in plain words (log, report warnings, storage_precision),
+// the rest is stored as fp16, and the job still succeeds. ~10 s.
+TEST(EndToEnd, Fp16JobKeepsFp32WhereHalfWouldBreakAndSaysSo) {
+  fs::path base = freshDir("fp16");
+  ASSERT_EQ(run("demo --job " + (kRepo / "jobs/examples/render_cloud.json").string() + " --base " + base.string() +
+                " --resolution 24 >/dev/null"),
+            0);
+  auto spec = readJson(kRepo / "jobs/examples/render_cloud.json");
+  spec["views"][0]["camera"]["resolution"] = {48, 48};
+  spec["outputs"]["renders"] = {"targets"};
+  spec["render"]["precision"] = "fp16";
+
+  // Ordinary scene: everything fp16, nothing to say.
+  spec["job_id"] = "fp16_ok";
+  spec["outputs"]["directory"] = "out/fp16_ok";
+  std::ofstream(base / "ok.json") << spec.dump(2);
+  ASSERT_EQ(run("run " + (base / "ok.json").string() + " --base " + base.string() + " >/dev/null 2>" +
+                (base / "log_ok.txt").string()),
+            0);
+  auto ok = readJson(base / "out/fp16_ok/report.json");
+  EXPECT_EQ(ok["storage_precision"]["sigma_t"], "fp16");
+  EXPECT_EQ(ok["storage_precision"]["inscatter"], "fp16");
+  EXPECT_TRUE(ok["storage_precision"]["fallbacks"].empty());
+
+  // Extinction of 1e7 per world unit: beyond 65504, so sigma_t keeps fp32.
+  spec["job_id"] = "fp16_dense";
+  spec["outputs"]["directory"] = "out/fp16_dense";
+  spec["volume"]["density_scale"] = 1e7;
+  std::ofstream(base / "dense.json") << spec.dump(2);
+  ASSERT_EQ(run("run " + (base / "dense.json").string() + " --base " + base.string() + " >/dev/null 2>" +
+                (base / "log_dense.txt").string()),
+            0);
+  auto dense = readJson(base / "out/fp16_dense/report.json");
+  EXPECT_EQ(dense["storage_precision"]["requested"], "fp16");
+  EXPECT_EQ(dense["storage_precision"]["sigma_t"], "fp32");
+  EXPECT_EQ(dense["storage_precision"]["emission"], "fp16");
+  ASSERT_EQ(dense["storage_precision"]["fallbacks"].size(), 1u);
+  const std::string why = dense["storage_precision"]["fallbacks"][0];
+  EXPECT_NE(why.find("fp16 storage refused for sigma_t"), std::string::npos) << why;
+  EXPECT_NE(why.find("exceed 65504"), std::string::npos) << why;
+  bool warned = false;
+  for (const auto& w : dense["warnings"]) warned = warned || w.get<std::string>() == why;
+  EXPECT_TRUE(warned) << "the fallback is a report warning";
+  std::ifstream logIn(base / "log_dense.txt");
+  const std::string log((std::istreambuf_iterator<char>(logIn)), std::istreambuf_iterator<char>());
+  EXPECT_NE(log.find(why), std::string::npos) << "the fallback is in the log:\n" << log;
 }
 
 }  // namespace
