@@ -61,7 +61,7 @@ StoragePrecision storageFor(const JobSpec& spec, const Medium& medium, const Env
                                  {"emission", nm(d.storage.emission)},
                                  {"albedo", nm(d.storage.albedo)},
                                  {"inscatter", nm(d.storage.lscat)},
-                                 {"unknowns", nm(d.storage.unknown)},
+                                 {"unknowns", scene.solves ? nm(d.storage.unknown) : "none (render job)"},
                                  {"fallbacks", d.fallbacks}};
   return d.storage;
 }
