@@ -27,7 +27,8 @@ vk::DeviceBuffer makeField(const vk::Context& ctx, Precision p, const std::vecto
 
 DeviceScene::DeviceScene(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
                          StoragePrecision storage)
-    : storage_(storage), packer_(ctx), ctx_(ctx), grid_(medium.grid), env_(env) {
+    : storage_(storage), ctx_(ctx), grid_(medium.grid), env_(env) {
+  if (storage_.lscat == Precision::Fp16) packer_ = std::make_unique<HalfPacker>(ctx);
   if (grid_.slotCount() >= (size_t(1) << 32) / 6)
     throw std::runtime_error(fmt::format("volume has {} voxel slots; at most {} are addressable", grid_.slotCount(),
                                          (size_t(1) << 32) / 6));
@@ -134,7 +135,7 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
       gpu::InscatterPush push{paramBuf.address(), first, count, first > 0 ? 1u : 0u, 0};
       r.dispatch1D(kernel, push, grid_.slotCount(), 64);
     }
-    if (half) packer_.record(r, accum, lscat, grid_.slotCount() * 3);
+    if (half) packer_->record(r, accum, lscat, grid_.slotCount() * 3);
     r.finish();
   });
 }

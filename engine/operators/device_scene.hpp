@@ -9,6 +9,7 @@
 #include "vk/kernel.hpp"
 #include "volume/medium.hpp"
 
+#include <memory>
 #include <vector>
 
 namespace volstyle {
@@ -50,7 +51,7 @@ class DeviceScene {
   void updateOccupancy(const std::vector<float>& sigmaT);
   void uploadField(vk::DeviceBuffer& buf, Precision p, const std::vector<float>& values);
   StoragePrecision storage_;
-  HalfPacker packer_;
+  std::unique_ptr<HalfPacker> packer_;  // fp16 in-scatter only
   double skippableFraction_ = 0.0;
   const vk::Context& ctx_;
   SparseGrid grid_;
