@@ -20,6 +20,8 @@ add_library(volstyle_engine STATIC
   operators/device_scene.cpp
   operators/ray_operator.cpp
   operators/cpu_twin.cpp
+  operators/refraction.cpp
+  volume/refractive_index.cpp
   linalg/device_vectors.cpp
   solve/device_space.cpp
   stylize/stylize.cpp

@@ -28,12 +28,15 @@
 #endif
 #include "volstyle/common.glsl"
 #include "volstyle/traversal.glsl"
+#include "volstyle/refraction.glsl"
 
 layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 layout(constant_id = VS_SC_MODE) const int MODE = VS_MODE_RENDER;
 layout(constant_id = VS_SC_BASIS) const int BASIS = VS_BASIS_TRILINEAR;
 layout(constant_id = VS_SC_FAST) const int FAST = 1;
 layout(constant_id = VS_SC_TRAVERSAL) const int TRAVERSAL = VS_TRAVERSAL_MARCH;
+// Refraction (refraction.glsl): curved rays, march traversal only (the host refuses exact).
+layout(constant_id = VS_SC_REFRACT) const int REFRACT = 0;
 
 layout(buffer_reference, std430, buffer_reference_align = 16) readonly buffer MarchParamsRef { MarchParams p; };
 layout(push_constant) uniform Push { MarchPush pc; };
@@ -154,14 +157,36 @@ void main() {
 #endif
   vec2 span = intersectBox(origin, dir, vec3(basisLo(BASIS)), vec3(gridDims) + basisHi(BASIS));
   span.x = max(span.x, 0.0);
+  RefractRay bent;  // REFRACT: the curved ray, its exit direction for the background
+  bent.done = false;
+  bent.steps = 0;
   if (span.y > span.x) {
     SampleIter it = iterBegin(TRAVERSAL, BASIS, origin, dir, span.x, span.y, indexPerT, P.stepIndex);
     float tChecked = -1.0;  // fast path: the ray is known to be in an occupied block up to here
     float t, dt;
-    while (iterNext(it, t, dt)) {
-      float ds = dt * worldPerT;
-      vec3 p = origin + dir * t;
-      if (FAST != 0 && t >= tChecked) {
+    RefractionParams R;
+    if (REFRACT != 0) {
+      R = RefractionParamsRef(P.refraction).p;
+      bent = refractBegin(R, gridDims, origin + dir * span.x, dir, it.dt * worldPerT);
+    }
+    while (true) {
+      float ds;
+      vec3 p;
+      if (REFRACT != 0) {
+        if (!refractNext(bent, R, gridDims, vec3(basisLo(BASIS)), vec3(gridDims) + basisHi(BASIS), p, ds)) break;
+        if (FAST != 0) {
+          // A curved ray cannot jump to a straight-line block exit: skip the
+          // sample, not the block (the occupancy promise holds per sample).
+          ivec3 b = ivec3(floor(p)) >> VS_OCC_SHIFT;
+          bool inGrid = all(greaterThanEqual(b, ivec3(0))) && all(lessThan(b, occDims));
+          if (inGrid && (occupancy.v[b.x + occDims.x * (b.y + occDims.y * b.z)] & occupiedBit) == 0u) continue;
+        }
+      } else {
+        if (!iterNext(it, t, dt)) break;
+        ds = dt * worldPerT;
+        p = origin + dir * t;
+      }
+      if (REFRACT == 0 && FAST != 0 && t >= tChecked) {
         ivec3 b = ivec3(floor(p)) >> VS_OCC_SHIFT;
         vec3 lo = vec3(b * VS_OCC_SIZE);
         float tExit = intersectBox(origin, dir, lo, lo + float(VS_OCC_SIZE)).y;
@@ -244,6 +269,7 @@ void main() {
     if (P.envWidth > 0u) {
       mat3x4 E = mat3x4(P.envFromCamera[0], P.envFromCamera[1], P.envFromCamera[2]);
       vec3 dEnv = vec3(dot(E[0].xyz, dirCam), dot(E[1].xyz, dirCam), dot(E[2].xyz, dirCam));
+      if (REFRACT != 0 && bent.steps > 0) dEnv = refractExitEnv(bent, RefractionParamsRef(P.refraction).p);
       bg = envLookup(Vec4Ref(P.envMap), P.envWidth, P.envHeight, dEnv);
     }
     pixels.v[pixel] = vec4(acc + T * bg, T);

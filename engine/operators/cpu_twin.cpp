@@ -1,5 +1,6 @@
 #include "operators/cpu_twin.hpp"
 
+#include "operators/refraction_setup.hpp"
 #include "operators/traversal.hpp"
 
 #include <algorithm>
@@ -34,6 +35,7 @@ CpuTwin::CpuTwin(const Medium& medium, const EnvironmentMap& env, std::vector<Ca
     pixelCount_ += v.pixelCount();
   }
   lscat_.assign(medium_.grid.slotCount() * 3, 0.0);
+  refraction_ = refractionGeometry(medium_, settings_);
 }
 
 void CpuTwin::basisTaps(glm::dvec3 p, Taps& out) const {
@@ -82,7 +84,8 @@ glm::dvec3 CpuTwin::sampleRGB(const VoxelField& f, const Taps& t) const {
 }
 
 template <class Visit>
-double CpuTwin::marchPixel(size_t view, int px, int py, bool needsTransmittance, Visit&& visit) const {
+double CpuTwin::marchPixel(size_t view, int px, int py, bool needsTransmittance, Visit&& visit,
+                           glm::dvec3* exitDirWorld) const {
   const Camera& cam = views_[view];
   glm::dmat4 gridFromCamera = medium_.grid.gridFromWorld() * cam.worldFromCamera;
   glm::dvec3 dirCam = cam.directionCamera(px, py);
@@ -96,10 +99,9 @@ double CpuTwin::marchPixel(size_t view, int px, int py, bool needsTransmittance,
   double T = 1.0, tau = 0.0;
   bool terminated = false;
   Taps taps;
-  forEachSample(settings_, origin, dir, t0, t1, indexPerT, [&](double t, double dt) {
+  auto sampleAt = [&](glm::dvec3 p, double ds) {
     if (terminated) return;
-    double ds = dt * worldPerT;
-    basisTaps(origin + dir * t, taps);
+    basisTaps(p, taps);
     if (!needsTransmittance) {
       visit(taps, 0.0, ds);
       return;
@@ -111,7 +113,22 @@ double CpuTwin::marchPixel(size_t view, int px, int py, bool needsTransmittance,
     tau += sigmaDs;
     T = std::exp(-tau);
     if (T < settings_.minTransmittance) terminated = true;
-  });
+  };
+  if (exitDirWorld) *exitDirWorld = glm::dmat3(medium_.grid.worldFromGrid()) * dir;
+  if (refraction_ && t1 > t0) {
+    // The curved ray, with the straight march's step of this ray (refraction.hpp).
+    const int n = std::max(1, int(std::ceil((t1 - t0) * indexPerT / settings_.stepIndex())));
+    const double h = (t1 - t0) / n * worldPerT;
+    RefractedExit exit = traceRefractedRay(*refraction_, origin + dir * t0, glm::normalize(refraction_->worldFromGrid * dir),
+                                           h, [&](glm::dvec3 p, double ds) {
+                                             sampleAt(p, ds);
+                                             return !terminated;
+                                           });
+    if (exitDirWorld) *exitDirWorld = exit.directionWorld;
+  } else {
+    forEachSample(settings_, origin, dir, t0, t1, indexPerT,
+                  [&](double t, double dt) { sampleAt(origin + dir * t, dt * worldPerT); });
+  }
   return terminated ? 0.0 : T;
 }
 
@@ -147,11 +164,14 @@ std::vector<double> CpuTwin::render() const {
     const Camera& cam = views_[v];
     for (int py = 0; py < cam.height; ++py)
       for (int px = 0; px < cam.width; ++px) {
-        glm::dvec3 acc(0.0);
-        double T = marchPixel(v, px, py, true, [&](const Taps& t, double wT, double) {
-          acc += wT * (sampleRGB(medium_.emission, t) + sampleRGB(medium_.albedo, t) * sampleRGB(lscat_, 0, t));
-        });
-        glm::dvec3 bg = env_.radiance(glm::dmat3(cam.worldFromCamera) * cam.directionCamera(px, py));
+        glm::dvec3 acc(0.0), exitDir;
+        double T = marchPixel(
+            v, px, py, true,
+            [&](const Taps& t, double wT, double) {
+              acc += wT * (sampleRGB(medium_.emission, t) + sampleRGB(medium_.albedo, t) * sampleRGB(lscat_, 0, t));
+            },
+            &exitDir);
+        glm::dvec3 bg = env_.radiance(refraction_ ? exitDir : glm::dmat3(cam.worldFromCamera) * cam.directionCamera(px, py));
         size_t k = (pixelOffset_[v] + size_t(py) * cam.width + px) * kPixelComponents;
         for (int c = 0; c < 3; ++c) out[k + c] = acc[c] + T * bg[c];
         out[k + 3] = T;

@@ -8,11 +8,13 @@
 #pragma once
 
 #include "operators/march_settings.hpp"
+#include "operators/refraction.hpp"
 #include "scene/camera.hpp"
 #include "scene/lighting.hpp"
 #include "volume/medium.hpp"
 
 #include <array>
+#include <optional>
 #include <vector>
 
 namespace volstyle {
@@ -47,9 +49,11 @@ class CpuTwin {
     int count = 0;
   };
   // Visits every sample of pixel `pixel`'s ray: visit(taps, wT, ds) where wT = T_j alpha_j.
-  // Returns the final transmittance.
+  // Returns the final transmittance; `exitDirWorld` (optional) receives the
+  // direction the ray leaves in (bent by refraction, else the camera ray's).
   template <class Visit>
-  double marchPixel(size_t view, int px, int py, bool needsTransmittance, Visit&& visit) const;
+  double marchPixel(size_t view, int px, int py, bool needsTransmittance, Visit&& visit,
+                    glm::dvec3* exitDirWorld = nullptr) const;
   void basisTaps(glm::dvec3 p, Taps& out) const;
   double sampleScalar(const VoxelField& f, const Taps& t) const;
   glm::dvec3 sampleRGB(const std::vector<double>& f, size_t base, const Taps& t) const;
@@ -62,6 +66,7 @@ class CpuTwin {
   size_t pixelCount_ = 0;
   MarchSettings settings_;
   std::vector<double> lscat_;
+  std::optional<RefractionGeometry> refraction_;  // curved camera rays (refraction.hpp) when the medium has an index field
 };
 
 }  // namespace volstyle

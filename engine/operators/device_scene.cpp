@@ -34,6 +34,7 @@ DeviceScene::DeviceScene(const vk::Context& ctx, const Medium& medium, const Env
   for (const auto& p : env_.pixels()) texels.push_back({p.r, p.g, p.b, 0.0f});
   envMap = makeBuffer(ctx, texels, "environment map");
   updateOccupancy(medium.sigmaT.values);
+  if (!medium.refractiveIndex.empty()) refractiveIndex = makeBuffer(ctx, medium.refractiveIndex.values, "refractive index");
 }
 
 std::vector<uint32_t> DeviceScene::occupancyGrid(const SparseGrid& grid, const std::vector<float>& sigmaT) {

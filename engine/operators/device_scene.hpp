@@ -32,6 +32,9 @@ class DeviceScene {
   vk::DeviceBuffer brickTable, brickCoords, sigmaT, lscat, emission, albedo, envMap;
   // VS_OCC_* bits per 4^3 block (gpu_layout.h), recomputed on uploadSigmaT.
   vk::DeviceBuffer occupancy;
+  // The dense refractive-index field (refraction.glsl), only when the medium has one.
+  vk::DeviceBuffer refractiveIndex;
+  bool hasRefraction() const { return refractiveIndex.valid(); }
   // Fraction of blocks whose VS_OCC_EXTINCTION bit is clear: what the fast march may skip.
   double skippableBlockFraction() const { return skippableFraction_; }
 

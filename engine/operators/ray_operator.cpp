@@ -1,6 +1,7 @@
 #include "operators/ray_operator.hpp"
 
 #include "linalg/device_vectors.hpp"
+#include "operators/refraction_setup.hpp"
 
 #include <cmath>
 
@@ -16,11 +17,18 @@ RayOperator::RayOperator(DeviceScene& scene, std::vector<Camera> views, MarchSet
       vectors_(std::make_unique<DeviceVectors>(scene.context())) {
   const SparseGrid& g = scene_.grid();
   const EnvironmentMap& env = scene_.environment();
+  if (scene_.hasRefraction()) {
+    // The field itself is on the device already; the geometry is the grid's.
+    gpu::RefractionParams rp = refractionParams(refractionGeometry(g, settings_, nullptr), env, scene_.refractiveIndex.address());
+    refractionParams_ = vk::DeviceBuffer(scene_.context(), sizeof(rp), "refraction params");
+    refractionParams_.upload(&rp, sizeof(rp));
+  }
   for (const auto& cam : views_) {
     pixelOffset_.push_back(pixelCount_);
     gpu::MarchParams p{};
     p.brickTable = scene_.brickTable.address();
     p.occupancy = scene_.occupancy.address();
+    p.refraction = scene_.hasRefraction() ? refractionParams_.address() : 0;
     p.sigmaT = scene_.sigmaT.address();
     p.lscat = scene_.lscat.address();
     p.emission = scene_.emission.address();
@@ -55,9 +63,12 @@ RayOperator::~RayOperator() = default;
 
 const vk::Kernel& RayOperator::kernel(bool adjoint, int mode) {
   auto& k = kernels_[{adjoint, mode}];
-  if (!k)
-    k = std::make_unique<vk::Kernel>(scene_.context(), adjoint ? "ray_march_adjoint" : "ray_march_forward",
-                                     std::vector<int32_t>{mode, int32_t(settings_.basis), settings_.naive ? 0 : 1, int32_t(settings_.traversal)}, sizeof(gpu::MarchPush));
+  if (!k) {
+    std::vector<int32_t> spec{mode, int32_t(settings_.basis), settings_.naive ? 0 : 1, int32_t(settings_.traversal)};
+    spec.push_back(scene_.hasRefraction() ? 1 : 0);  // VS_SC_REFRACT
+    k = std::make_unique<vk::Kernel>(scene_.context(), adjoint ? "ray_march_adjoint" : "ray_march_forward", spec,
+                                     sizeof(gpu::MarchPush));
+  }
   return *k;
 }
 

@@ -63,6 +63,7 @@ class RayOperator {
   std::map<std::pair<bool, int>, std::unique_ptr<vk::Kernel>> kernels_;
   std::map<Pass, vk::DeviceBuffer> paramBuffers_;
   std::unique_ptr<DeviceVectors> vectors_;
+  vk::DeviceBuffer refractionParams_;  // gpu::RefractionParams when the scene refracts (refraction_setup.hpp)
 };
 
 }  // namespace volstyle

@@ -14,6 +14,8 @@ static_assert(offsetof(MarchParams, tanHalfFovY) == 240);
 static_assert(offsetof(MarchParams, envWidth) == 256);
 static_assert(sizeof(MarchParams) == 272, "std430 size of MarchParams (16-byte aligned)");
 static_assert(sizeof(MarchPush) == 8);
+static_assert(offsetof(RefractionParams, worldFromIndex) == 16 && offsetof(RefractionParams, maxSteps) == 160);
+static_assert(sizeof(RefractionParams) == 176);
 static_assert(offsetof(InscatterParams, gridDims) == 48);
 static_assert(offsetof(InscatterParams, lightCount) == 80);
 static_assert(sizeof(InscatterParams) == 96);

@@ -2,6 +2,7 @@
 // single-scattering model (DESIGN.md "The model").
 #pragma once
 
+#include "volume/refractive_index.hpp"
 #include "volume/sparse_grid.hpp"
 
 #include <string>
@@ -14,6 +15,7 @@ struct Medium {
   VoxelField sigmaT;    // extinction, 1 component, world units^-1 (density * density_scale)
   VoxelField albedo;    // single-scattering albedo rho, 3 components (RGB), in [0, 1]
   VoxelField emission;  // emitted radiance Le, 3 components (RGB); the medium emits sigmaT * Le per unit length
+  RefractiveIndexField refractiveIndex;  // optional (empty: straight rays); dense over the grid box, see refractive_index.hpp
   std::vector<std::string> warnings;  // things the loader changed (clamped negatives, ...)
 
   // A medium on `grid` with sigma_t from `sigma`, constant albedo and emission.

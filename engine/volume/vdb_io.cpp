@@ -359,6 +359,40 @@ Medium readDensity(const fs::path& file, typename GridT::Ptr density, const VdbR
 }
 
 // ---------------------------------------------------------------------------
+// The refractive index (optional): dense over the grid box, see refractive_index.hpp.
+
+void loadRefractiveIndex(const fs::path& file, const openvdb::GridPtrVec& grids, const std::string& request, Medium& m) {
+  auto g = requireGrid(file, grids, request, "refractive index");
+  ScalarLookup lookup = scalarLookup(g, m.grid.worldFromIndex());
+  if (!lookup)
+    throw InputError(file, fmt::format("grid '{}' ({}) for the refractive index must be a float, double or half scalar grid",
+                                       g->getName(), g->valueType()));
+  const glm::ivec3 dims = m.grid.dims();
+  const glm::dmat4 worldFromGrid = m.grid.worldFromGrid();
+  RefractiveIndexField field;
+  field.dims = dims;
+  field.values.resize(size_t(dims.x) * dims.y * dims.z);
+  for (int z = 0; z < dims.z; ++z)
+    for (int y = 0; y < dims.y; ++y)
+      for (int x = 0; x < dims.x; ++x) {
+        const glm::ivec3 index = glm::ivec3(x, y, z) + m.grid.indexOrigin();
+        const glm::dvec4 w = worldFromGrid * glm::dvec4(x, y, z, 1.0);
+        const double n = lookup(openvdb::Vec3d(w.x, w.y, w.z), openvdb::Coord(index.x, index.y, index.z));
+        // n <= 0 or NaN has no optics (a ray would stop or reverse): refuse, do not clamp.
+        if (!(std::isfinite(n) && n > 0.0))
+          throw InputError(file, fmt::format("grid '{}' (refractive index) is {} at voxel [{}, {}, {}]; a refractive index "
+                                             "must be finite and > 0 everywhere in the density's box, including the "
+                                             "grid's background value ({})",
+                                             g->getName(), n, index.x, index.y, index.z,
+                                             openvdb::GridBase::constGrid<openvdb::FloatGrid>(g)
+                                                 ? fmt::format("{}", openvdb::GridBase::constGrid<openvdb::FloatGrid>(g)->background())
+                                                 : std::string("see the grid")));
+        field.at({x, y, z}) = float(n);
+      }
+  m.refractiveIndex = std::move(field);
+}
+
+// ---------------------------------------------------------------------------
 // Writing.
 
 void describe(openvdb::GridBase& g, const char* meaning, const char* units) {
@@ -399,6 +433,7 @@ Medium readVdb(const fs::path& file, const VdbReadOptions& opt) {
 
   if (opt.albedoGrid) loadColour(file, grids, *opt.albedoGrid, ColourRole::Albedo, opt.defaultEmission, m, m.albedo);
   if (opt.emissionGrid) loadColour(file, grids, *opt.emissionGrid, ColourRole::Emission, opt.defaultEmission, m, m.emission);
+  if (opt.refractiveIndexGrid) loadRefractiveIndex(file, grids, *opt.refractiveIndexGrid, m);
   return m;
 }
 

@@ -48,6 +48,12 @@ struct VdbReadOptions {
   // When > 0: resample the density (trilinear) onto a coarser grid whose longest
   // active-box side has at most this many voxels (e.g. the paper's 128^3 case).
   int maxResolution = 0;
+  // Optional refractive index n (a float, double or half scalar grid, e.g. `ior`):
+  // sampled at every voxel centre of the density's grid box into a dense field
+  // (Medium::refractiveIndex; inactive voxels read the grid's background value),
+  // by index when it shares the density's transform, else trilinearly in world
+  // space. Every value must be finite and > 0 (InputError naming the voxel).
+  std::optional<std::string> refractiveIndexGrid;
 };
 
 // Throws InputError (one line, naming the file and the grid) for: a missing or

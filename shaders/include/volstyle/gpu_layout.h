@@ -51,6 +51,7 @@ struct ivec4 { int32_t x, y, z, w; };
 #define VS_SC_BASIS 1
 #define VS_SC_FAST 2  // 1: empty-space skipping, aggregated Wᵀ atomics; 0: the naive reference path
 #define VS_SC_TRAVERSAL 3  // VS_TRAVERSAL_*: how rays are cut into samples (traversal.glsl)
+#define VS_SC_REFRACT 4  // 1: camera rays bend in the refractive-index field (refraction.glsl); 0: straight
 
 #define VS_TRAVERSAL_MARCH 0  // equal steps, midpoint samples
 #define VS_TRAVERSAL_EXACT 1  // Amanatides-Woo over basis cells (exact for box)
@@ -70,7 +71,7 @@ struct ivec4 { int32_t x, y, z, w; };
 struct MarchParams {
   VS_ADDR brickTable;   // uint[]
   VS_ADDR occupancy;       // uint[] per 4^3 block: VS_OCC_* bits (fast path's empty-space skipping)
-  VS_ADDR reserved0;       // keeps the matrices 16-byte aligned
+  VS_ADDR refraction;      // RefractionParams (refraction.glsl), 0 without an index field; keeps the matrices 16-byte aligned
   VS_ADDR sigmaT;       // float[slot]        extinction, world units^-1
   VS_ADDR lscat;        // float[slot*3]      in-scattered radiance (isotropic)
   VS_ADDR emission;     // float[slot*3]      Le (used by RENDER)
@@ -95,6 +96,20 @@ struct MarchParams {
   uint envHeight;
   float minTransmittance;   // early termination threshold (0 = march to the end)
   uint pad0;
+};
+
+// Curved camera rays (refraction.glsl; CPU twin engine/operators/refraction.hpp):
+// the scene-wide part, read via MarchParams::refraction.
+struct RefractionParams {
+  VS_ADDR index;            // float[gridDims.x * gridDims.y * gridDims.z]: n at every voxel of the box, x fastest
+  VS_ADDR pad0;
+  vec4 worldFromIndex[3];   // A: grid index space -> world (linear part), rows
+  vec4 indexFromWorld[3];   // A^-1, rows
+  vec4 envFromWorld[3];     // world -> environment-map frame, rows: the background in the exit direction
+  uint maxSteps;            // guard against trapped rays (refractionMaxSteps)
+  uint pad1;
+  uint pad2;
+  uint pad3;
 };
 
 struct MarchPush {
