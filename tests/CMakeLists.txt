@@ -20,3 +20,7 @@ foreach(area farm frames hostile fuzz faults accuracy)
     add_subdirectory(${area})
   endif()
 endforeach()
+# Issue 7 item 4: refraction (curved camera rays).
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/refraction/CMakeLists.txt)
+  add_subdirectory(refraction)
+endif()

@@ -1,0 +1,15 @@
+# Issue 7 item 4: refraction (curved camera rays).
+#  test_refraction_paths  (twin only): constant n = straight march; linear index
+#                         vs the closed-form ray, Euler order. <1 s.
+#  test_refraction_device (device + twin): dot-product tests on curved rays,
+#                         device vs twin, straight vs constant n. ~15 s.
+#  test_refraction_job    spec -> run with an `ior` grid; loader errors. ~5 s.
+add_executable(test_refraction
+  ${CMAKE_SOURCE_DIR}/tests/engine/device_fixture.cpp
+  test_refraction_paths.cpp
+  test_refraction_device.cpp
+)
+target_include_directories(test_refraction PRIVATE ${CMAKE_SOURCE_DIR}/tests/engine)
+target_link_libraries(test_refraction PRIVATE volstyle_engine GTest::gtest_main)
+target_compile_definitions(test_refraction PRIVATE VOLSTYLE_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")
+gtest_discover_tests(test_refraction PROPERTIES ENVIRONMENT "VOLSTYLE_VALIDATION=1" DISCOVERY_TIMEOUT 60)
