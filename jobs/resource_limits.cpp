@@ -114,6 +114,8 @@ Terms hostTerms(const JobSpec& spec, const VolumeFootprint& v) {
   t.add("volume fields", mul(slots, (stylize ? 7 + 7 + 3 : 7) * kFloat));
   t.add("brick table + occupancy", mul(v.boxBricks, 4 + 8 * 4));
   t.add("environment map", mul(v.environmentTexels, 2 * 4 * kFloat));
+  // refractive index: dense over the whole box (engine/volume/refractive_index.hpp).
+  if (spec.volume.refractiveIndexGrid) t.add("refractive index", mul(v.boxBricks, kBrickVoxels * kFloat));
   if (stylize) {
     t.add("solver host vectors", mul(unk, kHostUnknownVectors * kFloat));
     // target colour + weight as loaded (RGBA + 1) and the decode buffer (RGBA),
@@ -139,6 +141,7 @@ Terms deviceTerms(const JobSpec& spec, const VolumeFootprint& v) {
   t.add("brick table + coordinates", sat(mul(v.boxBricks, 4), mul(v.bricks, 16)));
   t.add("occupancy grid", mul(v.boxBricks, 8 * 4));
   t.add("environment map", mul(v.environmentTexels, 4 * kFloat));
+  if (spec.volume.refractiveIndexGrid) t.add("refractive index", mul(v.boxBricks, kBrickVoxels * kFloat));
   t.add("light samples", mul(u64(spec.lighting.lightDirections + spec.lighting.directional.size()), 32));
   if (spec.task == Task::Stylize) {
     const u64 unk = mul(slots, u64(unknownsPerSlot(spec)));

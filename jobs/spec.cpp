@@ -603,6 +603,7 @@ class Checker {
       readString(*v, "density_grid", vol.densityGrid);
       if (auto g = member(*v, "albedo_grid"); g && g->is_string()) vol.albedoGrid = g->get<std::string>();
       if (auto g = member(*v, "emission_grid"); g && g->is_string()) vol.emissionGrid = g->get<std::string>();
+      if (auto g = member(*v, "refractive_index_grid"); g && g->is_string()) vol.refractiveIndexGrid = g->get<std::string>();
       readNumber(*v, "density_scale", vol.densityScale);
       readEnum(*v, "up_axis", vol.upAxis, kAxes);
       const std::string ext = lower(vol.file.extension().string());
@@ -668,6 +669,10 @@ class Checker {
       readEnum(*r, "precision", spec_.render.precision, kPrecisions);
       readNumber(*r, "early_termination_transmittance", spec_.render.earlyTerminationTransmittance);
     }
+    // Curved rays follow the ray equation step by step; the exact traversal walks straight cells.
+    if (spec_.volume.refractiveIndexGrid && spec_.render.traversal == Traversal::Exact && clean("/render/traversal"))
+      error("/render/traversal",
+            "\"exact\" cannot follow curved rays; with /volume/refractive_index_grid use \"march\" (the default)");
 
     // outputs
     spec_.outputs.directory = base_ / "out" / (spec_.jobId.empty() ? "job" : spec_.jobId);
@@ -1088,6 +1093,7 @@ json toJson(const JobSpec& s) {
            {"up_axis", toString(s.volume.upAxis)}};
   if (s.volume.albedoGrid) vol["albedo_grid"] = *s.volume.albedoGrid;
   if (s.volume.emissionGrid) vol["emission_grid"] = *s.volume.emissionGrid;
+  if (s.volume.refractiveIndexGrid) vol["refractive_index_grid"] = *s.volume.refractiveIndexGrid;
   j["volume"] = vol;
 
   j["medium"] = {{"albedo", vec(s.medium.albedo)}, {"emission", vec(s.medium.emission)}};

@@ -54,6 +54,7 @@ struct VolumeSpec {
   std::string densityGrid = "density";
   std::optional<std::string> albedoGrid;
   std::optional<std::string> emissionGrid;
+  std::optional<std::string> refractiveIndexGrid;  ///< scalar grid with the refractive index n: camera rays bend (march only)
   double densityScale = 1.0;
   UpAxis upAxis = UpAxis::Y;
 

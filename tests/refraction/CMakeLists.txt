@@ -3,7 +3,7 @@
 #                         vs the closed-form ray, Euler order. <1 s.
 #  test_refraction_device (device + twin): dot-product tests on curved rays,
 #                         device vs twin, straight vs constant n. ~15 s.
-#  test_refraction_job    spec -> run with an `ior` grid; loader errors. ~5 s.
+#  test_refraction_job    (own executable) spec -> run with an `ior` grid; loader errors. ~5 s.
 add_executable(test_refraction
   ${CMAKE_SOURCE_DIR}/tests/engine/device_fixture.cpp
   test_refraction_paths.cpp
@@ -13,3 +13,9 @@ target_include_directories(test_refraction PRIVATE ${CMAKE_SOURCE_DIR}/tests/eng
 target_link_libraries(test_refraction PRIVATE volstyle_engine GTest::gtest_main)
 target_compile_definitions(test_refraction PRIVATE VOLSTYLE_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")
 gtest_discover_tests(test_refraction PROPERTIES ENVIRONMENT "VOLSTYLE_VALIDATION=1" DISCOVERY_TIMEOUT 60)
+
+add_executable(test_refraction_job test_refraction_job.cpp)
+target_link_libraries(test_refraction_job PRIVATE volstyle_engine GTest::gtest_main)
+target_compile_definitions(test_refraction_job PRIVATE VOLSTYLE_CLI="$<TARGET_FILE:volstyle>")
+add_dependencies(test_refraction_job volstyle)
+gtest_discover_tests(test_refraction_job DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
