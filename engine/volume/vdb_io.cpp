@@ -511,6 +511,22 @@ void writeVdb(const fs::path& file, const Medium& medium, const VdbWriteOptions&
              fmt::format("radiance per world unit, scene-linear {}", options.colourSpace).c_str());
   }
 
+  // The refractive index, when the medium has one: `ior`, background 1, active
+  // where n != 1, so reading it back (volume.refractive_index_grid "ior") gives
+  // the same dense field and a refracted result renders as it was solved.
+  if (!medium.refractiveIndex.empty()) {
+    auto ior = openvdb::FloatGrid::create(1.0f);
+    auto ia = ior->getAccessor();
+    const RefractiveIndexField& n = medium.refractiveIndex;
+    for (int z = 0; z < n.dims.z; ++z)
+      for (int y = 0; y < n.dims.y; ++y)
+        for (int x = 0; x < n.dims.x; ++x)
+          if (const float v = n.at({x, y, z}); v != 1.0f) ia.setValue(openvdb::Coord(x + o.x, y + o.y, z + o.z), v);
+    add(ior, "ior");
+    describe(*ior, "refractive index n: camera rays bend along the ray equation (volstyle: volume.refractive_index_grid)",
+             "dimensionless, > 0 (background 1)");
+  }
+
   openvdb::MetaMap meta;
   meta.insertMeta("creator", openvdb::StringMetadata(softwareVersion()));
   if (!options.jobId.empty()) meta.insertMeta("volstyle:job_id", openvdb::StringMetadata(options.jobId));

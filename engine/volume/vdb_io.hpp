@@ -78,7 +78,8 @@ struct VdbWriteOptions {
 // on the one-voxel ring around them, so that a DCC's trilinear lookup between a
 // dense voxel and an empty neighbour sees the same albedo and Le as volstyle.
 // File metadata: `creator` ("volstyle <version>"), `volstyle:job_id`,
-// `volstyle:colorspace`, `volstyle:grids`, `volstyle:conventions`; per grid
+// `volstyle:colorspace`, `volstyle:grids`, `volstyle:conventions`; a medium with a
+// refractive index also gets float `ior` (background 1, active where n != 1); per grid
 // `volstyle:meaning` and `volstyle:units`. Written under a temporary name and
 // renamed, so a reader never sees half a file.
 void writeVdb(const std::filesystem::path& file, const Medium& medium, const VdbWriteOptions& options = {});

@@ -10,3 +10,6 @@ target_compile_definitions(volstyle_bench_kernels PRIVATE VOLSTYLE_SHARED_DATA="
 add_executable(volstyle_bench_accuracy bench_accuracy.cpp)
 target_link_libraries(volstyle_bench_accuracy PRIVATE volstyle_engine CLI11::CLI11)
 target_compile_definitions(volstyle_bench_accuracy PRIVATE VOLSTYLE_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")
+# The cost of refraction (issue 7 item 4): curved vs straight rays, same run.
+add_executable(volstyle_bench_refraction bench_refraction.cpp)
+target_link_libraries(volstyle_bench_refraction PRIVATE volstyle_engine CLI11::CLI11)

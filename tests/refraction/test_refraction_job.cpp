@@ -165,6 +165,14 @@ TEST(RefractionJob, RenderAndStylizeWithAnIndexGrid) {
   const double after = report["metrics"]["final_relative_residual"].get<double>();
   std::cout << "stylize job through the lens: relative residual " << before << " -> " << after << "\n";
   EXPECT_LT(after, 0.1 * before);
+
+  // The result volume carries the index (grid `ior`): it reads back as the input's field.
+  const fs::path result = base / "out/stylize/volume.vdb";
+  ASSERT_TRUE(fs::exists(result));
+  const volstyle::Medium in = volstyle::readVdb(base / "cloud.vdb", {.refractiveIndexGrid = "ior"});
+  const volstyle::Medium outM = volstyle::readVdb(result, {.refractiveIndexGrid = "ior"});
+  ASSERT_EQ(in.refractiveIndex.dims, outM.refractiveIndex.dims);
+  EXPECT_EQ(in.refractiveIndex.values, outM.refractiveIndex.values);
 }
 
 TEST(RefractionJob, ErrorsNameTheFieldAndTheFile) {
