@@ -15,7 +15,7 @@ target_compile_definitions(test_refraction PRIVATE VOLSTYLE_SHARED_DATA="${CMAKE
 gtest_discover_tests(test_refraction PROPERTIES ENVIRONMENT "VOLSTYLE_VALIDATION=1" DISCOVERY_TIMEOUT 60)
 
 add_executable(test_refraction_job test_refraction_job.cpp)
-target_link_libraries(test_refraction_job PRIVATE volstyle_engine GTest::gtest_main)
+target_link_libraries(test_refraction_job PRIVATE volstyle_jobs volstyle_engine GTest::gtest_main)
 target_compile_definitions(test_refraction_job PRIVATE VOLSTYLE_CLI="$<TARGET_FILE:volstyle>")
 add_dependencies(test_refraction_job volstyle)
 gtest_discover_tests(test_refraction_job DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)

@@ -3,6 +3,7 @@
 // volume.refractive_index_grid; the loader's and the spec's errors name the
 // field and the file, with the farm's exit codes.
 #include "io/image_io.hpp"
+#include "jobs/spec.hpp"
 #include "volume/generate.hpp"
 #include "volume/vdb_io.hpp"
 
@@ -204,6 +205,27 @@ TEST(RefractionJob, ErrorsNameTheFieldAndTheFile) {
   r = run(base, empty, "empty");
   EXPECT_EQ(r.code, 2) << r.err;
   EXPECT_NE(r.err.find("/volume/refractive_index_grid"), std::string::npos) << r.err;
+}
+
+TEST(RefractionJob, SpecFieldRoundTrips) {
+  json doc = renderSpec("roundtrip");
+  doc["volume"]["refractive_index_grid"] = "ior";
+  volstyle::jobs::ParseOptions o;
+  o.base = "/some/base";
+  o.checkFiles = false;
+  const auto r1 = volstyle::jobs::parseJobJson(doc, "roundtrip.json", o);
+  ASSERT_TRUE(r1.spec) << r1.report.format();
+  EXPECT_EQ(r1.spec->volume.refractiveIndexGrid, std::optional<std::string>("ior"));
+  const json resolved = volstyle::jobs::toJson(*r1.spec);
+  EXPECT_EQ(resolved["volume"]["refractive_index_grid"], "ior");  // the spool keeps it
+  const auto r2 = volstyle::jobs::parseJobText(resolved.dump(), "resolved.json", o);
+  ASSERT_TRUE(r2.spec) << r2.report.format();
+  EXPECT_EQ(*r2.spec, *r1.spec);
+  // Absent stays absent (straight rays, the default path).
+  const auto plain = volstyle::jobs::parseJobJson(renderSpec("plain"), "plain.json", o);
+  ASSERT_TRUE(plain.spec);
+  EXPECT_FALSE(plain.spec->volume.refractiveIndexGrid);
+  EXPECT_FALSE(volstyle::jobs::toJson(*plain.spec)["volume"].contains("refractive_index_grid"));
 }
 
 }  // namespace
