@@ -1,9 +1,9 @@
 # Issue 7 item 4: refraction (curved camera rays).
 #  test_refraction_paths  (twin only): constant n = straight march; linear index
-#                         vs the closed-form ray, Euler order. <1 s.
+#                         vs the closed-form ray, Euler order. ~2 s each.
 #  test_refraction_device (device + twin): dot-product tests on curved rays,
 #                         device vs twin, straight vs constant n. ~15 s.
-#  test_refraction_job    (own executable) spec -> run with an `ior` grid; loader errors. ~5 s.
+#  test_refraction_job    (own executable) spec -> run with an `ior` grid (render + stylize), loader and spec errors, spool round trip. ~45 s in all (CLI runs).
 add_executable(test_refraction
   ${CMAKE_SOURCE_DIR}/tests/engine/device_fixture.cpp
   test_refraction_paths.cpp
