@@ -23,6 +23,8 @@ add_library(volstyle_engine STATIC
   operators/storage_precision.cpp
   operators/half_packer.cpp
   operators/storage_decision.cpp
+  operators/refraction.cpp
+  volume/refractive_index.cpp
   linalg/device_vectors.cpp
   solve/device_space.cpp
   stylize/stylize.cpp

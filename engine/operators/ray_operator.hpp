@@ -66,6 +66,7 @@ class RayOperator {
   std::unique_ptr<DeviceVectors> vectors_;
   std::unique_ptr<HalfPacker> packer_;  // fp16 unknowns only
   vk::DeviceBuffer packedUnknown_;      // x as packed halves, for the forward W
+  vk::DeviceBuffer refractionParams_;  // gpu::RefractionParams when the scene refracts (refraction_setup.hpp)
 };
 
 }  // namespace volstyle

@@ -48,6 +48,12 @@ struct VdbReadOptions {
   // When > 0: resample the density (trilinear) onto a coarser grid whose longest
   // active-box side has at most this many voxels (e.g. the paper's 128^3 case).
   int maxResolution = 0;
+  // Optional refractive index n (a float, double or half scalar grid, e.g. `ior`):
+  // sampled at every voxel centre of the density's grid box into a dense field
+  // (Medium::refractiveIndex; inactive voxels read the grid's background value),
+  // by index when it shares the density's transform, else trilinearly in world
+  // space. Every value must be finite and > 0 (InputError naming the voxel).
+  std::optional<std::string> refractiveIndexGrid;
 };
 
 // Throws InputError (one line, naming the file and the grid) for: a missing or
@@ -72,7 +78,8 @@ struct VdbWriteOptions {
 // on the one-voxel ring around them, so that a DCC's trilinear lookup between a
 // dense voxel and an empty neighbour sees the same albedo and Le as volstyle.
 // File metadata: `creator` ("volstyle <version>"), `volstyle:job_id`,
-// `volstyle:colorspace`, `volstyle:grids`, `volstyle:conventions`; per grid
+// `volstyle:colorspace`, `volstyle:grids`, `volstyle:conventions`; a medium with a
+// refractive index also gets float `ior` (background 1, active where n != 1); per grid
 // `volstyle:meaning` and `volstyle:units`. Written under a temporary name and
 // renamed, so a reader never sees half a file.
 void writeVdb(const std::filesystem::path& file, const Medium& medium, const VdbWriteOptions& options = {});
