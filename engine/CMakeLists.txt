@@ -24,6 +24,8 @@ add_library(volstyle_engine STATIC
   solve/device_space.cpp
   stylize/stylize.cpp
   stylize/failure_checks.cpp
+  stylize/auto_settings.cpp
+  volume/resample.cpp
   io/image_io.cpp
   io/target_image.cpp
   colour/colour_config.cpp

@@ -56,5 +56,5 @@ target_link_libraries(volstyle_jobs
 
 # The engine-backed executor (jobs/runner.cpp): the only part of jobs/ that
 # links the engine, so everything above stays testable without a device.
-add_library(volstyle_runner STATIC runner.cpp engine_bridge.cpp job_outputs.cpp volume_footprint.cpp)
+add_library(volstyle_runner STATIC runner.cpp engine_bridge.cpp auto_plan.cpp job_outputs.cpp volume_footprint.cpp)
 target_link_libraries(volstyle_runner PUBLIC volstyle_jobs volstyle_engine)

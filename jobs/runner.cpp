@@ -3,12 +3,14 @@
 #include "core/errors.hpp"
 #include "core/version.hpp"
 #include "io/target_image.hpp"
+#include "jobs/auto_plan.hpp"
 #include "jobs/engine_bridge.hpp"
 #include "jobs/job_outputs.hpp"
 #include "stylize/stylize.hpp"
 #include "vk/buffer.hpp"
 #include "vk/context.hpp"
 #include "vk/device_faults.hpp"
+#include "volume/resample.hpp"
 #include "volume/vdb_io.hpp"
 
 #include <fmt/format.h>
@@ -146,13 +148,26 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
   report["device"] = {{"name", ctx.selected().name}, {"type", ctx.selected().type}, {"uuid", ctx.selected().uuid},
                       {"why", ctx.selectionReason()}};
 
-  const MarchSettings march = marchSettingsFor(spec.render);
   std::vector<Camera> viewCams;
   std::vector<std::string> viewNames;
   for (const auto& v : spec.views) {
     viewCams.push_back(toCamera(v.camera));
     viewNames.push_back(v.name);
   }
+  // render.auto (jobs/auto_plan.hpp): the solve grid, then the cheapest settings
+  // meeting render.accuracy on it; given fields are kept. Logged per knob and
+  // recorded in report.json and result.json (metrics.settings).
+  progress.update(0.02, "choosing settings");
+  const autoset::KnobChoice coarsening = solveCoarseningFor(spec, viewCams, medium.grid);
+  const int solveFactor = int(coarsening.value);
+  const Medium coarseMedium = solveFactor > 1 ? coarsenMedium(medium, solveFactor) : Medium{};
+  const Medium& solveMedium = solveFactor > 1 ? coarseMedium : medium;
+  const AutoPlan plan = planSettings(spec, ctx, solveMedium, env, lights, viewCams, coarsening);
+  for (const auto& c : plan.choices) spdlog::info("job {}: auto: {}", spec.jobId, autoset::describe(c));
+  if (!plan.automatic) spdlog::info("job {}: render.auto is off: the spec's settings are used as given", spec.jobId);
+  report["settings"] = plan.toJson();
+  const MarchSettings march = plan.march;
+  const int lightDirections = plan.lightDirections;
   const NovelRing ring = novelRingFor(spec, medium, viewCams);
   JobOutputs out(spec, outDir, colour);
   {
@@ -168,14 +183,14 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
   nlohmann::json metrics;
   if (spec.task == Task::Render) {
     progress.update(0.1, "rendering");
-    const auto imgs = renderViews(ctx, medium, env, lights, viewCams, march, spec.lighting.lightDirections);
+    const auto imgs = renderViews(ctx, medium, env, lights, viewCams, march, lightDirections);
     for (size_t i = 0; i < imgs.size(); ++i) {
       out.writeRender("views", viewNames[i], imgs[i], viewCams[i]);
       out.writePreview("views", viewNames[i], imgs[i]);
     }
     if (!ring.cameras.empty()) {
       progress.update(0.6, "novel views");
-      out.writeNovelViews(renderViews(ctx, medium, env, lights, ring.cameras, march, spec.lighting.lightDirections),
+      out.writeNovelViews(renderViews(ctx, medium, env, lights, ring.cameras, march, lightDirections),
                           ring.cameras, ring.azimuthsDeg, "input volume");
     }
   } else {
@@ -208,7 +223,12 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
                       fmt::format("solve {}/{}", r.iteration, sv.maxIterations));
     };
     progress.update(0.05, "in-scatter and set-up");
-    StylizeResult res = stylize(ctx, medium, env, lights, targets, ss);
+    ss.march = march;
+    ss.lightDirections = lightDirections;
+    StylizeResult res = stylize(ctx, solveMedium, env, lights, targets, ss);
+    if (solveFactor > 1)
+      moveResultOntoInputGrid(res, medium, solveFactor, march.basis, ss.unknowns, ctx, env, lights, targets, march,
+                              lightDirections);
     warnings.insert(warnings.end(), res.warnings.begin(), res.warnings.end());
     for (const auto& w : res.warnings) spdlog::warn("job {}: {}", spec.jobId, w);
     progress.update(0.8, "writing renders and reports");
@@ -250,7 +270,7 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
                                                       toString(sv.method), res.report.stopMessage));
     if (!ring.cameras.empty()) {
       progress.update(0.9, "novel views");
-      out.writeNovelViews(renderViews(ctx, res.medium, env, lights, ring.cameras, march, spec.lighting.lightDirections),
+      out.writeNovelViews(renderViews(ctx, res.medium, env, lights, ring.cameras, march, lightDirections),
                           ring.cameras, ring.azimuthsDeg, "result");
     }
     if (spec.outputs.wants(RenderKind::Volume)) out.writeVolume(res.medium, unknowns);
@@ -305,6 +325,7 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
   }
   const double seconds = secondsSince(started);
   metrics["seconds_total"] = seconds;
+  metrics["settings"] = report["settings"];
   // Measured peak of Vulkan buffers, beside the estimate (jobs/resource_limits.hpp).
   metrics["memory_measured"]["device_peak_bytes"] = vk::DeviceBuffer::peakBytes();
   report["metrics"] = metrics;

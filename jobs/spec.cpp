@@ -667,6 +667,22 @@ class Checker {
       readEnum(*r, "traversal", spec_.render.traversal, kTraversals);
       readEnum(*r, "precision", spec_.render.precision, kPrecisions);
       readNumber(*r, "early_termination_transmittance", spec_.render.earlyTerminationTransmittance);
+      readBool(*r, "auto", spec_.render.automatic);
+      readNumber(*r, "accuracy", spec_.render.accuracy);
+      readInt(*r, "solve_coarsening", spec_.render.solveCoarsening);
+    }
+    // render.auto: which of the fields it would choose the spec gives (those win).
+    if (spec_.render.automatic) {
+      for (std::string_view field : kAutoFields) {
+        const json* at = &d;
+        std::string_view rest = field.substr(1);
+        while (at && !rest.empty()) {
+          const auto slash = rest.find('/');
+          at = member(*at, std::string(rest.substr(0, slash)).c_str());
+          rest = slash == std::string_view::npos ? std::string_view{} : rest.substr(slash + 1);
+        }
+        if (at) spec_.render.pinned.emplace_back(field);
+      }
     }
 
     // outputs
@@ -1072,6 +1088,10 @@ json cameraJson(const CameraSpec& c) {
 }
 }  // namespace
 
+bool RenderSettings::isPinned(std::string_view pointer) const {
+  return std::find(pinned.begin(), pinned.end(), pointer) != pinned.end();
+}
+
 json toJson(const JobSpec& s) {
   json j;
   j["schema_version"] = s.schemaVersion;
@@ -1104,7 +1124,8 @@ json toJson(const JobSpec& s) {
   light["directional"] = json::array();
   for (const auto& d : s.lighting.directional)
     light["directional"].push_back({{"direction", vec(d.direction)}, {"irradiance", vec(d.irradiance)}});
-  light["light_directions"] = s.lighting.lightDirections;
+  if (!s.render.automatic || s.render.isPinned("/lighting/light_directions"))
+    light["light_directions"] = s.lighting.lightDirections;
   j["lighting"] = light;
 
   j["views"] = json::array();
@@ -1144,7 +1165,16 @@ json toJson(const JobSpec& s) {
                  {"basis", toString(s.render.basis)},
                  {"traversal", toString(s.render.traversal)},
                  {"precision", toString(s.render.precision)},
-                 {"early_termination_transmittance", s.render.earlyTerminationTransmittance}};
+                 {"early_termination_transmittance", s.render.earlyTerminationTransmittance},
+                 {"auto", s.render.automatic},
+                 {"accuracy", s.render.accuracy},
+                 {"solve_coarsening", s.render.solveCoarsening}};
+  if (s.render.automatic) {
+    // The resolved spec keeps auto's choices open: only the pinned fields are
+    // written, so it parses back to the same spec (same pins).
+    for (const char* key : {"steps_per_voxel", "precision", "early_termination_transmittance", "solve_coarsening"})
+      if (!s.render.isPinned(std::string("/render/") + key)) j["render"].erase(key);
+  }
 
   json renders = json::array();
   for (auto k : s.outputs.renders) renders.push_back(toString(k));

@@ -213,9 +213,25 @@ struct RenderSettings {
   Traversal traversal = Traversal::March;
   Precision precision = Precision::Fp32;
   double earlyTerminationTransmittance = 0.0;  ///< 0 = off
+  // Automatic settings (render.auto, jobs/README.md "Automatic settings",
+  // engine/stylize/auto_settings.hpp): the runner picks the cheapest steps per
+  // voxel, light directions, early-termination threshold and solve grid that
+  // meet `accuracy`; a field the spec gives explicitly is kept as given.
+  bool automatic = true;
+  double accuracy = 0.01;   ///< requested relative RMS error of the forward render
+  int solveCoarsening = 1;  ///< solve on a grid this many times coarser (1 = the input grid)
+  /// With `automatic`: JSON pointers of the auto-chosen fields the spec gave
+  /// (kAutoFields), kept as given; empty when `automatic` is off.
+  std::vector<std::string> pinned;
+  bool isPinned(std::string_view pointer) const;
 
   bool operator==(const RenderSettings&) const = default;
 };
+
+/// The fields render.auto chooses, as JSON pointers; one the spec gives is pinned.
+inline constexpr std::array<std::string_view, 5> kAutoFields{
+    "/render/steps_per_voxel", "/lighting/light_directions", "/render/early_termination_transmittance",
+    "/render/precision", "/render/solve_coarsening"};
 
 enum class RenderKind { Targets, Novel, Volume };
 

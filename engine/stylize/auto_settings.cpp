@@ -1,0 +1,409 @@
+#include "stylize/auto_settings.hpp"
+
+#include "operators/cpu_twin.hpp"
+#include "operators/device_scene.hpp"
+#include "operators/traversal.hpp"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <map>
+
+namespace volstyle::autoset {
+
+namespace {
+
+// Slab test and basis support: the same rules as cpu_twin.cpp / common.glsl, so
+// the counted samples are the samples the operators march.
+std::pair<double, double> intersectBox(glm::dvec3 o, glm::dvec3 d, glm::dvec3 lo, glm::dvec3 hi) {
+  double t0 = -std::numeric_limits<double>::infinity(), t1 = std::numeric_limits<double>::infinity();
+  for (int a = 0; a < 3; ++a) {
+    double inv = 1.0 / d[a];
+    double ta = (lo[a] - o[a]) * inv, tb = (hi[a] - o[a]) * inv;
+    t0 = std::max(t0, std::min(ta, tb));
+    t1 = std::min(t1, std::max(ta, tb));
+  }
+  return {t0, t1};
+}
+std::pair<glm::dvec3, glm::dvec3> basisSupport(Basis b, glm::ivec3 dims) {
+  double lo = b == Basis::Box ? -0.5 : -1.0, hi = b == Basis::Box ? -0.5 : 0.0;
+  return {glm::dvec3(lo), glm::dvec3(dims) + hi};
+}
+
+// σt at a grid-space point with the basis of `basis` (for counting only: where
+// early termination stops a ray).
+double sigmaAt(const Medium& m, Basis basis, glm::dvec3 p) {
+  const auto& g = m.grid;
+  auto at = [&](glm::ivec3 v) {
+    uint32_t s = g.slot(v);
+    return s == kInvalidSlot ? 0.0 : double(m.sigmaT.at(s));
+  };
+  if (basis == Basis::Box) return at(glm::ivec3(glm::floor(p + 0.5)));
+  glm::dvec3 fl = glm::floor(p);
+  glm::ivec3 v0(fl);
+  glm::dvec3 f = p - fl;
+  double s = 0;
+  for (int c = 0; c < 8; ++c) {
+    glm::ivec3 o(c & 1, (c >> 1) & 1, (c >> 2) & 1);
+    double w = (o.x ? f.x : 1 - f.x) * (o.y ? f.y : 1 - f.y) * (o.z ? f.z : 1 - f.z);
+    if (w > 0) s += w * at(v0 + o);
+  }
+  return s;
+}
+
+double voxelSizeWorld(const SparseGrid& g) {
+  return std::cbrt(std::abs(glm::determinant(glm::dmat3(g.worldFromIndex()))));
+}
+
+// Relative RMS of a − b over the RGB components of renders (4 per pixel), relative to b.
+double relativeRmsRgb(const std::vector<double>& a, const std::vector<double>& b) {
+  double num = 0, den = 0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    if (i % kPixelComponents == 3) continue;
+    num += (a[i] - b[i]) * (a[i] - b[i]);
+    den += b[i] * b[i];
+  }
+  return den > 0 ? std::sqrt(num / den) : 0.0;
+}
+
+double rmsRgb(const std::vector<double>& a) {
+  double s = 0;
+  size_t n = 0;
+  for (size_t i = 0; i < a.size(); ++i)
+    if (i % kPixelComponents != 3) {
+      s += a[i] * a[i];
+      ++n;
+    }
+  return n ? std::sqrt(s / double(n)) : 0.0;
+}
+
+double theoreticalOrder(const MarchSettings& m) {
+  // March midpoint samples: h² for the smooth trilinear field, h for the
+  // jumps of the box basis. Exact trilinear: T exact, the 2-node radiance rule
+  // converges at least as fast; 2 is the safe claim.
+  if (m.traversal == Traversal::March) return m.basis == Basis::Box ? 1.0 : 2.0;
+  return 2.0;
+}
+
+// Shadow-ray samples per slot and direction, counted on a subset of slots
+// along 14 directions (axes and diagonals).
+double shadowSamplesPerSlotAndDirection(const Medium& medium, const MarchSettings& march) {
+  const auto& g = medium.grid;
+  MarchSettings shadow = march;
+  shadow.stepsPerVoxel = 1.0 / march.shadowStepIndex();
+  std::vector<glm::dvec3> dirs;
+  for (int a = 0; a < 3; ++a)
+    for (int s : {-1, 1}) {
+      glm::dvec3 d(0.0);
+      d[a] = s;
+      dirs.push_back(d);
+    }
+  for (int c = 0; c < 8; ++c)
+    dirs.push_back(glm::normalize(glm::dvec3(c & 1 ? 1 : -1, c & 2 ? 1 : -1, c & 4 ? 1 : -1)));
+  const glm::dmat3 gridFromWorldLin(g.gridFromWorld());
+  const size_t slots = g.slotCount();
+  const size_t stride = std::max<size_t>(1, slots / 512);
+  double samples = 0;
+  size_t rays = 0;
+  auto [lo, hi] = basisSupport(march.basis, g.dims());
+  for (size_t s = 0; s < slots; s += stride) {
+    glm::dvec3 x(g.voxelOfSlot(uint32_t(s)));
+    for (const auto& w : dirs) {
+      glm::dvec3 d = gridFromWorldLin * w;
+      auto [t0, t1] = intersectBox(x, d, lo, hi);
+      (void)t0;
+      size_t n = 0;
+      forEachSample(shadow, x, d, 0.0, t1, glm::length(d), [&](double, double) { ++n; });
+      samples += double(n);
+      ++rays;
+    }
+  }
+  return rays ? samples / double(rays) : 0.0;
+}
+
+}  // namespace
+
+// ----- pure parts ---------------------------------------------------------------
+
+ErrorBudget splitErrorBudget(double accuracy, const BudgetShares& s) {
+  const double sum = s.steps + s.lights + s.termination + s.precision;
+  auto part = [&](double share) { return sum > 0 ? accuracy * std::sqrt(share / sum) : 0.0; };
+  return {accuracy, part(s.steps), part(s.lights), part(s.termination), part(s.precision)};
+}
+
+double pixelFootprintVoxels(const Camera& view, const SparseGrid& grid) {
+  // The box [0, dims] in grid space, its point nearest the camera, in world.
+  const glm::dvec3 eyeGrid(grid.gridFromWorld() * glm::dvec4(view.position(), 1.0));
+  const glm::dvec3 nearest = glm::clamp(eyeGrid, glm::dvec3(0.0), glm::dvec3(grid.dims()));
+  const glm::dvec3 nearestWorld(grid.worldFromGrid() * glm::dvec4(nearest, 1.0));
+  const double distance = glm::length(nearestWorld - view.position());
+  const double pixelPerUnitDistance = 2.0 * view.tanHalfFovY() / double(view.height);
+  return distance * pixelPerUnitDistance / voxelSizeWorld(grid);
+}
+
+double smallestPixelFootprintVoxels(const std::vector<Camera>& views, const SparseGrid& grid) {
+  double f = std::numeric_limits<double>::infinity();
+  for (const auto& v : views) f = std::min(f, pixelFootprintVoxels(v, grid));
+  return views.empty() ? 1.0 : f;
+}
+
+double finestUsefulStepsPerVoxel(double footprintVoxels) {
+  const double finest = footprintVoxels > 0 ? 2.0 * std::max(1.0, 1.0 / footprintVoxels) : 64.0;
+  return std::min(64.0, finest);
+}
+
+std::vector<double> stepCandidates(double footprintVoxels) {
+  const double finest = finestUsefulStepsPerVoxel(footprintVoxels);
+  std::vector<double> c;
+  for (double s = 0.5; s < finest * (1 + 1e-9); s *= 2) c.push_back(s);
+  if (c.back() < finest * (1 - 1e-9)) c.push_back(finest);
+  return c;
+}
+
+int solveCoarsening(double footprintVoxels, double k, int maxFactor) {
+  int f = 1;
+  while (f * 2 <= maxFactor && footprintVoxels >= k * double(f * 2)) f *= 2;
+  return f;
+}
+
+double richardsonError(double difference, double order) { return difference / (1.0 - std::pow(2.0, -order)); }
+
+double measuredOrder(double dCoarse, double dFine, double theoretical) {
+  if (!(dCoarse > 0) || !(dFine > 0)) return theoretical;
+  return std::clamp(std::log2(dCoarse / dFine), 0.5, theoretical);
+}
+
+double terminationThreshold(double budget, double rmsRadiance, double maxRadiance) {
+  if (!(maxRadiance > 0) || !(rmsRadiance > 0) || !(budget > 0)) return 0.0;
+  return std::min(0.1, budget * rmsRadiance / maxRadiance);
+}
+
+std::string describe(const KnobChoice& c) {
+  return fmt::format("{} = {:g}{} (estimated error {}, budget {:.2g}): {}", c.knob, c.value, c.pinned ? " [given]" : "",
+                     c.estimate < 0 ? std::string("not estimated") : fmt::format("{:.2g}", c.estimate), c.budget,
+                     c.reason);
+}
+
+Camera probeCamera(const Camera& view, int side) {
+  Camera p = view;
+  const int longer = std::max(view.width, view.height);
+  if (longer <= side) return p;
+  const double scale = double(side) / double(longer);
+  p.width = std::max(1, int(std::lround(view.width * scale)));
+  p.height = std::max(1, int(std::lround(view.height * scale)));
+  // Keep the vertical field of view: same rays, sampled sparser. (The aspect
+  // may change by rounding; the sample stays inside the same frustum.)
+  return p;
+}
+
+WorkCount countWork(const Medium& medium, const std::vector<Camera>& views, const MarchSettings& march,
+                    int lightDirections, int probeSide) {
+  WorkCount w;
+  w.voxels = medium.grid.slotCount();
+  const auto& g = medium.grid;
+  auto [lo, hi] = basisSupport(march.basis, g.dims());
+  for (const auto& view : views) {
+    const Camera probe = probeCamera(view, probeSide);
+    const glm::dmat4 gridFromCamera = g.gridFromWorld() * probe.worldFromCamera;
+    double samples = 0;
+    for (int py = 0; py < probe.height; ++py)
+      for (int px = 0; px < probe.width; ++px) {
+        const glm::dvec3 dirCam = probe.directionCamera(px, py);
+        const glm::dvec3 origin(gridFromCamera[3]);
+        const glm::dvec3 dir = glm::dmat3(gridFromCamera) * dirCam;
+        const double worldPerT = glm::length(dirCam);
+        auto [t0, t1] = intersectBox(origin, dir, lo, hi);
+        t0 = std::max(t0, 0.0);
+        double tau = 0;
+        bool stopped = false;
+        forEachSample(march, origin, dir, t0, t1, glm::length(dir), [&](double t, double dt) {
+          if (stopped) return;
+          samples += 1;
+          tau += sigmaAt(medium, march.basis, origin + dir * t) * dt * worldPerT;
+          if (std::exp(-tau) < march.minTransmittance) stopped = true;
+        });
+      }
+    w.cameraSamplesPerPass += samples * double(view.pixelCount()) / double(probe.pixelCount());
+  }
+  w.inscatterSamples = shadowSamplesPerSlotAndDirection(medium, march) * double(g.slotCount()) * lightDirections;
+  return w;
+}
+
+// ----- the chooser ----------------------------------------------------------------
+
+AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
+                            const std::vector<DirectionalLight>& lights, const std::vector<Camera>& views,
+                            const AutoRequest& req) {
+  AutoSettings out;
+  out.march = req.march;
+  out.lightDirections = req.lightDirections;
+  const ErrorBudget budget = splitErrorBudget(req.accuracy, req.shares);
+  std::vector<Camera> probes;
+  for (const auto& v : views) probes.push_back(probeCamera(v, req.probeSide));
+  const double footprint = smallestPixelFootprintVoxels(views, medium.grid);
+  DeviceScene scene(ctx, medium, env);
+
+  auto inscatter = [&](int n, const MarchSettings& m) {
+    scene.computeInscatter(sampleLightDirections(env, lights, n, req.lightSeed), m);
+    out.chooserInscatterSamples += shadowSamplesPerSlotAndDirection(medium, m) * double(medium.grid.slotCount()) * n;
+    const std::vector<float> f = scene.downloadInscatter();
+    return std::vector<double>(f.begin(), f.end());
+  };
+  auto render = [&](const MarchSettings& m, const std::vector<double>& lscat) {
+    CpuTwin twin(medium, env, probes, m);
+    twin.setInscatter(lscat);
+    out.chooserTwinSamples += countWork(medium, probes, m, 0, req.probeSide).cameraSamplesPerPass;
+    return twin.render();
+  };
+
+  // 1. Steps per voxel, with a fixed small set of light directions (the same
+  // for every level, so light sampling cancels in the differences).
+  {
+    KnobChoice c{"steps_per_voxel", req.march.stepsPerVoxel, -1, budget.steps, req.pinSteps, ""};
+    const int probeLights = std::min(32, req.lightDirections);
+    std::map<double, std::vector<double>> renders;
+    auto renderAt = [&](double s) -> const std::vector<double>& {
+      auto it = renders.find(s);
+      if (it != renders.end()) return it->second;
+      MarchSettings m = req.march;
+      m.stepsPerVoxel = s;
+      m.minTransmittance = 0.0;
+      return renders[s] = render(m, inscatter(probeLights, m));
+    };
+    const double p0 = theoreticalOrder(req.march);
+    // Estimated error of step s: Richardson from s, 2s, 4s.
+    auto estimate = [&](double s, double* order) {
+      const double d1 = relativeRmsRgb(renderAt(s), renderAt(2 * s));
+      const double d2 = relativeRmsRgb(renderAt(2 * s), renderAt(4 * s));
+      *order = measuredOrder(d1, d2, p0);
+      return richardsonError(d1, *order);
+    };
+    if (req.march.traversal == Traversal::Exact && req.march.basis == Basis::Box) {
+      c.estimate = 0;
+      c.reason = "exact traversal with the box basis integrates each voxel segment exactly: steps do not apply";
+    } else if (req.pinSteps) {
+      double p = p0;
+      c.estimate = estimate(req.march.stepsPerVoxel, &p);
+      c.reason = fmt::format("given in the spec (Richardson estimate, order {:.2f})", p);
+    } else {
+      const std::vector<double> ladder = stepCandidates(footprint);
+      bool met = false;
+      for (double s : ladder) {
+        double p = p0;
+        const double e = estimate(s, &p);
+        c.value = s;
+        c.estimate = e;
+        if (e <= budget.steps) {
+          c.reason = fmt::format(
+              "cheapest of {} within budget (Richardson from {:g}/{:g}/{:g} steps on {} sample rays, measured order "
+              "{:.2f}, theory {:g}); finest useful {:g} (pixel footprint {:.2f} voxels)",
+              fmt::join(ladder, "/"), s, 2 * s, 4 * s, renders.begin()->second.size() / kPixelComponents, p, p0,
+              ladder.back(), footprint);
+          met = true;
+          break;
+        }
+      }
+      if (!met)
+        c.reason = fmt::format(
+            "budget not met even at the finest step the views resolve ({:g} per voxel, pixel footprint {:.2f} "
+            "voxels): finer steps would resolve nothing the targets show",
+            ladder.back(), footprint);
+      out.march.stepsPerVoxel = c.value;
+    }
+    out.choices.push_back(c);
+  }
+
+  // 2. Light directions at the chosen steps: N vs 2N on the device.
+  std::vector<double> lscatChosen;
+  {
+    MarchSettings m = out.march;
+    m.minTransmittance = 0.0;
+    KnobChoice c{"light_directions", double(req.lightDirections), -1, budget.lights, req.pinLights, ""};
+    auto difference = [&](int n, std::vector<double>& lscatN) {
+      lscatN = inscatter(n, m);
+      const auto rN = render(m, lscatN);
+      const auto r2N = render(m, inscatter(2 * n, m));
+      return relativeRmsRgb(rN, r2N);
+    };
+    if (req.pinLights) {
+      c.estimate = difference(req.lightDirections, lscatChosen);
+      c.reason = fmt::format("given in the spec (bounded by the change to {} directions)", 2 * req.lightDirections);
+    } else {
+      constexpr int kFirst = 16, kLast = 4096;
+      bool met = false;
+      for (int n = kFirst; n <= kLast; n *= 2) {
+        const double d = difference(n, lscatChosen);
+        c.value = n;
+        c.estimate = d;
+        if (d <= budget.lights) {
+          c.reason = fmt::format(
+              "fewest of {}..{} (doubling) whose change to {} directions is within budget; with independent "
+              "sampling errors that change bounds the error",
+              kFirst, kLast, 2 * n);
+          met = true;
+          break;
+        }
+      }
+      if (!met) c.reason = fmt::format("budget not met at {} directions (the most tried)", kLast);
+      out.lightDirections = int(c.value);
+    }
+    out.choices.push_back(c);
+  }
+
+  // 3. Early termination from the tail bound.
+  {
+    MarchSettings m = out.march;
+    m.minTransmittance = 0.0;
+    const auto full = render(m, lscatChosen);
+    double qMax = 0;
+    for (uint32_t s = 0; s < medium.grid.slotCount(); ++s) {
+      if (!(medium.sigmaT.at(s) > 0)) continue;
+      for (int ch = 0; ch < 3; ++ch)
+        qMax = std::max(qMax, double(medium.emission.at(s, ch)) + double(medium.albedo.at(s, ch)) * lscatChosen[s * 3 + ch]);
+    }
+    double bgMax = 0;
+    if (env.isConstant()) {
+      const glm::vec3 c = env.constantRadiance();
+      bgMax = std::max({c.r, c.g, c.b});
+    } else {
+      for (const auto& p : env.pixels()) bgMax = std::max({bgMax, double(p.r), double(p.g), double(p.b)});
+    }
+    const double tailMax = std::max(qMax, bgMax);
+    const double rms = rmsRgb(full);
+    KnobChoice c{"early_termination_transmittance", req.march.minTransmittance, -1, budget.termination,
+                 req.pinTermination, ""};
+    if (!req.pinTermination) c.value = terminationThreshold(budget.termination, rms, tailMax);
+    if (c.value > 0) {
+      MarchSettings cut = m;
+      cut.minTransmittance = c.value;
+      c.estimate = relativeRmsRgb(render(cut, lscatChosen), full);
+    } else {
+      c.estimate = 0;
+    }
+    c.reason = req.pinTermination
+                   ? fmt::format("given in the spec (measured on the sample rays)")
+                   : fmt::format("tail bound T_cut · max(Le + ρ Lscat, background) = T_cut · {:.3g} ≤ budget · render RMS "
+                                 "{:.3g}; measured {:.2g} on the sample rays",
+                                 tailMax, rms, c.estimate);
+    out.march.minTransmittance = c.value;
+    out.choices.push_back(c);
+  }
+
+  // 4. Precision: the fp16 hook.
+  {
+    KnobChoice c{"precision", 32, 0, budget.precision, false, ""};
+    if (req.fp16Allowed) {
+      out.fp16 = req.fp16Allowed(budget.precision);
+      c.value = out.fp16 ? 16 : 32;
+      c.reason = out.fp16 ? "fp16 storage judged safe within the budget" : "fp16 storage not safe for these fields";
+    } else {
+      c.reason = "fp32: this build has no fp16 storage path (share reserved)";
+    }
+    out.choices.push_back(c);
+  }
+  return out;
+}
+
+}  // namespace volstyle::autoset
