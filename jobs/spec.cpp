@@ -671,8 +671,14 @@ class Checker {
       readNumber(*r, "accuracy", spec_.render.accuracy);
       readInt(*r, "solve_coarsening", spec_.render.solveCoarsening);
     }
-    // render.auto: which of the fields it would choose the spec gives (those win).
-    if (spec_.render.automatic) {
+    // render.auto: which of the fields it would choose the spec gives (those
+    // win). A `pinned` list (what resolved specs carry) says it explicitly.
+    const json* pinnedList = nullptr;
+    if (auto r = member(d, "render"); r && r->is_object()) pinnedList = member(*r, "pinned");
+    if (spec_.render.automatic && pinnedList && pinnedList->is_array()) {
+      for (const auto& f : *pinnedList)
+        if (f.is_string()) spec_.render.pinned.push_back(f.get<std::string>());
+    } else if (spec_.render.automatic) {
       for (std::string_view field : kAutoFields) {
         const json* at = &d;
         std::string_view rest = field.substr(1);
@@ -1124,8 +1130,7 @@ json toJson(const JobSpec& s) {
   light["directional"] = json::array();
   for (const auto& d : s.lighting.directional)
     light["directional"].push_back({{"direction", vec(d.direction)}, {"irradiance", vec(d.irradiance)}});
-  if (!s.render.automatic || s.render.isPinned("/lighting/light_directions"))
-    light["light_directions"] = s.lighting.lightDirections;
+  light["light_directions"] = s.lighting.lightDirections;
   j["lighting"] = light;
 
   j["views"] = json::array();
@@ -1169,12 +1174,9 @@ json toJson(const JobSpec& s) {
                  {"auto", s.render.automatic},
                  {"accuracy", s.render.accuracy},
                  {"solve_coarsening", s.render.solveCoarsening}};
-  if (s.render.automatic) {
-    // The resolved spec keeps auto's choices open: only the pinned fields are
-    // written, so it parses back to the same spec (same pins).
-    for (const char* key : {"steps_per_voxel", "precision", "early_termination_transmittance", "solve_coarsening"})
-      if (!s.render.isPinned(std::string("/render/") + key)) j["render"].erase(key);
-  }
+  // Every value is written (defaults filled in); with auto on, `pinned` says
+  // which of them auto keeps, so the resolved spec parses back to the same pins.
+  if (s.render.automatic) j["render"]["pinned"] = s.render.pinned;
 
   json renders = json::array();
   for (auto k : s.outputs.renders) renders.push_back(toString(k));

@@ -220,8 +220,9 @@ struct RenderSettings {
   bool automatic = true;
   double accuracy = 0.01;   ///< requested relative RMS error of the forward render
   int solveCoarsening = 1;  ///< solve on a grid this many times coarser (1 = the input grid)
-  /// With `automatic`: JSON pointers of the auto-chosen fields the spec gave
-  /// (kAutoFields), kept as given; empty when `automatic` is off.
+  /// With `automatic`: JSON pointers of the auto-chosen fields (kAutoFields)
+  /// kept as given: render.pinned when the spec has it (resolved specs do),
+  /// else the ones the spec gives; empty when `automatic` is off.
   std::vector<std::string> pinned;
   bool isPinned(std::string_view pointer) const;
 

@@ -15,7 +15,7 @@ endif()
 add_subdirectory(integration)
 # Areas being built this session (farm, frames, hostile inputs, fuzzing, device
 # faults, accuracy): added once their CMakeLists.txt exists.
-foreach(area farm frames hostile fuzz faults accuracy)
+foreach(area farm frames hostile fuzz faults accuracy auto)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${area}/CMakeLists.txt)
     add_subdirectory(${area})
   endif()

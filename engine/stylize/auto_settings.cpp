@@ -227,7 +227,8 @@ WorkCount countWork(const Medium& medium, const std::vector<Camera>& views, cons
       }
     w.cameraSamplesPerPass += samples * double(view.pixelCount()) / double(probe.pixelCount());
   }
-  w.inscatterSamples = shadowSamplesPerSlotAndDirection(medium, march) * double(g.slotCount()) * lightDirections;
+  if (lightDirections > 0)
+    w.inscatterSamples = shadowSamplesPerSlotAndDirection(medium, march) * double(g.slotCount()) * lightDirections;
   return w;
 }
 
@@ -262,7 +263,7 @@ AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const 
   // for every level, so light sampling cancels in the differences).
   {
     KnobChoice c{"steps_per_voxel", req.march.stepsPerVoxel, -1, budget.steps, req.pinSteps, ""};
-    const int probeLights = std::min(32, req.lightDirections);
+    const int probeLights = std::min(8, req.lightDirections);  // the same directions at every level: they cancel
     std::map<double, std::vector<double>> renders;
     auto renderAt = [&](double s) -> const std::vector<double>& {
       auto it = renders.find(s);
@@ -315,39 +316,52 @@ AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const 
     out.choices.push_back(c);
   }
 
-  // 2. Light directions at the chosen steps: N vs 2N on the device.
+  // 2. Light directions at the chosen steps. The in-scatter estimate is
+  // unbiased (stratified, jittered importance sampling), so its error is its
+  // spread: K fields from independent seeds at N0 directions give
+  // e(N0)² ≈ mean over pairs of d_ij² / 2. Larger N is predicted with plain
+  // Monte Carlo's rate N^-1/2 (stratifying never converges slower), so no
+  // field at the chosen count is computed here. (A first version took the
+  // difference of N and 2N directions from one seed: those err alike, and it
+  // underestimated 1.0e-2 as 5.7e-3 on usd_smoke_000003.)
   std::vector<double> lscatChosen;
   {
     MarchSettings m = out.march;
     m.minTransmittance = 0.0;
     KnobChoice c{"light_directions", double(req.lightDirections), -1, budget.lights, req.pinLights, ""};
-    auto difference = [&](int n, std::vector<double>& lscatN) {
-      lscatN = inscatter(n, m);
-      const auto rN = render(m, lscatN);
-      const auto r2N = render(m, inscatter(2 * n, m));
-      return relativeRmsRgb(rN, r2N);
-    };
+    constexpr int kN0 = 16, kReplicas = 4;
+    std::vector<std::vector<double>> replicas;
+    lscatChosen.assign(medium.grid.slotCount() * 3, 0.0);
+    for (int k = 0; k < kReplicas; ++k) {
+      scene.computeInscatter(sampleLightDirections(env, lights, kN0, req.lightSeed + 1000003ull * (k + 1)), m);
+      out.chooserInscatterSamples += shadowSamplesPerSlotAndDirection(medium, m) * double(medium.grid.slotCount()) * kN0;
+      const std::vector<float> f = scene.downloadInscatter();
+      std::vector<double> l(f.begin(), f.end());
+      for (size_t i = 0; i < l.size(); ++i) lscatChosen[i] += l[i] / kReplicas;  // a 64-direction field
+      replicas.push_back(render(m, l));
+    }
+    double sumSq = 0;
+    int pairs = 0;
+    for (int i = 0; i < kReplicas; ++i)
+      for (int j = i + 1; j < kReplicas; ++j, ++pairs) sumSq += std::pow(relativeRmsRgb(replicas[i], replicas[j]), 2);
+    const double e0 = std::sqrt(sumSq / pairs / 2.0);
+    auto predicted = [&](double n) { return e0 * std::sqrt(double(kN0) / n); };
     if (req.pinLights) {
-      c.estimate = difference(req.lightDirections, lscatChosen);
-      c.reason = fmt::format("given in the spec (bounded by the change to {} directions)", 2 * req.lightDirections);
+      c.estimate = predicted(req.lightDirections);
+      c.reason = fmt::format("given in the spec (predicted from the spread of {} independent {}-direction fields, "
+                             "{:.2g} at {}, as N^-1/2)",
+                             kReplicas, kN0, e0, kN0);
     } else {
-      constexpr int kFirst = 16, kLast = 4096;
-      bool met = false;
-      for (int n = kFirst; n <= kLast; n *= 2) {
-        const double d = difference(n, lscatChosen);
-        c.value = n;
-        c.estimate = d;
-        if (d <= budget.lights) {
-          c.reason = fmt::format(
-              "fewest of {}..{} (doubling) whose change to {} directions is within budget; with independent "
-              "sampling errors that change bounds the error",
-              kFirst, kLast, 2 * n);
-          met = true;
-          break;
-        }
-      }
-      if (!met) c.reason = fmt::format("budget not met at {} directions (the most tried)", kLast);
-      out.lightDirections = int(c.value);
+      double n = kN0;
+      if (e0 > budget.lights) n = std::ceil(kN0 * std::pow(e0 / budget.lights, 2.0) / 8.0) * 8.0;
+      n = std::min(n, 65536.0);
+      c.value = n;
+      c.estimate = predicted(n);
+      c.reason = fmt::format(
+          "fewest within budget: error {:.2g} at {} directions (spread of {} independent fields on the device), "
+          "predicted as N^-1/2 (plain Monte Carlo's rate; stratified sampling is no slower)",
+          e0, kN0, kReplicas);
+      out.lightDirections = int(n);
     }
     out.choices.push_back(c);
   }

@@ -13,9 +13,10 @@
 //    s, 2s, 4s on a sample of rays (the CPU twin, double precision), with the
 //    convergence order measured from the three levels and capped at the
 //    theoretical one (2 trilinear, 1 box);
-//  * light directions: in-scatter fields on the device from N and 2N
-//    directions; the render difference d bounds the error of the 2N field
-//    (independent Monte Carlo errors: d² = e_N² + e_2N² ≥ 2 e_2N²);
+//  * light directions: the in-scatter estimate is unbiased, so its error is
+//    its spread: 4 fields from independent seeds at 16 directions (device),
+//    sample-ray renders (twin), e(16)² ≈ mean pairwise difference² / 2; the
+//    count is predicted with plain Monte Carlo's rate N^-1/2;
 //  * early termination: a ray stopped at T < T_cut loses at most
 //    T_cut · max(medium radiance Le + ρ Lscat, background); relative to the
 //    render's RMS that is the error bound, so T_cut = budget · RMS / max;
@@ -43,7 +44,9 @@ namespace volstyle::autoset {
 // Shares of ε² per knob. Precision keeps its share even before there is an
 // fp16 path, so adding it later does not change the others' budgets.
 struct BudgetShares {
-  double steps = 0.4, lights = 0.4, termination = 0.1, precision = 0.1;
+  // Lights get the larger share: the in-scatter field is most of a job's
+  // counted samples (slots x directions x shadow samples).
+  double steps = 0.3, lights = 0.5, termination = 0.1, precision = 0.1;
 };
 struct ErrorBudget {
   double total = 0, steps = 0, lights = 0, termination = 0, precision = 0;  // relative RMS each

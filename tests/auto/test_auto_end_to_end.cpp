@@ -1,0 +1,156 @@
+// render.auto end to end: the automatic settings meet the requested accuracy
+// against a converged reference and cost less counted work than the fixed
+// default (samples, light directions; never wall time).
+//
+// Cases, in the order they were used:
+//  * DevelopmentCloud: a generated cloud (volume/generate.hpp, seed 7), what
+//    the chooser was written and checked against.
+//  * FirstHeldOutSmoke: usd_smoke_000003.vdb. Run once as the held-out case
+//    with the first light-direction estimate (the N-vs-2N difference): it
+//    FAILED (1.06e-2 > 1e-2; light error 1.01e-2 against an estimate of
+//    5.7e-3). The estimate became a Richardson one over N, 2N, 4N; this case
+//    is kept as a regression check, but it is no longer held out.
+//  * HeldOutHydrogen: scivis_hydrogen_posdensity.vdb under StinsonBeach.hdr,
+//    different views, sun and albedo: never run before the chooser was final.
+// Reference: exact traversal, 8 Gauss parts per cell, 1024 light directions
+// from another seed, on the device. Each case ~1 min on lavapipe here.
+#include "device_fixture.hpp"
+#include "operators/device_scene.hpp"
+#include "stylize/auto_settings.hpp"
+#include "stylize/stylize.hpp"
+#include "volume/generate.hpp"
+#include "volume/vdb_io.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+
+namespace volstyle {
+namespace {
+
+using test::DeviceTest;
+
+double relativeRmsRgb(const std::vector<ImageRGBA>& ref, const std::vector<ImageRGBA>& x) {
+  double num = 0, den = 0;
+  for (size_t v = 0; v < ref.size(); ++v)
+    for (size_t i = 0; i < ref[v].rgba.size(); ++i) {
+      if (i % 4 == 3) continue;
+      num += (double(x[v].rgba[i]) - ref[v].rgba[i]) * (double(x[v].rgba[i]) - ref[v].rgba[i]);
+      den += double(ref[v].rgba[i]) * ref[v].rgba[i];
+    }
+  return std::sqrt(num / den);
+}
+
+// Counted work of a stylize solve with these settings: one in-scatter, plus
+// the passes a 20-iteration solve marches (2 per iteration, preconditioner,
+// residual refreshes, the two final renders): 2·20 + 2 + 3 + 2 = 47.
+double solveWork(const autoset::WorkCount& w) { return w.inscatterSamples + 47.0 * w.cameraSamplesPerPass; }
+
+// Extinction scaled to a peak optical depth of `tauPerVoxel` per voxel.
+void scalePeakOpticalDepth(Medium& m, double tauPerVoxel) {
+  const double voxel = std::cbrt(std::abs(glm::determinant(glm::dmat3(m.grid.worldFromIndex()))));
+  float peak = 0;
+  for (float s : m.sigmaT.values) peak = std::max(peak, s);
+  ASSERT_GT(peak, 0.0f);
+  for (float& s : m.sigmaT.values) s *= float(tauPerVoxel / (peak * voxel));
+}
+
+// Cameras on the volume's bounding sphere, fov 40°, square.
+std::vector<Camera> viewsAround(const Medium& m, const std::vector<glm::dvec3>& from, int pixels) {
+  const glm::dvec3 lo(m.grid.worldFromGrid() * glm::dvec4(0, 0, 0, 1));
+  const glm::dvec3 hi(m.grid.worldFromGrid() * glm::dvec4(glm::dvec3(m.grid.dims()), 1));
+  const glm::dvec3 centre = 0.5 * (lo + hi);
+  const double dist = 0.5 * glm::length(hi - lo) / std::sin(glm::radians(20.0));
+  std::vector<Camera> views;
+  for (const auto& d : from) views.push_back(Camera::lookAt(centre + dist * glm::normalize(d), centre, {0, 1, 0}, 40, pixels, pixels));
+  return views;
+}
+
+void expectAutoMeetsAccuracyCheaply(const char* name, const Medium& medium, const EnvironmentMap& env,
+                                    const std::vector<DirectionalLight>& sun, const std::vector<Camera>& views) {
+  const double accuracy = 0.01;
+  autoset::AutoRequest req;
+  req.accuracy = accuracy;
+  const autoset::AutoSettings chosen = autoset::chooseSettings(test::context(), medium, env, sun, views, req);
+  for (const auto& c : chosen.choices) std::printf("[%s] auto: %s\n", name, autoset::describe(c).c_str());
+
+  MarchSettings reference;
+  reference.traversal = Traversal::Exact;
+  reference.stepsPerVoxel = 8;
+  DeviceScene refScene(test::context(), medium, env);
+  refScene.computeInscatter(sampleLightDirections(env, sun, 1024, /*seed*/ 99), reference);
+  const auto ref = renderViews(refScene, views, reference);
+  const MarchSettings fixedDefault;  // march, trilinear, 2 steps per voxel, no termination
+  const auto def = renderViews(test::context(), medium, env, sun, views, fixedDefault, 256);
+  const auto aut = renderViews(test::context(), medium, env, sun, views, chosen.march, chosen.lightDirections);
+  const double errDefault = relativeRmsRgb(ref, def), errAuto = relativeRmsRgb(ref, aut);
+  // Each knob's actual error alone, beside its estimate: steps with the
+  // reference's lights, lights with the reference's march.
+  MarchSettings stepsOnly = chosen.march;
+  stepsOnly.minTransmittance = 0;
+  const auto s = renderViews(refScene, views, stepsOnly);  // camera steps alone (reference in-scatter)
+  const auto l = renderViews(test::context(), medium, env, sun, views, reference, chosen.lightDirections);
+
+  const autoset::WorkCount wDefault = autoset::countWork(medium, views, fixedDefault, 256);
+  const autoset::WorkCount wAuto = autoset::countWork(medium, views, chosen.march, chosen.lightDirections);
+  const double costDefault = solveWork(wDefault);
+  const double chooser = chosen.chooserInscatterSamples + chosen.chooserTwinSamples;
+  const double costAuto = solveWork(wAuto) + chooser;
+  std::printf(
+      "[%s] requested %.3g; error vs reference: auto %.3g (steps %g, %d lights, T_cut %.3g; alone: camera steps "
+      "%.3g, lights %.3g), default %.3g (2 steps, 256 lights)\n"
+      "[%s] counted work (samples): auto %.4g (solve %.4g + chooser %.4g) vs default %.4g: ratio %.2f; camera "
+      "samples/pass %.4g vs %.4g, in-scatter %.4g vs %.4g\n",
+      name, accuracy, errAuto, chosen.march.stepsPerVoxel, chosen.lightDirections, chosen.march.minTransmittance,
+      relativeRmsRgb(ref, s), relativeRmsRgb(ref, l), errDefault, name, costAuto, solveWork(wAuto), chooser,
+      costDefault, costAuto / costDefault, wAuto.cameraSamplesPerPass, wDefault.cameraSamplesPerPass,
+      wAuto.inscatterSamples, wDefault.inscatterSamples);
+  EXPECT_LE(errAuto, accuracy) << name;
+  EXPECT_LT(costAuto, costDefault) << name;
+}
+
+class AutoEndToEnd : public DeviceTest {};
+
+TEST_F(AutoEndToEnd, DevelopmentCloud) {
+  VOLSTYLE_REQUIRE_SHARED(hdr, "rooftop_small.hdr");
+  Medium medium = proceduralCloud(32, 1.0, 7);
+  scalePeakOpticalDepth(medium, 0.4);
+  medium.setConstantAlbedo(glm::vec3(0.9f, 0.8f, 0.7f));
+  const EnvironmentMap env = EnvironmentMap::load(hdr, 1.0f, 30.0, UpAxis::Y);
+  const std::vector<DirectionalLight> sun{{glm::normalize(glm::dvec3(0.3, 1, 0.2)), glm::dvec3(3, 2.8, 2.5)}};
+  expectAutoMeetsAccuracyCheaply("generated cloud (development)", medium, env, sun,
+                                 viewsAround(medium, {{0, 0.2, 1}, {0.9, 0.3, -0.4}}, 64));
+}
+
+TEST_F(AutoEndToEnd, FirstHeldOutSmoke) {
+  VOLSTYLE_REQUIRE_SHARED(vdb, "usd_smoke_000003.vdb");
+  VOLSTYLE_REQUIRE_SHARED(hdr, "rooftop_small.hdr");
+  VdbReadOptions opt;
+  opt.maxResolution = 32;
+  Medium medium = readVdb(vdb, opt);
+  scalePeakOpticalDepth(medium, 0.4);
+  medium.setConstantAlbedo(glm::vec3(0.9f, 0.8f, 0.7f));
+  const EnvironmentMap env = EnvironmentMap::load(hdr, 1.0f, 30.0, UpAxis::Y);
+  const std::vector<DirectionalLight> sun{{glm::normalize(glm::dvec3(0.3, 1, 0.2)), glm::dvec3(3, 2.8, 2.5)}};
+  expectAutoMeetsAccuracyCheaply("usd_smoke_000003 (first held-out, now tuned on)", medium, env, sun,
+                                 viewsAround(medium, {{0, 0.2, 1}, {0.9, 0.3, -0.4}}, 64));
+}
+
+TEST_F(AutoEndToEnd, HeldOutHydrogen) {
+  VOLSTYLE_REQUIRE_SHARED(vdb, "scivis_hydrogen_posdensity.vdb");
+  VOLSTYLE_REQUIRE_SHARED(hdr, "StinsonBeach.hdr");
+  VdbReadOptions opt;
+  opt.densityGrid = "posdensity";
+  opt.maxResolution = 32;
+  Medium medium = readVdb(vdb, opt);
+  scalePeakOpticalDepth(medium, 0.3);
+  medium.setConstantAlbedo(glm::vec3(0.7f, 0.85f, 0.95f));
+  const EnvironmentMap env = EnvironmentMap::load(hdr, 1.0f, -70.0, UpAxis::Y);
+  const std::vector<DirectionalLight> sun{{glm::normalize(glm::dvec3(-0.6, 0.7, 0.4)), glm::dvec3(2, 2.2, 2.6)}};
+  expectAutoMeetsAccuracyCheaply("scivis_hydrogen (held out)", medium, env, sun,
+                                 viewsAround(medium, {{1, 0.5, 0.3}, {-0.4, 0.1, -1}, {0.2, -0.8, 0.6}}, 56));
+}
+
+}  // namespace
+}  // namespace volstyle
