@@ -3,6 +3,7 @@
 #include "operators/cpu_twin.hpp"
 #include "operators/device_scene.hpp"
 #include "operators/traversal.hpp"
+#include "volume/resample.hpp"
 
 #include <fmt/format.h>
 
@@ -77,6 +78,12 @@ double rmsRgb(const std::vector<double>& a) {
       ++n;
     }
   return n ? std::sqrt(s / double(n)) : 0.0;
+}
+
+size_t renderCount(const std::vector<Camera>& probes) {
+  size_t n = 0;
+  for (const auto& p : probes) n += p.pixelCount();
+  return n;
 }
 
 double theoreticalOrder(const MarchSettings& m) {
@@ -318,64 +325,83 @@ AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const 
 
   // 2. Light directions at the chosen steps. The in-scatter estimate is
   // unbiased (stratified, jittered importance sampling), so its error is its
-  // spread: K fields from independent seeds at N0 directions give
-  // e(N0)² ≈ mean over pairs of d_ij² / 2. Larger N is predicted with plain
-  // Monte Carlo's rate N^-1/2 (stratifying never converges slower), so no
-  // field at the chosen count is computed here. (A first version took the
-  // difference of N and 2N directions from one seed: those err alike, and it
-  // underestimated 1.0e-2 as 5.7e-3 on usd_smoke_000003.)
-  std::vector<double> lscatChosen;
+  // spread: K fields from independent seeds at N directions give
+  // e(N)² ≈ mean over pairs of d_ij² / 2, measured at each N of the ladder
+  // (no assumed rate: a first version predicted from 16 directions with
+  // N^-1/2 and asked 1128 directions under StinsonBeach.hdr's sun; before it,
+  // the N-vs-2N difference of one seed underestimated 1.0e-2 as 5.7e-3 on
+  // usd_smoke_000003). Sampling error is set by the light's angular
+  // structure and the shadowing, which a 2x coarser medium keeps; measured
+  // there, the ladder costs 1/16 of the same directions on the input grid.
   {
     MarchSettings m = out.march;
     m.minTransmittance = 0.0;
     KnobChoice c{"light_directions", double(req.lightDirections), -1, budget.lights, req.pinLights, ""};
-    constexpr int kN0 = 16, kReplicas = 4;
-    std::vector<std::vector<double>> replicas;
-    lscatChosen.assign(medium.grid.slotCount() * 3, 0.0);
-    for (int k = 0; k < kReplicas; ++k) {
-      scene.computeInscatter(sampleLightDirections(env, lights, kN0, req.lightSeed + 1000003ull * (k + 1)), m);
-      out.chooserInscatterSamples += shadowSamplesPerSlotAndDirection(medium, m) * double(medium.grid.slotCount()) * kN0;
-      const std::vector<float> f = scene.downloadInscatter();
-      std::vector<double> l(f.begin(), f.end());
-      for (size_t i = 0; i < l.size(); ++i) lscatChosen[i] += l[i] / kReplicas;  // a 64-direction field
-      replicas.push_back(render(m, l));
-    }
-    double sumSq = 0;
-    int pairs = 0;
-    for (int i = 0; i < kReplicas; ++i)
-      for (int j = i + 1; j < kReplicas; ++j, ++pairs) sumSq += std::pow(relativeRmsRgb(replicas[i], replicas[j]), 2);
-    const double e0 = std::sqrt(sumSq / pairs / 2.0);
-    auto predicted = [&](double n) { return e0 * std::sqrt(double(kN0) / n); };
+    const glm::ivec3 dims = medium.grid.dims();
+    const int factor = std::min({dims.x, dims.y, dims.z}) >= 16 ? 2 : 1;  // keep >= 8 coarse voxels a side
+    const Medium coarse = factor > 1 ? coarsenMedium(medium, factor) : Medium{};
+    const Medium& lightMedium = factor > 1 ? coarse : medium;
+    DeviceScene lightScene(ctx, lightMedium, env);
+    const double shadowPerDirection = shadowSamplesPerSlotAndDirection(lightMedium, m) * double(lightMedium.grid.slotCount());
+    constexpr int kReplicas = 4;
+    auto spreadAt = [&](int n) {
+      std::vector<std::vector<double>> renders;
+      for (int k = 0; k < kReplicas; ++k) {
+        lightScene.computeInscatter(sampleLightDirections(env, lights, n, req.lightSeed + 1000003ull * (k + 1)), m);
+        out.chooserInscatterSamples += shadowPerDirection * n;
+        const std::vector<float> f = lightScene.downloadInscatter();
+        CpuTwin twin(lightMedium, env, probes, m);
+        twin.setInscatter(std::vector<double>(f.begin(), f.end()));
+        out.chooserTwinSamples += countWork(lightMedium, probes, m, 0, req.probeSide).cameraSamplesPerPass;
+        renders.push_back(twin.render());
+      }
+      double sumSq = 0;
+      int pairs = 0;
+      for (int i = 0; i < kReplicas; ++i)
+        for (int j = i + 1; j < kReplicas; ++j, ++pairs) sumSq += std::pow(relativeRmsRgb(renders[i], renders[j]), 2);
+      return std::sqrt(sumSq / pairs / 2.0);
+    };
+    const std::string where = factor > 1 ? fmt::format("on the medium coarsened {}x", factor) : "on the medium";
     if (req.pinLights) {
-      c.estimate = predicted(req.lightDirections);
-      c.reason = fmt::format("given in the spec (predicted from the spread of {} independent {}-direction fields, "
-                             "{:.2g} at {}, as N^-1/2)",
-                             kReplicas, kN0, e0, kN0);
+      c.estimate = spreadAt(req.lightDirections);
+      c.reason = fmt::format("given in the spec (spread of {} independent fields {})", kReplicas, where);
     } else {
-      double n = kN0;
-      if (e0 > budget.lights) n = std::ceil(kN0 * std::pow(e0 / budget.lights, 2.0) / 8.0) * 8.0;
-      n = std::min(n, 65536.0);
-      c.value = n;
-      c.estimate = predicted(n);
-      c.reason = fmt::format(
-          "fewest within budget: error {:.2g} at {} directions (spread of {} independent fields on the device), "
-          "predicted as N^-1/2 (plain Monte Carlo's rate; stratified sampling is no slower)",
-          e0, kN0, kReplicas);
-      out.lightDirections = int(n);
+      constexpr int kFirst = 16, kLast = 4096;
+      bool met = false;
+      for (int n = kFirst; n <= kLast; n *= 2) {
+        c.value = n;
+        c.estimate = spreadAt(n);
+        if (c.estimate <= budget.lights) {
+          met = true;
+          break;
+        }
+      }
+      c.reason = met ? fmt::format("fewest of {}..{} (doubling) within budget: spread of {} independent in-scatter "
+                                   "fields (device) rendered on {} sample rays (twin), {}",
+                                   kFirst, kLast, kReplicas, renderCount(probes), where)
+                     : fmt::format("budget not met at {} directions (the most tried)", kLast);
+      out.lightDirections = int(c.value);
     }
     out.choices.push_back(c);
   }
 
-  // 3. Early termination from the tail bound.
+  // 3. Early termination from the tail bound: a ray stopped at T < T_cut
+  // loses at most T_cut times the largest radiance behind it, Le + ρ Lscat
+  // or the background. Lscat ≤ Σ_k w_k (the unshadowed in-scatter of the
+  // light samples), so the bound needs no field.
   {
     MarchSettings m = out.march;
     m.minTransmittance = 0.0;
-    const auto full = render(m, lscatChosen);
+    const std::vector<double> lscat = inscatter(16, m);
+    const auto full = render(m, lscat);
+    glm::dvec3 unshadowed(0.0);
+    for (const auto& l : sampleLightDirections(env, lights, std::max(16, out.lightDirections), req.lightSeed))
+      unshadowed += l.weight;
     double qMax = 0;
     for (uint32_t s = 0; s < medium.grid.slotCount(); ++s) {
       if (!(medium.sigmaT.at(s) > 0)) continue;
       for (int ch = 0; ch < 3; ++ch)
-        qMax = std::max(qMax, double(medium.emission.at(s, ch)) + double(medium.albedo.at(s, ch)) * lscatChosen[s * 3 + ch]);
+        qMax = std::max(qMax, double(medium.emission.at(s, ch)) + double(medium.albedo.at(s, ch)) * unshadowed[ch]);
     }
     double bgMax = 0;
     if (env.isConstant()) {
@@ -392,7 +418,7 @@ AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const 
     if (c.value > 0) {
       MarchSettings cut = m;
       cut.minTransmittance = c.value;
-      c.estimate = relativeRmsRgb(render(cut, lscatChosen), full);
+      c.estimate = relativeRmsRgb(render(cut, lscat), full);
     } else {
       c.estimate = 0;
     }

@@ -14,12 +14,13 @@
 //    convergence order measured from the three levels and capped at the
 //    theoretical one (2 trilinear, 1 box);
 //  * light directions: the in-scatter estimate is unbiased, so its error is
-//    its spread: 4 fields from independent seeds at 16 directions (device),
-//    sample-ray renders (twin), e(16)² ≈ mean pairwise difference² / 2; the
-//    count is predicted with plain Monte Carlo's rate N^-1/2;
+//    its spread: at N = 16, 32, ... 4 fields from independent seeds (device,
+//    on the medium coarsened 2x: 1/16 of the cost), sample-ray renders
+//    (twin), e(N)² ≈ mean pairwise difference² / 2; the first N within budget;
 //  * early termination: a ray stopped at T < T_cut loses at most
-//    T_cut · max(medium radiance Le + ρ Lscat, background); relative to the
-//    render's RMS that is the error bound, so T_cut = budget · RMS / max;
+//    T_cut · max(medium radiance Le + ρ Lscat, background), with Lscat
+//    bounded by the unshadowed in-scatter; relative to the render's RMS that
+//    is the error bound, so T_cut = budget · RMS / max;
 //  * precision: a hook (fp16Allowed) for 16-bit storage; without one this
 //    build keeps fp32 and the share stays reserved.
 //

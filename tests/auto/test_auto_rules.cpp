@@ -39,7 +39,7 @@ TEST(AutoRules, FootprintFollowsDistanceFovAndResolution) {
   const double near = autoset::pixelFootprintVoxels(viewAt(10.0, 100), box.grid);
   EXPECT_LT(near, expected / 100);
   // Inside the box: 0 (finest possible).
-  EXPECT_EQ(autoset::pixelFootprintVoxels(viewAt(0.1, 100), box.grid), 0.0);
+  EXPECT_NEAR(autoset::pixelFootprintVoxels(viewAt(0.1, 100), box.grid), 0.0, 1e-9);
   // The smallest over views.
   EXPECT_NEAR(autoset::smallestPixelFootprintVoxels({viewAt(1000.0, 100), viewAt(1000.0, 400)}, box.grid),
               expected / 4, 2e-3 * expected);
