@@ -668,6 +668,28 @@ class Checker {
       readEnum(*r, "traversal", spec_.render.traversal, kTraversals);
       readEnum(*r, "precision", spec_.render.precision, kPrecisions);
       readNumber(*r, "early_termination_transmittance", spec_.render.earlyTerminationTransmittance);
+      readBool(*r, "auto", spec_.render.automatic);
+      readNumber(*r, "accuracy", spec_.render.accuracy);
+      readInt(*r, "solve_coarsening", spec_.render.solveCoarsening);
+    }
+    // render.auto: which of the fields it would choose the spec gives (those
+    // win). A `pinned` list (what resolved specs carry) says it explicitly.
+    const json* pinnedList = nullptr;
+    if (auto r = member(d, "render"); r && r->is_object()) pinnedList = member(*r, "pinned");
+    if (spec_.render.automatic && pinnedList && pinnedList->is_array()) {
+      for (const auto& f : *pinnedList)
+        if (f.is_string()) spec_.render.pinned.push_back(f.get<std::string>());
+    } else if (spec_.render.automatic) {
+      for (std::string_view field : kAutoFields) {
+        const json* at = &d;
+        std::string_view rest = field.substr(1);
+        while (at && !rest.empty()) {
+          const auto slash = rest.find('/');
+          at = member(*at, std::string(rest.substr(0, slash)).c_str());
+          rest = slash == std::string_view::npos ? std::string_view{} : rest.substr(slash + 1);
+        }
+        if (at) spec_.render.pinned.emplace_back(field);
+      }
     }
     // Curved rays follow the ray equation step by step; the exact traversal walks straight cells.
     if (spec_.volume.refractiveIndexGrid && spec_.render.traversal == Traversal::Exact && clean("/render/traversal"))
@@ -1077,6 +1099,10 @@ json cameraJson(const CameraSpec& c) {
 }
 }  // namespace
 
+bool RenderSettings::isPinned(std::string_view pointer) const {
+  return std::find(pinned.begin(), pinned.end(), pointer) != pinned.end();
+}
+
 json toJson(const JobSpec& s) {
   json j;
   j["schema_version"] = s.schemaVersion;
@@ -1150,7 +1176,13 @@ json toJson(const JobSpec& s) {
                  {"basis", toString(s.render.basis)},
                  {"traversal", toString(s.render.traversal)},
                  {"precision", toString(s.render.precision)},
-                 {"early_termination_transmittance", s.render.earlyTerminationTransmittance}};
+                 {"early_termination_transmittance", s.render.earlyTerminationTransmittance},
+                 {"auto", s.render.automatic},
+                 {"accuracy", s.render.accuracy},
+                 {"solve_coarsening", s.render.solveCoarsening}};
+  // Every value is written (defaults filled in); with auto on, `pinned` says
+  // which of them auto keeps, so the resolved spec parses back to the same pins.
+  if (s.render.automatic) j["render"]["pinned"] = s.render.pinned;
 
   json renders = json::array();
   for (auto k : s.outputs.renders) renders.push_back(toString(k));
