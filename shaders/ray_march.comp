@@ -34,6 +34,9 @@ layout(constant_id = VS_SC_MODE) const int MODE = VS_MODE_RENDER;
 layout(constant_id = VS_SC_BASIS) const int BASIS = VS_BASIS_TRILINEAR;
 layout(constant_id = VS_SC_FAST) const int FAST = 1;
 layout(constant_id = VS_SC_TRAVERSAL) const int TRAVERSAL = VS_TRAVERSAL_MARCH;
+layout(constant_id = VS_SC_WIDE_LOADS) const int WIDE_LOADS = 1;
+// 64-bit field loads (common.glsl, sampleRGB64): bit-identical values, fewer loads.
+const bool WIDE = FAST != 0 && WIDE_LOADS != 0;
 
 layout(buffer_reference, std430, buffer_reference_align = 16) readonly buffer MarchParamsRef { MarchParams p; };
 layout(push_constant) uniform Push { MarchPush pc; };
@@ -65,32 +68,37 @@ struct HeldCell {
   vec3 second[8];  // block 1 (albedo of JOINT)
 };
 
-void flushHeld(FloatRef g, inout HeldCell h, uint secondBase, bool useSecond) {
-  for (int c = 0; c < h.taps.count; ++c) {
-    uint slot = h.taps.slot[c];
-    if (slot == VS_INVALID) continue;
-    uint i = slot * 3u;
-    vec3 v = h.first[c];
-    if (v != vec3(0.0)) {
-      atomicAdd(g.v[i], v.x);
-      atomicAdd(g.v[i + 1u], v.y);
-      atomicAdd(g.v[i + 2u], v.z);
-    }
-    if (useSecond) {
-      vec3 a = h.second[c];
-      if (a != vec3(0.0)) {
-        uint k = secondBase + i;
-        atomicAdd(g.v[k], a.x);
-        atomicAdd(g.v[k + 1u], a.y);
-        atomicAdd(g.v[k + 2u], a.z);
-      }
-    }
+// Loops over the taps run to the constant 8 with the count as a guard, so that
+// they unroll and the held sums stay in registers (a run-time index into them
+// is a per-lane loop on llvmpipe).
+void flushTap(FloatRef g, uint slot, vec3 v, vec3 a, uint secondBase, bool useSecond) {
+  if (slot == VS_INVALID) return;
+  uint i = slot * 3u;
+  if (v != vec3(0.0)) {
+    atomicAdd(g.v[i], v.x);
+    atomicAdd(g.v[i + 1u], v.y);
+    atomicAdd(g.v[i + 2u], v.z);
   }
+  if (useSecond && a != vec3(0.0)) {
+    uint k = secondBase + i;
+    atomicAdd(g.v[k], a.x);
+    atomicAdd(g.v[k + 1u], a.y);
+    atomicAdd(g.v[k + 2u], a.z);
+  }
+}
+
+void flushHeld(FloatRef g, inout HeldCell h, uint secondBase, bool useSecond) {
+  for (int c = 0; c < 8; ++c)
+    if (c < h.taps.count) flushTap(g, h.taps.slot[c], h.first[c], h.second[c], secondBase, useSecond);
   h.taps.count = 0;
 }
 
 // Adds a sample's yw1 (block 0) and yw2 (block 1) to the held cell, flushing
-// first when the sample lies in another cell.
+// first when the sample lies in another cell. (Measured and dropped: a sliding
+// 2x2x2 window that flushes only the voxels leaving it when the ray steps to a
+// neighbouring cell, about half the atomics, was 1.2x SLOWER in process CPU
+// time on lavapipe: the shifts and per-tap flush guards cost more than the
+// atomics they save.)
 void holdOrFlush(FloatRef g, inout HeldCell h, ivec3 cell, BasisTaps taps, vec3 yw1, vec3 yw2, uint secondBase,
                  bool useSecond) {
   if (h.taps.count == 0 || cell != h.cell) {
@@ -102,7 +110,8 @@ void holdOrFlush(FloatRef g, inout HeldCell h, ivec3 cell, BasisTaps taps, vec3 
       h.second[c] = vec3(0.0);
     }
   }
-  for (int c = 0; c < taps.count; ++c) {
+  for (int c = 0; c < 8; ++c) {
+    if (c >= taps.count) continue;
     h.first[c] += yw1 * taps.weight[c];
     if (useSecond) h.second[c] += yw2 * taps.weight[c];
   }
@@ -185,25 +194,37 @@ void main() {
         if (fastScatter) holdOrFlush(unknown, held, cell, taps, y * ds, vec3(0.0), 0u, false);
         else scatterRGB(unknown, taps, 0u, y * ds);
 #else
-        acc += ds * sampleRGB(unknown, taps, 0u);
+        acc += ds * (WIDE ? sampleRGB64(U64Ref(P.unknown), taps, 0u) : sampleRGB(unknown, taps, 0u));
 #endif
         continue;
       }
-      float sigma = sampleScalar(FloatRef(P.sigmaT), taps);
+      // Fast path: sigma_t and Lscat from their packed copy in 64-bit loads (2 per
+      // tap instead of 4; emission needs sigma_t alone, 1 load per tap as it is).
+      const bool packedSL = WIDE && MODE != VS_MODE_EMISSION;
+      float sigma;
+      vec3 lsHere = vec3(0.0);
+      if (packedSL) {
+        vec4 sl = sampleSigmaLscat64(U64Ref(P.sigmaLscat), taps);
+        sigma = sl.x;
+        lsHere = sl.yzw;
+      } else {
+        sigma = sampleScalar(FloatRef(P.sigmaT), taps);
+      }
       float wT = T * oneMinusExpNeg(sigma * ds);
       if (wT > 0.0) {
         if (MODE == VS_MODE_RENDER) {
 #if !VS_ADJOINT
-          vec3 le = sampleRGB(FloatRef(P.emission), taps, 0u);
-          vec3 rho = sampleRGB(FloatRef(P.albedo), taps, 0u);
-          vec3 ls = sampleRGB(FloatRef(P.lscat), taps, 0u);
+          vec3 le = WIDE ? sampleRGB64(U64Ref(P.emission), taps, 0u) : sampleRGB(FloatRef(P.emission), taps, 0u);
+          vec3 rho = WIDE ? sampleRGB64(U64Ref(P.albedo), taps, 0u) : sampleRGB(FloatRef(P.albedo), taps, 0u);
+          vec3 ls = packedSL ? lsHere : sampleRGB(FloatRef(P.lscat), taps, 0u);
           acc += wT * (le + rho * ls);
 #endif
         }
 #if VS_ADJOINT
         if (fastScatter && MODE != VS_MODE_RENDER) {
           // One held cell for both blocks of JOINT; albedo alone uses block 0.
-          vec3 ls = (MODE == VS_MODE_EMISSION) ? vec3(0.0) : sampleRGB(FloatRef(P.lscat), taps, 0u);
+          vec3 ls = packedSL ? lsHere
+                             : (MODE == VS_MODE_EMISSION) ? vec3(0.0) : sampleRGB(FloatRef(P.lscat), taps, 0u);
           vec3 yw1 = (MODE == VS_MODE_ALBEDO) ? y * wT * ls : y * wT;
           holdOrFlush(unknown, held, cell, taps, yw1, y * wT * ls, albedoBase, useSecond);
         } else
@@ -213,15 +234,15 @@ void main() {
 #if VS_ADJOINT
             scatterRGB(unknown, taps, 0u, y * wT);
 #else
-            acc += wT * sampleRGB(unknown, taps, 0u);
+            acc += wT * (WIDE ? sampleRGB64(U64Ref(P.unknown), taps, 0u) : sampleRGB(unknown, taps, 0u));
 #endif
           }
           if (MODE == VS_MODE_ALBEDO || MODE == VS_MODE_JOINT) {
-            vec3 ls = sampleRGB(FloatRef(P.lscat), taps, 0u);
+            vec3 ls = packedSL ? lsHere : sampleRGB(FloatRef(P.lscat), taps, 0u);
 #if VS_ADJOINT
             scatterRGB(unknown, taps, albedoBase, y * wT * ls);
 #else
-            acc += wT * ls * sampleRGB(unknown, taps, albedoBase);
+            acc += wT * ls * (WIDE ? sampleRGB64(U64Ref(P.unknown), taps, albedoBase) : sampleRGB(unknown, taps, albedoBase));
 #endif
           }
         }

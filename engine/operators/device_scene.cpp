@@ -34,6 +34,15 @@ DeviceScene::DeviceScene(const vk::Context& ctx, const Medium& medium, const Env
   for (const auto& p : env_.pixels()) texels.push_back({p.r, p.g, p.b, 0.0f});
   envMap = makeBuffer(ctx, texels, "environment map");
   updateOccupancy(medium.sigmaT.values);
+  sigmaHost_ = medium.sigmaT.values;
+  packSigmaLscat(std::vector<float>(grid_.slotCount() * 3, 0.0f));
+}
+
+void DeviceScene::packSigmaLscat(const std::vector<float>& ls) {
+  std::vector<gpu::vec4> packed(grid_.slotCount());
+  for (size_t s = 0; s < packed.size(); ++s) packed[s] = {sigmaHost_[s], ls[s * 3], ls[s * 3 + 1], ls[s * 3 + 2]};
+  if (!sigmaLscat.valid()) sigmaLscat = makeBuffer(ctx_, packed, "packed sigma_t + in-scatter");
+  else sigmaLscat.upload(packed.data(), packed.size() * sizeof(gpu::vec4));
 }
 
 std::vector<uint32_t> DeviceScene::occupancyGrid(const SparseGrid& grid, const std::vector<float>& sigmaT) {
@@ -67,6 +76,8 @@ void DeviceScene::uploadEmission(const VoxelField& le) { emission.upload(le.valu
 void DeviceScene::uploadSigmaT(const VoxelField& s) {
   sigmaT.upload(s.values.data(), s.values.size() * 4);
   updateOccupancy(s.values);  // the skipping promise depends on where sigma_t is zero
+  sigmaHost_ = s.values;
+  packSigmaLscat(downloadInscatter());
 }
 
 void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, const MarchSettings& settings) {
@@ -111,6 +122,7 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
     }
     r.finish();
   });
+  packSigmaLscat(downloadInscatter());
 }
 
 std::vector<float> DeviceScene::downloadInscatter() const {

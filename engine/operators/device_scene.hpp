@@ -32,6 +32,10 @@ class DeviceScene {
   vk::DeviceBuffer brickTable, brickCoords, sigmaT, lscat, emission, albedo, envMap;
   // VS_OCC_* bits per 4^3 block (gpu_layout.h), recomputed on uploadSigmaT.
   vk::DeviceBuffer occupancy;
+  // Packed copy (sigma_t, Lscat.rgb) per slot, vec4 (16 bytes a slot), for the fast
+  // march's 64-bit loads (sampleSigmaLscat64): rebuilt on uploadSigmaT and after
+  // computeInscatter, from the float fields on the host.
+  vk::DeviceBuffer sigmaLscat;
   // Fraction of blocks whose VS_OCC_EXTINCTION bit is clear: what the fast march may skip.
   double skippableBlockFraction() const { return skippableFraction_; }
 
@@ -40,6 +44,8 @@ class DeviceScene {
 
  private:
   void updateOccupancy(const std::vector<float>& sigmaT);
+  void packSigmaLscat(const std::vector<float>& lscatValues);
+  std::vector<float> sigmaHost_;  // sigma_t per slot as last uploaded (for packSigmaLscat)
   double skippableFraction_ = 0.0;
   const vk::Context& ctx_;
   SparseGrid grid_;

@@ -44,6 +44,9 @@ struct MarchSettings {
   // basis weight and channel in Wᵀ. Kept for the benchmark (speed-ups are measured
   // against it in the same run) and for tests; both paths compute the same W.
   bool naive = false;
+  // Fast path: 64-bit field loads (VS_SC_WIDE_LOADS; same values, fewer loads on
+  // lavapipe). Off only to measure what the lever buys (volstyle_bench_kernels).
+  bool wideLoads = true;
   double stepIndex() const { return 1.0 / stepsPerVoxel; }
   // Shadow rays (the in-scatter field) need only the optical depth, which exact
   // traversal integrates exactly with one part per cell: more parts would cost

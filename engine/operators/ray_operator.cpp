@@ -23,6 +23,7 @@ RayOperator::RayOperator(DeviceScene& scene, std::vector<Camera> views, MarchSet
     p.occupancy = scene_.occupancy.address();
     p.sigmaT = scene_.sigmaT.address();
     p.lscat = scene_.lscat.address();
+    p.sigmaLscat = scene_.sigmaLscat.address();
     p.emission = scene_.emission.address();
     p.albedo = scene_.albedo.address();
     p.envMap = scene_.envMap.address();
@@ -57,7 +58,8 @@ const vk::Kernel& RayOperator::kernel(bool adjoint, int mode) {
   auto& k = kernels_[{adjoint, mode}];
   if (!k)
     k = std::make_unique<vk::Kernel>(scene_.context(), adjoint ? "ray_march_adjoint" : "ray_march_forward",
-                                     std::vector<int32_t>{mode, int32_t(settings_.basis), settings_.naive ? 0 : 1, int32_t(settings_.traversal)}, sizeof(gpu::MarchPush));
+                                     std::vector<int32_t>{mode, int32_t(settings_.basis), settings_.naive ? 0 : 1, int32_t(settings_.traversal),
+                                                          settings_.wideLoads ? 1 : 0}, sizeof(gpu::MarchPush));
   return *k;
 }
 

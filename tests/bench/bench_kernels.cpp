@@ -16,11 +16,20 @@
 
 #include <chrono>
 #include <cmath>
+#include <ctime>
 #include <iostream>
 
 using namespace volstyle;
 
 namespace {
+// CPU seconds of the whole process (lavapipe's worker threads included): on a
+// shared machine the wall clock counts other people's load, this does not.
+double processCpuSeconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return double(ts.tv_sec) + 1e-9 * double(ts.tv_nsec);
+}
+
 template <class F>
 double meanSeconds(int reps, F&& f) {
   f();  // warm-up (pipeline creation, first touch)
@@ -46,6 +55,8 @@ int main(int argc, char** argv) {
   app.add_option("--steps-diagonal", stepsDiagonal)->capture_default_str();
   app.add_option("--min-transmittance", minT)->capture_default_str();
   app.add_flag("--dense", dense);
+  bool operatorsOnly = false;
+  app.add_flag("--operators-only", operatorsOnly, "W, Wt and render only (skip the vector-op, dot and Laplacian timings)");
   CLI11_PARSE(app, argc, argv);
 
   Medium m = readVdb(volume, {.densityScale = 1.0, .dense = dense, .maxResolution = res});
@@ -74,36 +85,55 @@ int main(int argc, char** argv) {
   // affect both alike.
   MarchSettings naiveMarch = march;
   naiveMarch.naive = true;
-  RayOperator fastOp(scene, cams, march), naiveOp(scene, cams, naiveMarch);
+  MarchSettings narrowMarch = march;
+  narrowMarch.wideLoads = false;  // the fast path without 64-bit loads: what that lever buys
+  RayOperator fastOp(scene, cams, march), naiveOp(scene, cams, naiveMarch), narrowOp(scene, cams, narrowMarch);
   const Linearisation lin = Linearisation::Joint;
   volstyle::vk::DeviceBuffer x(ctx, fastOp.unknownSize(lin) * 4, "x"), y(ctx, fastOp.residualSize() * 4, "y");
   volstyle::vk::DeviceBuffer xt(ctx, fastOp.unknownSize(lin) * 4, "xt"), px(ctx, fastOp.residualSize() * 4, "px");
   std::vector<float> xv(fastOp.unknownSize(lin), 0.5f);
   x.upload(xv.data(), xv.size() * 4);
-  double t[2][3] = {{0, 0, 0}, {0, 0, 0}};
+  double t[3][3] = {}, cpu[3][3] = {};
   for (int rep = 0; rep <= reps; ++rep)
-    for (int k = 0; k < 2; ++k) {
-      RayOperator& op = k == 0 ? fastOp : naiveOp;
+    for (int k = 0; k < 3; ++k) {
+      RayOperator& op = k == 0 ? fastOp : k == 1 ? naiveOp : narrowOp;
+      double c0 = 0;
       auto time = [&](auto f) {
+        c0 = processCpuSeconds();
         auto t0 = std::chrono::steady_clock::now();
         f();
         return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       };
       double a = time([&] { op.applyW(lin, x, y); });
+      double ac = processCpuSeconds() - c0;
       double b = time([&] { op.applyWt(lin, y, xt); });
+      double bc = processCpuSeconds() - c0;
       double c = time([&] { op.render(px); });
+      double cc = processCpuSeconds() - c0;
       if (rep > 0) {  // rep 0 warms up (pipeline creation)
         t[k][0] += a / reps;
         t[k][1] += b / reps;
         t[k][2] += c / reps;
+        cpu[k][0] += ac / reps;
+        cpu[k][1] += bc / reps;
+        cpu[k][2] += cc / reps;
       }
     }
-  for (int k = 0; k < 2; ++k)
-    std::cout << fmt::format("{:<8} W {:8.4f} s   Wt {:8.4f} s   render {:8.4f} s   Wt/W {:.2f}\n", k ? "naive" : "fast",
+  const char* pathName[3] = {"fast", "naive", "fast32"};  // fast32: fast path, 32-bit loads
+  for (int k = 0; k < 3; ++k)
+    std::cout << fmt::format("{:<8} W {:8.4f} s   Wt {:8.4f} s   render {:8.4f} s   Wt/W {:.2f}\n", pathName[k],
                              t[k][0], t[k][1], t[k][2], t[k][1] / t[k][0]);
   std::cout << fmt::format("fast/naive: W {:.3f}  Wt {:.3f}  render {:.3f}\n", t[0][0] / t[1][0], t[0][1] / t[1][1],
                            t[0][2] / t[1][2]);
+  for (int k = 0; k < 3; ++k)
+    std::cout << fmt::format("{:<8} process CPU s: W {:8.4f}   Wt {:8.4f}   render {:8.4f}   Wt/W {:.2f}\n",
+                             pathName[k], cpu[k][0], cpu[k][1], cpu[k][2], cpu[k][1] / cpu[k][0]);
+  std::cout << fmt::format("fast/naive, process CPU: W {:.3f}  Wt {:.3f}  render {:.3f}\n", cpu[0][0] / cpu[1][0],
+                           cpu[0][1] / cpu[1][1], cpu[0][2] / cpu[1][2]);
+  std::cout << fmt::format("fast/fast32 (64-bit loads on/off), process CPU: W {:.3f}  Wt {:.3f}  render {:.3f}\n",
+                           cpu[0][0] / cpu[2][0], cpu[0][1] / cpu[2][1], cpu[0][2] / cpu[2][2]);
 
+  if (operatorsOnly) return 0;
   const size_t n = m.grid.slotCount() * 6, nr = size_t(views) * pixels * pixels * 4;
   volstyle::vk::DeviceBuffer a(ctx, n * 4, "a"), b(ctx, n * 4, "b"), ra(ctx, nr * 4, "ra"), rb(ctx, nr * 4, "rb");
   a.fillZero();

@@ -10,6 +10,10 @@
 //   views      the flagship with 1, 2, 4, 8 views;
 //   grids      the flagship with 64^3, 128^3, 256^3 grids (longest side);
 //   dense      the flagship volume with every brick of its box stored.
+// views, grids and dense run in operator mode unless --full-solves: the in-scatter once
+// per path, W and Wᵀ interleaved (naive, fast, fast, naive), peak memory, the
+// forward errors, no solve (a solve there costs what the flagship's W and Wᵀ
+// counts times these figures; the solver's counts do not depend on the grid).
 // Per case and path: time per solver iteration split into W, Wᵀ and vector work
 // (plus the Laplacian), the in-scatter precompute, ray samples per second for W
 // and Wᵀ (samples the naive path marches, i.e. the work W represents), the Wᵀ/W
@@ -36,6 +40,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <ctime>
 #include <fstream>
 #include <iostream>
 #include <sstream>
@@ -48,6 +53,7 @@ struct Case {
   std::string name;
   int res = 128, pixels = 512, views = 2;
   bool dense = false;
+  bool solve = true;  // false: operator mode (no solve; see the header)
 };
 
 struct PathResult {
@@ -70,9 +76,18 @@ struct CaseResult {
   // Operator seconds measured interleaved, naive-fast-fast-naive (drift in the
   // machine's load cancels to first order): [0] fast, [1] naive.
   double abbaW[2] = {0, 0}, abbaWt[2] = {0, 0}, abbaInscatter[2] = {0, 0};
+  // The same in process CPU seconds (lavapipe's threads included): on a shared,
+  // loaded machine the wall clock counts other people's work, this does not.
+  double cpuW[2] = {0, 0}, cpuWt[2] = {0, 0}, cpuInscatter[2] = {0, 0};
   double twinW = 0, twinRender = 0;  // device fast path vs CPU twin, 48^2 sub-case
   PathResult fast, naive;
 };
+
+double processCpuSeconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return double(ts.tv_sec) + 1e-9 * double(ts.tv_nsec);
+}
 
 double peakRssMiB() {
   std::ifstream f("/proc/self/status");
@@ -155,12 +170,28 @@ CaseResult runCase(const volstyle::vk::Context& ctx, const Case& c, const std::s
     DeviceScene scene(ctx, m, env);
     out.skippable = scene.skippableBlockFraction();
     auto dirs = sampleLightDirections(env, {}, lights, 1);
-    auto seconds = [](auto&& f) {
+    double lastCpu = 0;  // process CPU seconds of the last `seconds` call
+    auto seconds = [&lastCpu](auto&& f) {
+      double c0 = processCpuSeconds();
       auto t0 = std::chrono::steady_clock::now();
       f();
+      lastCpu = processCpuSeconds() - c0;
       return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     };
-    for (int k : {1, 0, 0, 1}) out.abbaInscatter[k] += 0.5 * seconds([&] { scene.computeInscatter(dirs, k ? naive : march); });
+      if (!c.solve) {
+      resetPeakRss();
+      volstyle::vk::DeviceBuffer::resetPeak();
+    }
+    if (c.solve)
+      for (int k : {1, 0, 0, 1}) {
+        out.abbaInscatter[k] += 0.5 * seconds([&] { scene.computeInscatter(dirs, k ? naive : march); });
+        out.cpuInscatter[k] += 0.5 * lastCpu;
+      }
+    else
+      for (int k : {1, 0}) {
+        out.abbaInscatter[k] = seconds([&] { scene.computeInscatter(dirs, k ? naive : march); });
+        out.cpuInscatter[k] = lastCpu;
+      }
     RayOperator fastOp(scene, cams, march), naiveOp(scene, cams, naive);
     const Linearisation lin = Linearisation::Joint;
     std::vector<float> a0 = jointStart(m);
@@ -174,7 +205,9 @@ CaseResult runCase(const volstyle::vk::Context& ctx, const Case& c, const std::s
     for (int k : {1, 0, 0, 1}) {
       RayOperator& op = k ? naiveOp : fastOp;
       out.abbaW[k] += 0.5 * seconds([&] { op.applyW(lin, x, yf); });
+      out.cpuW[k] += 0.5 * lastCpu;
       out.abbaWt[k] += 0.5 * seconds([&] { op.applyWt(lin, yf, xt); });
+      out.cpuWt[k] += 0.5 * lastCpu;
     }
     fastOp.applyW(lin, x, yf);
     naiveOp.applyW(lin, x, yn);
@@ -194,6 +227,17 @@ CaseResult runCase(const volstyle::vk::Context& ctx, const Case& c, const std::s
     out.twinW = relativeRms(twin.applyW(lin, std::vector<double>(a0.begin(), a0.end())), ys.view<const float>());
     subOp.render(ys);
     out.twinRender = relativeRms(twin.render(), ys.view<const float>());
+    if (!c.solve) {
+      for (int k = 0; k < 2; ++k) {
+        PathResult& r = k == 0 ? out.fast : out.naive;
+        r.perW = out.abbaW[k];
+        r.perWt = out.abbaWt[k];
+        r.inscatterSeconds = out.abbaInscatter[k];
+        r.peakRssMiB = peakRssMiB();  // both paths' operators live together here
+        r.peakDeviceMiB = volstyle::vk::DeviceBuffer::peakBytes() / 1048576.0;
+      }
+      return out;
+    }
   }
 
   // Targets: the original renders with a warm cast where the smoke is.
@@ -242,8 +286,37 @@ CaseResult runCase(const volstyle::vk::Context& ctx, const Case& c, const std::s
   return out;
 }
 
+void printOperatorCase(const CaseResult& r) {
+  const auto& c = r.c;
+  const PathResult &f = r.fast, &n = r.naive;
+  std::cout << fmt::format("\n== {} (operator mode): {}x{}x{} grid{}, {} bricks ({} slots), {} view(s) of {}^2, {:.3g} M samples per W, "
+                           "{:.1f}% of 4^3 blocks skippable\n",
+                           c.name, r.dims.x, r.dims.y, r.dims.z, c.dense ? " (dense)" : "", r.bricks, r.slots, c.views,
+                           c.pixels, r.samples / 1e6, 100 * r.skippable);
+  std::cout << fmt::format("{:<44}{:>14}{:>14}{:>10}\n", "metric", "fast", "naive", "ratio");
+  auto row = [&](const std::string& k, double a, double b, const char* spec) {
+    std::cout << fmt::format("{:<44}{:>14}{:>14}{:>9.2f}x\n", k, fmt::format(fmt::runtime(spec), a),
+                             fmt::format(fmt::runtime(spec), b), b / a);
+  };
+  row("W per application [s] (interleaved)", f.perW, n.perW, "{:.3f}");
+  row("Wt per application [s] (interleaved)", f.perWt, n.perWt, "{:.3f}");
+  row("in-scatter precompute [s]", f.inscatterSeconds, n.inscatterSeconds, "{:.2f}");
+  row("W ns per marched sample", 1e9 * f.perW / r.samples, 1e9 * n.perW / r.samples, "{:.1f}");
+  row("Wt ns per marched sample", 1e9 * f.perWt / r.samples, 1e9 * n.perWt / r.samples, "{:.1f}");
+  row("in-scatter ns per slot", 1e9 * f.inscatterSeconds / double(r.slots), 1e9 * n.inscatterSeconds / double(r.slots), "{:.0f}");
+  row("W process CPU [s] (interleaved)", r.cpuW[0], r.cpuW[1], "{:.3f}");
+  row("Wt process CPU [s] (interleaved)", r.cpuWt[0], r.cpuWt[1], "{:.3f}");
+  row("in-scatter process CPU [s]", r.cpuInscatter[0], r.cpuInscatter[1], "{:.2f}");
+  std::cout << fmt::format("Wt / W fast {:.2f} naive {:.2f}; peak host RSS {:.0f} MiB, peak device allocations {:.0f} MiB (both paths)\n",
+                           f.perWt / f.perW, n.perWt / n.perW, f.peakRssMiB, f.peakDeviceMiB);
+  std::cout << fmt::format("forward error: fast vs naive W a0 {:.3g}, render {:.3g} (relative RMS); "
+                           "device vs CPU twin (48^2 sub-case) W a0 {:.3g}, render {:.3g}\n",
+                           r.fastVsNaiveW, r.fastVsNaiveRender, r.twinW, r.twinRender);
+}
+
 void printCase(const CaseResult& r, bool naiveRun) {
   const auto& c = r.c;
+  if (!c.solve) return printOperatorCase(r);
   std::cout << fmt::format("\n== {}: {}x{}x{} grid{}, {} bricks ({} slots), {} view(s) of {}^2, {:.3g} M samples per W, "
                            "{:.1f}% of 4^3 blocks skippable\n",
                            c.name, r.dims.x, r.dims.y, r.dims.z, c.dense ? " (dense)" : "", r.bricks, r.slots, c.views,
@@ -278,6 +351,11 @@ void printCase(const CaseResult& r, bool naiveRun) {
                            r.abbaW[0], r.abbaW[1], r.abbaW[1] / r.abbaW[0], r.abbaWt[0], r.abbaWt[1],
                            r.abbaWt[1] / r.abbaWt[0], r.abbaWt[0] / r.abbaW[0], r.abbaWt[1] / r.abbaW[1],
                            r.abbaInscatter[0], r.abbaInscatter[1], r.abbaInscatter[1] / r.abbaInscatter[0]);
+  std::cout << fmt::format("interleaved, process CPU seconds: W fast {:.3f} naive {:.3f} ({:.2f}x); Wt fast {:.3f} naive {:.3f} "
+                           "({:.2f}x); Wt/W fast {:.2f} naive {:.2f}; in-scatter fast {:.2f} naive {:.2f} ({:.2f}x)\n",
+                           r.cpuW[0], r.cpuW[1], r.cpuW[1] / r.cpuW[0], r.cpuWt[0], r.cpuWt[1], r.cpuWt[1] / r.cpuWt[0],
+                           r.cpuWt[0] / r.cpuW[0], r.cpuWt[1] / r.cpuW[1], r.cpuInscatter[0], r.cpuInscatter[1],
+                           r.cpuInscatter[1] / r.cpuInscatter[0]);
   if (naiveRun)
     std::cout << fmt::format("speed-up naive/fast (solver runs, one after the other): iteration {:.2f}x, W {:.2f}x, Wt {:.2f}x, vector {:.1f}x\n",
                              n.perIteration / f.perIteration, n.perW / f.perW, n.perWt / f.perWt,
@@ -306,11 +384,12 @@ int main(int argc, char** argv) {
   std::string cases = "flagship", csv = "bench_solver.csv", json = "bench_solver.json", device;
   int lights = 32, iterations = 20;
   double stepsDiagonal = 256, tolerance = 1e-3;
-  bool quick = false, skipNaive = false;
+  bool quick = false, skipNaive = false, fullSolves = false;
   double minTransmittance = 0.0;
-  app.add_option("--cases", cases, "comma list of flagship, views, grids, dense, or all")->capture_default_str();
+  app.add_option("--cases", cases, "comma list of flagship, views, grids, dense, grid256views8, or all")->capture_default_str();
   app.add_flag("--quick", quick, "sanity run: 64^3 grid, 128^2 views, 3 iterations");
   app.add_flag("--skip-naive", skipNaive, "fast path only (no side-by-side ratios)");
+  app.add_flag("--full-solves", fullSolves, "views, grids and dense cases: full solves instead of operator mode (hours)");
   app.add_option("--min-transmittance", minTransmittance,
                  "fast path only: stop a ray once T < this (early termination; 0 = never, the default)")
       ->capture_default_str();
@@ -333,10 +412,11 @@ int main(int argc, char** argv) {
   } else {
     if (want("flagship")) list.push_back({"flagship", 128, 512, 2, false});
     if (want("views"))
-      for (int v : {1, 4, 8}) list.push_back({fmt::format("views{}", v), 128, 512, v, false});
+      for (int v : {1, 2, 4, 8}) list.push_back({fmt::format("views{}", v), 128, 512, v, false, fullSolves});
     if (want("grids"))
-      for (int g : {64, 256}) list.push_back({fmt::format("grid{}", g), g, 512, 2, false});
-    if (want("dense")) list.push_back({"dense", 128, 512, 2, true});
+      for (int g : {64, 128, 256}) list.push_back({fmt::format("grid{}", g), g, 512, 2, false, fullSolves});
+    if (want("grid256views8")) list.push_back({"grid256views8", 256, 512, 8, false, fullSolves});
+    if (want("dense")) list.push_back({"dense", 128, 512, 2, true, fullSolves});
   }
 
   volstyle::vk::Context ctx(volstyle::vk::ContextOptions{.deviceSelector = device});
@@ -351,7 +431,7 @@ int main(int argc, char** argv) {
   for (const Case& c : list) {
     CaseResult r = runCase(ctx, c, volume, hdr, stepsDiagonal, lights, iterations, tolerance, skipNaive, minTransmittance);
     printCase(r, !skipNaive);
-    for (int k = 0; k < (skipNaive ? 1 : 2); ++k) {
+    for (int k = 0; k < (skipNaive && c.solve ? 1 : 2); ++k) {
       const PathResult& p = k == 0 ? r.fast : r.naive;
       out << fmt::format("{},{}x{}x{},{},{},{},{},{},{:.4f},{:.4f},{:.4f},{:.2f},{:.2f},{:.4f},{:.4f},{:.3f},{:.3f},{:.1f},{:.1f},"
                          "{},{:.2f},{:.5g},{:.5g},{:.0f},{:.0f},{:.3g},{:.3g}\n",
@@ -369,8 +449,12 @@ int main(int argc, char** argv) {
                         {"twin_render_rel_rms", r.twinRender}, {"fast", toJson(r.fast)},
                         {"interleaved", {{"W_fast_s", r.abbaW[0]}, {"W_naive_s", r.abbaW[1]}, {"Wt_fast_s", r.abbaWt[0]},
                                          {"Wt_naive_s", r.abbaWt[1]}, {"inscatter_fast_s", r.abbaInscatter[0]},
-                                         {"inscatter_naive_s", r.abbaInscatter[1]}}}};
-    if (!skipNaive) j["naive"] = toJson(r.naive);
+                                         {"inscatter_naive_s", r.abbaInscatter[1]}, {"W_fast_cpu_s", r.cpuW[0]},
+                                         {"W_naive_cpu_s", r.cpuW[1]}, {"Wt_fast_cpu_s", r.cpuWt[0]},
+                                         {"Wt_naive_cpu_s", r.cpuWt[1]}, {"inscatter_fast_cpu_s", r.cpuInscatter[0]},
+                                         {"inscatter_naive_cpu_s", r.cpuInscatter[1]}}}};
+    j["mode"] = c.solve ? "solve" : "operators";
+    if (!skipNaive || !c.solve) j["naive"] = toJson(r.naive);
     all.push_back(j);
     std::ofstream(json) << all.dump(2) << "\n";
   }

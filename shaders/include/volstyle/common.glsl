@@ -94,6 +94,52 @@ vec3 sampleRGB(FloatRef field, BasisTaps taps, uint base) {
   return s;
 }
 
+// 64-bit loads of 32-bit fields (the fast march's load path). On lavapipe
+// (llvmpipe, Mesa 22.3: emit_load_global in lp_bld_nir_soa.c) a load whose
+// address differs per lane is a loop over the SIMD lanes PER COMPONENT (mask
+// test, scalar load, insert), so a sample's cost is about its count of scalar
+// loads; one uint64_t load fetches two floats for the price of one. Results are
+// bit-identical to sampleScalar/sampleRGB (same products, same order).
+layout(buffer_reference, std430, buffer_reference_align = 8) readonly buffer U64Ref { uint64_t v[]; };
+
+// Floats i, i+1, i+2 of an array of floats that starts 8-byte aligned, with two
+// 64-bit loads (the pair holding i and the next): both stay inside the array
+// when its length is even (every RGB field here: slotCount is a multiple of 512).
+vec3 loadRGB64(U64Ref field, uint i) {
+  uint e = i >> 1u;
+  uvec2 a = unpackUint2x32(field.v[e]);
+  uvec2 b = unpackUint2x32(field.v[e + 1u]);
+  return uintBitsToFloat((i & 1u) != 0u ? uvec3(a.y, b.x, b.y) : uvec3(a.x, a.y, b.x));
+}
+
+// sampleRGB through loadRGB64: 2 loads per tap instead of 3. The loop bound is a
+// constant (the tap count a guard) so that the compiler unrolls it and the tap
+// arrays stay in registers: indexing them with a run-time index is, on llvmpipe,
+// another per-lane loop.
+vec3 sampleRGB64(U64Ref field, BasisTaps taps, uint base) {
+  vec3 s = vec3(0.0);
+  for (int c = 0; c < 8; ++c) {
+    uint slot = taps.slot[c];
+    if (c < taps.count && slot != VS_INVALID) s += taps.weight[c] * loadRGB64(field, base + slot * 3u);
+  }
+  return s;
+}
+
+// (sigma_t, Lscat.rgb) at p from the packed per-slot vec4 copy of both fields
+// (DeviceScene::sigmaLscat): 2 loads per tap instead of 1 + 3.
+vec4 sampleSigmaLscat64(U64Ref packed, BasisTaps taps) {
+  vec4 s = vec4(0.0);
+  for (int c = 0; c < 8; ++c) {  // constant bound: see sampleRGB64
+    uint slot = taps.slot[c];
+    if (c < taps.count && slot != VS_INVALID) {
+      uvec2 a = unpackUint2x32(packed.v[slot * 2u]);
+      uvec2 b = unpackUint2x32(packed.v[slot * 2u + 1u]);
+      s += taps.weight[c] * uintBitsToFloat(uvec4(a, b));
+    }
+  }
+  return s;
+}
+
 // Support of the basis functions of voxels 0..dims-1 along each axis:
 // [basisLo, dims + basisHi]. Box samples then land on voxel centres for
 // axis-aligned rays instead of on the box boundaries.

@@ -51,6 +51,7 @@ struct ivec4 { int32_t x, y, z, w; };
 #define VS_SC_BASIS 1
 #define VS_SC_FAST 2  // 1: empty-space skipping, aggregated Wᵀ atomics; 0: the naive reference path
 #define VS_SC_TRAVERSAL 3  // VS_TRAVERSAL_*: how rays are cut into samples (traversal.glsl)
+#define VS_SC_WIDE_LOADS 4  // fast path only: 1 = 64-bit field loads (sampleRGB64, sampleSigmaLscat64); 0 = 32-bit
 
 #define VS_TRAVERSAL_MARCH 0  // equal steps, midpoint samples
 #define VS_TRAVERSAL_EXACT 1  // Amanatides-Woo over basis cells (exact for box)
@@ -70,7 +71,7 @@ struct ivec4 { int32_t x, y, z, w; };
 struct MarchParams {
   VS_ADDR brickTable;   // uint[]
   VS_ADDR occupancy;       // uint[] per 4^3 block: VS_OCC_* bits (fast path's empty-space skipping)
-  VS_ADDR reserved0;       // keeps the matrices 16-byte aligned
+  VS_ADDR sigmaLscat;      // vec4[slot] (sigma_t, Lscat.rgb): the fast march's packed copy (DeviceScene::sigmaLscat)
   VS_ADDR sigmaT;       // float[slot]        extinction, world units^-1
   VS_ADDR lscat;        // float[slot*3]      in-scattered radiance (isotropic)
   VS_ADDR emission;     // float[slot*3]      Le (used by RENDER)
