@@ -47,9 +47,22 @@ const bool HALF_UNKNOWN = (PRECISION & VS_HALF_UNKNOWN) != 0u;
 #endif
 // Refraction (refraction.glsl): curved rays, march traversal only (the host refuses exact).
 layout(constant_id = VS_SC_REFRACT) const int REFRACT = 0;
+layout(constant_id = VS_SC_WIDE_LOADS) const int WIDE_LOADS = 1;
+// 64-bit loads of fp32 fields on the fast path (common.glsl: sampleRGB64,
+// sampleSigmaLscat64): bit-identical values, fewer loads on lavapipe. A product,
+// not &&: glslang emits invalid SPIR-V for && of spec constants at global scope.
+const bool WIDE = (FAST * WIDE_LOADS) != 0;
 
 layout(buffer_reference, std430, buffer_reference_align = 16) readonly buffer MarchParamsRef { MarchParams p; };
 layout(push_constant) uniform Push { MarchPush pc; };
+
+// A field as stored: packed halves (fp16), 64-bit loads (fp32, fast path) or
+// 32-bit loads (fp32, naive path). `packedHalf` is a specialisation constant.
+vec3 fieldRGB(uint64_t field, BasisTaps taps, uint base, bool packedHalf) {
+  if (packedHalf) return sampleRGB(field, taps, base, true);
+  if (WIDE) return sampleRGB64(U64Ref(field), taps, base);
+  return sampleRGB(FloatRef(field), taps, base);
+}
 
 #if VS_ADJOINT
 // Scatter y (RGB) * w into the coefficients of every basis tap, at block `base`:
@@ -78,32 +91,37 @@ struct HeldCell {
   vec3 second[8];  // block 1 (albedo of JOINT)
 };
 
-void flushHeld(FloatRef g, inout HeldCell h, uint secondBase, bool useSecond) {
-  for (int c = 0; c < h.taps.count; ++c) {
-    uint slot = h.taps.slot[c];
-    if (slot == VS_INVALID) continue;
-    uint i = slot * 3u;
-    vec3 v = h.first[c];
-    if (v != vec3(0.0)) {
-      atomicAdd(g.v[i], v.x);
-      atomicAdd(g.v[i + 1u], v.y);
-      atomicAdd(g.v[i + 2u], v.z);
-    }
-    if (useSecond) {
-      vec3 a = h.second[c];
-      if (a != vec3(0.0)) {
-        uint k = secondBase + i;
-        atomicAdd(g.v[k], a.x);
-        atomicAdd(g.v[k + 1u], a.y);
-        atomicAdd(g.v[k + 2u], a.z);
-      }
-    }
+// Loops over the taps run to the constant 8 with the count as a guard, so that
+// they unroll and the held sums stay in registers (a run-time index into them
+// is a per-lane loop on llvmpipe).
+void flushTap(FloatRef g, uint slot, vec3 v, vec3 a, uint secondBase, bool useSecond) {
+  if (slot == VS_INVALID) return;
+  uint i = slot * 3u;
+  if (v != vec3(0.0)) {
+    atomicAdd(g.v[i], v.x);
+    atomicAdd(g.v[i + 1u], v.y);
+    atomicAdd(g.v[i + 2u], v.z);
   }
+  if (useSecond && a != vec3(0.0)) {
+    uint k = secondBase + i;
+    atomicAdd(g.v[k], a.x);
+    atomicAdd(g.v[k + 1u], a.y);
+    atomicAdd(g.v[k + 2u], a.z);
+  }
+}
+
+void flushHeld(FloatRef g, inout HeldCell h, uint secondBase, bool useSecond) {
+  for (int c = 0; c < 8; ++c)
+    if (c < h.taps.count) flushTap(g, h.taps.slot[c], h.first[c], h.second[c], secondBase, useSecond);
   h.taps.count = 0;
 }
 
 // Adds a sample's yw1 (block 0) and yw2 (block 1) to the held cell, flushing
-// first when the sample lies in another cell.
+// first when the sample lies in another cell. (Measured and dropped: a sliding
+// 2x2x2 window that flushes only the voxels leaving it when the ray steps to a
+// neighbouring cell, about half the atomics, was 1.2x SLOWER in process CPU
+// time on lavapipe: the shifts and per-tap flush guards cost more than the
+// atomics they save.)
 void holdOrFlush(FloatRef g, inout HeldCell h, ivec3 cell, BasisTaps taps, vec3 yw1, vec3 yw2, uint secondBase,
                  bool useSecond) {
   if (h.taps.count == 0 || cell != h.cell) {
@@ -115,7 +133,8 @@ void holdOrFlush(FloatRef g, inout HeldCell h, ivec3 cell, BasisTaps taps, vec3 
       h.second[c] = vec3(0.0);
     }
   }
-  for (int c = 0; c < taps.count; ++c) {
+  for (int c = 0; c < 8; ++c) {
+    if (c >= taps.count) continue;
     h.first[c] += yw1 * taps.weight[c];
     if (useSecond) h.second[c] += yw2 * taps.weight[c];
   }
@@ -220,25 +239,38 @@ void main() {
         if (fastScatter) holdOrFlush(unknown, held, cell, taps, y * ds, vec3(0.0), 0u, false);
         else scatterRGB(unknown, taps, 0u, y * ds);
 #else
-        acc += ds * sampleRGB(P.unknown, taps, 0u, HALF_UNKNOWN);
+        acc += ds * fieldRGB(P.unknown, taps, 0u, HALF_UNKNOWN);
 #endif
         continue;
       }
-      float sigma = sampleScalar(P.sigmaT, taps, HALF_SIGMA);
+      // Fast path, sigma_t and Lscat stored fp32: both from their packed copy in
+      // 64-bit loads (2 per tap instead of 4; emission needs sigma_t alone, 1 load
+      // per tap as it is).
+      const bool packedSL = WIDE && !HALF_SIGMA && !HALF_LSCAT && MODE != VS_MODE_EMISSION;
+      float sigma;
+      vec3 lsHere = vec3(0.0);
+      if (packedSL) {
+        vec4 sl = sampleSigmaLscat64(U64Ref(P.sigmaLscat), taps);
+        sigma = sl.x;
+        lsHere = sl.yzw;
+      } else {
+        sigma = sampleScalar(P.sigmaT, taps, HALF_SIGMA);
+      }
       float wT = T * oneMinusExpNeg(sigma * ds);
       if (wT > 0.0) {
         if (MODE == VS_MODE_RENDER) {
 #if !VS_ADJOINT
-          vec3 le = sampleRGB(P.emission, taps, 0u, HALF_EMISSION);
-          vec3 rho = sampleRGB(P.albedo, taps, 0u, HALF_ALBEDO);
-          vec3 ls = sampleRGB(P.lscat, taps, 0u, HALF_LSCAT);
+          vec3 le = fieldRGB(P.emission, taps, 0u, HALF_EMISSION);
+          vec3 rho = fieldRGB(P.albedo, taps, 0u, HALF_ALBEDO);
+          vec3 ls = packedSL ? lsHere : fieldRGB(P.lscat, taps, 0u, HALF_LSCAT);
           acc += wT * (le + rho * ls);
 #endif
         }
 #if VS_ADJOINT
         if (fastScatter && MODE != VS_MODE_RENDER) {
           // One held cell for both blocks of JOINT; albedo alone uses block 0.
-          vec3 ls = (MODE == VS_MODE_EMISSION) ? vec3(0.0) : sampleRGB(P.lscat, taps, 0u, HALF_LSCAT);
+          vec3 ls = packedSL ? lsHere
+                             : (MODE == VS_MODE_EMISSION) ? vec3(0.0) : fieldRGB(P.lscat, taps, 0u, HALF_LSCAT);
           vec3 yw1 = (MODE == VS_MODE_ALBEDO) ? y * wT * ls : y * wT;
           holdOrFlush(unknown, held, cell, taps, yw1, y * wT * ls, albedoBase, useSecond);
         } else
@@ -248,15 +280,15 @@ void main() {
 #if VS_ADJOINT
             scatterRGB(unknown, taps, 0u, y * wT);
 #else
-            acc += wT * sampleRGB(P.unknown, taps, 0u, HALF_UNKNOWN);
+            acc += wT * fieldRGB(P.unknown, taps, 0u, HALF_UNKNOWN);
 #endif
           }
           if (MODE == VS_MODE_ALBEDO || MODE == VS_MODE_JOINT) {
-            vec3 ls = sampleRGB(P.lscat, taps, 0u, HALF_LSCAT);
+            vec3 ls = packedSL ? lsHere : fieldRGB(P.lscat, taps, 0u, HALF_LSCAT);
 #if VS_ADJOINT
             scatterRGB(unknown, taps, albedoBase, y * wT * ls);
 #else
-            acc += wT * ls * sampleRGB(P.unknown, taps, albedoBase, HALF_UNKNOWN);
+            acc += wT * ls * fieldRGB(P.unknown, taps, albedoBase, HALF_UNKNOWN);
 #endif
           }
         }

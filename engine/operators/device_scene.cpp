@@ -47,6 +47,15 @@ DeviceScene::DeviceScene(const vk::Context& ctx, const Medium& medium, const Env
   envMap = makeBuffer(ctx, texels, "environment map");
   updateOccupancy(medium.sigmaT.values);
   if (!medium.refractiveIndex.empty()) refractiveIndex = makeBuffer(ctx, medium.refractiveIndex.values, "refractive index");
+  sigmaHost_ = medium.sigmaT.values;
+  packSigmaLscat(std::vector<float>(grid_.slotCount() * 3, 0.0f));
+}
+
+void DeviceScene::packSigmaLscat(const std::vector<float>& ls) {
+  std::vector<gpu::vec4> packed(grid_.slotCount());
+  for (size_t s = 0; s < packed.size(); ++s) packed[s] = {sigmaHost_[s], ls[s * 3], ls[s * 3 + 1], ls[s * 3 + 2]};
+  if (!sigmaLscat.valid()) sigmaLscat = makeBuffer(ctx_, packed, "packed sigma_t + in-scatter");
+  else sigmaLscat.upload(packed.data(), packed.size() * sizeof(gpu::vec4));
 }
 
 std::vector<uint32_t> DeviceScene::occupancyGrid(const SparseGrid& grid, const std::vector<float>& sigmaT) {
@@ -89,6 +98,8 @@ void DeviceScene::uploadEmission(const VoxelField& le) { uploadField(emission, s
 void DeviceScene::uploadSigmaT(const VoxelField& s) {
   uploadField(sigmaT, storage_.sigmaT, s.values);
   updateOccupancy(s.values);  // the skipping promise depends on where sigma_t is zero
+  sigmaHost_ = s.values;
+  packSigmaLscat(downloadInscatter());
 }
 
 void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, const MarchSettings& settings) {
@@ -139,6 +150,7 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
     if (half) packer_->record(r, accum, lscat, grid_.slotCount() * 3);
     r.finish();
   });
+  packSigmaLscat(downloadInscatter());
 }
 
 std::vector<float> DeviceScene::downloadInscatter() const {

@@ -44,6 +44,10 @@ class DeviceScene {
   // The dense refractive-index field (refraction.glsl), only when the medium has one.
   vk::DeviceBuffer refractiveIndex;
   bool hasRefraction() const { return refractiveIndex.valid(); }
+  // Packed copy (sigma_t, Lscat.rgb) per slot, vec4 (16 bytes a slot), for the fast
+  // march's 64-bit loads (sampleSigmaLscat64): rebuilt on uploadSigmaT and after
+  // computeInscatter, from the float fields on the host.
+  vk::DeviceBuffer sigmaLscat;
   // Fraction of blocks whose VS_OCC_EXTINCTION bit is clear: what the fast march may skip.
   double skippableBlockFraction() const { return skippableFraction_; }
 
@@ -55,6 +59,8 @@ class DeviceScene {
   void uploadField(vk::DeviceBuffer& buf, Precision p, const std::vector<float>& values);
   StoragePrecision storage_;
   std::unique_ptr<HalfPacker> packer_;  // fp16 in-scatter only
+  void packSigmaLscat(const std::vector<float>& lscatValues);
+  std::vector<float> sigmaHost_;  // sigma_t per slot as last uploaded (for packSigmaLscat)
   double skippableFraction_ = 0.0;
   const vk::Context& ctx_;
   SparseGrid grid_;

@@ -49,6 +49,9 @@ struct MarchSettings {
   // fp32 or fp16 storage per field group (storage_precision.hpp). DeviceScene stores
   // its fields as these say; RayOperator and CpuTwin read them accordingly.
   StoragePrecision storage;
+  // Fast path: 64-bit field loads (VS_SC_WIDE_LOADS; same values, fewer loads on
+  // lavapipe). Off only to measure what the lever buys (volstyle_bench_kernels).
+  bool wideLoads = true;
   double stepIndex() const { return 1.0 / stepsPerVoxel; }
   // Shadow rays (the in-scatter field) need only the optical depth, which exact
   // traversal integrates exactly with one part per cell: more parts would cost

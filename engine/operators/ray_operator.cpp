@@ -40,6 +40,7 @@ RayOperator::RayOperator(DeviceScene& scene, std::vector<Camera> views, MarchSet
     p.refraction = scene_.hasRefraction() ? refractionParams_.address() : 0;
     p.sigmaT = scene_.sigmaT.address();
     p.lscat = scene_.lscat.address();
+    p.sigmaLscat = scene_.sigmaLscat.address();
     p.emission = scene_.emission.address();
     p.albedo = scene_.albedo.address();
     p.envMap = scene_.envMap.address();
@@ -76,7 +77,8 @@ const vk::Kernel& RayOperator::kernel(bool adjoint, int mode) {
     // Specialisation constants in constant_id order (gpu_layout.h VS_SC_*).
     std::vector<int32_t> spec{mode, int32_t(settings_.basis), settings_.naive ? 0 : 1, int32_t(settings_.traversal),
                               int32_t(settings_.storage.halfMask() & (adjoint ? ~VS_HALF_UNKNOWN : ~0u)),  // VS_SC_PRECISION
-                              scene_.hasRefraction() ? 1 : 0};                                             // VS_SC_REFRACT
+                              scene_.hasRefraction() ? 1 : 0,                                              // VS_SC_REFRACT
+                              settings_.wideLoads ? 1 : 0};                                                 // VS_SC_WIDE_LOADS
     k = std::make_unique<vk::Kernel>(scene_.context(), adjoint ? "ray_march_adjoint" : "ray_march_forward", spec,
                                      sizeof(gpu::MarchPush));
   }

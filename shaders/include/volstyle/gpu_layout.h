@@ -54,6 +54,7 @@ struct ivec4 { int32_t x, y, z, w; };
 
 #define VS_SC_PRECISION 4  // VS_HALF_* bits: which fields are stored as packed halves (ray_march, inscatter)
 #define VS_SC_REFRACT 5  // 1: camera rays bend in the refractive-index field (refraction.glsl); 0: straight
+#define VS_SC_WIDE_LOADS 6  // fast path, fp32 fields only: 1 = 64-bit field loads (sampleRGB64, sampleSigmaLscat64); 0 = 32-bit
 
 // Storage precision per field group (engine/operators/storage_precision.hpp): a set
 // bit means the field is stored as IEEE halves, two per 32-bit word (element i in
@@ -82,7 +83,9 @@ struct ivec4 { int32_t x, y, z, w; };
 struct MarchParams {
   VS_ADDR brickTable;   // uint[]
   VS_ADDR occupancy;       // uint[] per 4^3 block: VS_OCC_* bits (fast path's empty-space skipping)
-  VS_ADDR refraction;      // RefractionParams (refraction.glsl), 0 without an index field; keeps the matrices 16-byte aligned
+  VS_ADDR refraction;      // RefractionParams (refraction.glsl), 0 without an index field
+  VS_ADDR sigmaLscat;      // vec4[slot] (sigma_t, Lscat.rgb): the fast march's packed copy (DeviceScene::sigmaLscat)
+  VS_ADDR reserved1;       // keeps the matrices 16-byte aligned
   VS_ADDR sigmaT;       // float[slot]        extinction, world units^-1
   VS_ADDR lscat;        // float[slot*3]      in-scattered radiance (isotropic)
   VS_ADDR emission;     // float[slot*3]      Le (used by RENDER)
