@@ -52,6 +52,8 @@ DeviceScene::DeviceScene(const vk::Context& ctx, const Medium& medium, const Env
 }
 
 void DeviceScene::packSigmaLscat(const std::vector<float>& ls) {
+  // The 64-bit load path reads fp32 fields only; fp16 storage has its own packing.
+  if (storage_.sigmaT == Precision::Fp16 || storage_.lscat == Precision::Fp16) return;
   std::vector<gpu::vec4> packed(grid_.slotCount());
   for (size_t s = 0; s < packed.size(); ++s) packed[s] = {sigmaHost_[s], ls[s * 3], ls[s * 3 + 1], ls[s * 3 + 2]};
   if (!sigmaLscat.valid()) sigmaLscat = makeBuffer(ctx_, packed, "packed sigma_t + in-scatter");

@@ -40,7 +40,7 @@ RayOperator::RayOperator(DeviceScene& scene, std::vector<Camera> views, MarchSet
     p.refraction = scene_.hasRefraction() ? refractionParams_.address() : 0;
     p.sigmaT = scene_.sigmaT.address();
     p.lscat = scene_.lscat.address();
-    p.sigmaLscat = scene_.sigmaLscat.address();
+    p.sigmaLscat = scene_.sigmaLscat.valid() ? scene_.sigmaLscat.address() : 0;  // fp32 sigma_t and Lscat only
     p.emission = scene_.emission.address();
     p.albedo = scene_.albedo.address();
     p.envMap = scene_.envMap.address();
