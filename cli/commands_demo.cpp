@@ -55,8 +55,13 @@ Medium evolvingSmoke(int n, double sigmaMax, int frame) {
   };
   std::vector<Puff> puffs;
   for (int i = 0; i < 9; ++i) {
-    const glm::dvec3 c(0.35 * u(rng), -0.45 + 0.5 * (u(rng) * 0.5 + 0.5), 0.3 * u(rng));
-    const glm::dvec3 v(0.012 * u(rng), 0.02 + 0.01 * (u(rng) * 0.5 + 0.5), 0.008 * u(rng));
+    // The draws are sequenced z, y, x: the order GCC evaluates a constructor's
+    // arguments in (C++ leaves it unspecified; clang goes x, y, z, so clang builds
+    // generated a different volume and gcc-tuned tests failed under the sanitizers).
+    const double cz = u(rng), cy = u(rng), cx = u(rng);
+    const double vz = u(rng), vy = u(rng), vx = u(rng);
+    const glm::dvec3 c(0.35 * cx, -0.45 + 0.5 * (cy * 0.5 + 0.5), 0.3 * cz);
+    const glm::dvec3 v(0.012 * vx, 0.02 + 0.01 * (vy * 0.5 + 0.5), 0.008 * vz);
     puffs.push_back({c, v, 0.2 + 0.1 * (u(rng) * 0.5 + 0.5), 3.0 * u(rng)});
   }
   const double voxel = 2.0 / n;

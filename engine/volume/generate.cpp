@@ -48,7 +48,11 @@ Medium proceduralCloud(int n, double sigmaMax, uint64_t seed) {
   };
   std::vector<Puff> puffs;
   for (int i = 0; i < 14; ++i) {
-    glm::dvec3 c(0.55 * u(rng), 0.25 * u(rng), 0.35 * u(rng));
+    // The draws are sequenced z, y, x: the order GCC evaluates a constructor's
+    // arguments in (C++ leaves it unspecified; clang goes x, y, z, so clang builds
+    // generated a different volume and gcc-tuned tests failed under the sanitizers).
+    const double cz = u(rng), cy = u(rng), cx = u(rng);
+    glm::dvec3 c(0.55 * cx, 0.25 * cy, 0.35 * cz);
     puffs.push_back({c, 0.22 + 0.12 * (u(rng) * 0.5 + 0.5)});
   }
   double voxel = 2.0 / n;
@@ -74,7 +78,9 @@ Medium scatteredBlobs(int boxVoxels, int blob, int count, double sigma, uint64_t
   std::vector<glm::ivec3> active;
   active.reserve(size_t(count) * blob * blob * blob);
   for (int b = 0; b < count; ++b) {
-    glm::ivec3 o(pos(rng), pos(rng), pos(rng));
+    // z, y, x: GCC's order, as in proceduralCloud.
+    const int oz = pos(rng), oy = pos(rng), ox = pos(rng);
+    glm::ivec3 o(ox, oy, oz);
     for (int z = 0; z < blob; ++z)
       for (int y = 0; y < blob; ++y)
         for (int x = 0; x < blob; ++x) active.push_back(o + glm::ivec3(x, y, z));

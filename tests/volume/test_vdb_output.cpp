@@ -164,7 +164,8 @@ TEST(VdbOutput, DccTrilinearLookupMatchesVolstyle) {
   size_t edgeCells = 0, points = 0;
   double maxErr = 0.0;
   while (points < 20000) {
-    glm::dvec3 p = glm::dvec3(u(rng), u(rng), u(rng)) * glm::dvec3(m.grid.dims() - 1);  // grid space
+    const double pz = u(rng), py = u(rng), px = u(rng);  // GCC's order, sequenced (see generate.cpp)
+    glm::dvec3 p = glm::dvec3(px, py, pz) * glm::dvec3(m.grid.dims() - 1);  // grid space
     glm::ivec3 v0(glm::floor(p));
     glm::dvec3 f = p - glm::dvec3(v0);
     double sigma = 0.0;
