@@ -3,10 +3,15 @@
 # by docker/test.sh): the engine-free code (job spec parser and validator,
 # spool, worker, frames, the Slurm batch script) built with clang under
 # AddressSanitizer + UndefinedBehaviorSanitizer (+ libFuzzer coverage, preset
-# "fuzz"), its unit tests run under the sanitizers, then a bounded libFuzzer run
-# of the spec fuzzer (VOLSTYLE_CI_FUZZ_SECONDS, default 60). ~7 min on 2 cores.
-# The whole suite under the sanitizers and the image/VDB fuzzers need the engine
-# built with clang as well (far longer): docker/test-sanitizers.sh.
+# "fuzz"), its unit tests run under the sanitizers, then a deterministic bounded
+# libFuzzer run of the spec fuzzer (tests/fuzz/ci_fuzz.sh: seed 1, a fixed run
+# count, a fresh work corpus). ~7 min on 2 cores.
+# Not here (measured on this 2-core machine, shared: see README "Sanitizers and
+# fuzzing"): the whole suite under the sanitizers (clang build of everything
+# ~22 CPU-min, i.e. ~11 min on 2 idle cores, plus the suite itself, ~30 min under
+# ASan): docker/test-sanitizers.sh. VOLSTYLE_CI_FUZZ_LOADERS=1 adds the image and
+# VDB fuzzers here (the engine built with clang, ~5 min more, plus ~1 min each);
+# it is off by default until their fixed-seed runs have been measured clean.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 here="$(pwd)"
@@ -15,8 +20,16 @@ seconds="${VOLSTYLE_CI_FUZZ_SECONDS:-120}"
 # finding fails every run until fixed, never at random); VOLSTYLE_CI_FUZZ_RUNS
 # and a time cap bound it. Exploring further is docker/test-sanitizers.sh.
 runs="${VOLSTYLE_CI_FUZZ_RUNS:-150000}"
+image_runs="${VOLSTYLE_CI_FUZZ_IMAGE_RUNS:-20000}"
+vdb_runs="${VOLSTYLE_CI_FUZZ_VDB_RUNS:-20000}"
+targets=(spec:"$runs")
+build_targets=(test_jobs test_frames test_farm_slurm_script fuzz_spec)
+if [[ "${VOLSTYLE_CI_FUZZ_LOADERS:-0}" == 1 ]]; then
+  targets+=(image:"$image_runs" vdb:"$vdb_runs")
+  build_targets+=(fuzz_image fuzz_vdb)
+fi
 cmake --preset fuzz >/dev/null
-cmake --build build-fuzz -j"$(nproc)" --target test_jobs test_frames test_farm_slurm_script fuzz_spec
+cmake --build build-fuzz -j"$(nproc)" --target "${build_targets[@]}"
 export ASAN_OPTIONS="detect_leaks=1:abort_on_error=1:detect_odr_violation=0:suppressions=$here/tests/sanitizers/asan.supp"
 export LSAN_OPTIONS="suppressions=$here/tests/sanitizers/lsan.supp:print_suppressions=0"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1:suppressions=$here/tests/sanitizers/ubsan.supp"
@@ -24,20 +37,11 @@ for t in jobs/test_jobs frames/test_frames farm/test_farm_slurm_script; do
   echo "== ASan+UBSan: $t"
   (cd "build-fuzz/tests/$(dirname "$t")" && "./$(basename "$t")" --gtest_brief=1)
 done
-echo "== libFuzzer: fuzz_spec, seed 1, ${runs} runs (at most ${seconds} s)"
-work="build-fuzz/fuzz-work/spec"; art="build-fuzz/fuzz-work/artifacts/spec"
-rm -rf "$art"  # findings of an earlier run were reported then; count this run's only
-mkdir -p "$work" "$art"
-rc=0
-build-fuzz/tests/fuzz/fuzz_spec "$work" tests/fuzz/corpus/spec tests/fuzz/regressions/spec -dict=tests/fuzz/spec.dict \
-  -seed=1 -runs="$runs" -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2560 -malloc_limit_mb=2048 -max_len=65536 \
-  -artifact_prefix="$art/" -print_final_stats=1 >build-fuzz/fuzz-work/spec.log 2>&1 || rc=$?
-execs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' build-fuzz/fuzz-work/spec.log | awk '{s+=$2} END {print s+0}')
-cov=$(grep -o 'cov: [0-9]*' build-fuzz/fuzz-work/spec.log | tail -1 | awk '{print $2}')
-findings=$(find "$art" -type f | wc -l)
-echo "fuzz_spec: seed 1, $execs executions, coverage ${cov:-?} edges, $findings finding(s)"
-if [[ $rc -ne 0 || $findings -ne 0 ]]; then
-  find "$art" -type f | sed 's/^/  finding: /'
-  grep -m5 -E "ERROR|contract violated|SUMMARY" build-fuzz/fuzz-work/spec.log | sed 's/^/  /'
-  exit 1
-fi
+# Fixed seed, fixed run counts (the same inputs every run), each capped at
+# $seconds; tests/fuzz/ci_fuzz.sh fails on a finding.
+status=0
+for t in "${targets[@]}"; do
+  echo "== libFuzzer: fuzz_${t%%:*}, seed 1, ${t#*:} runs (at most ${seconds} s)"
+  bash tests/fuzz/ci_fuzz.sh "${t%%:*}" "${t#*:}" "$seconds" build-fuzz || status=1
+done
+exit $status
