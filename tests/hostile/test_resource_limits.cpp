@@ -25,6 +25,22 @@
 
 namespace {
 
+// Under AddressSanitizer the measured peak RSS is not the program's: the
+// shadow memory, redzones and the freed-memory quarantine (256 MiB by default)
+// roughly triple it (0.35 ratios measured), so the host estimate cannot be
+// compared with it there; the device figures are unaffected and still checked.
+#if defined(__SANITIZE_ADDRESS__)
+constexpr bool kRssInflatedByAsan = true;
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+constexpr bool kRssInflatedByAsan = true;
+#else
+constexpr bool kRssInflatedByAsan = false;
+#endif
+#else
+constexpr bool kRssInflatedByAsan = false;
+#endif
+
 namespace fs = std::filesystem;
 using nlohmann::json;
 using namespace volstyle::hostile;
@@ -84,11 +100,16 @@ TEST(ResourceLimits, EstimateIsCloseToMeasuredPeaks) {
                 rss / 1048576, hostRatio, devEst / 1048576, devPeak / 1048576, devRatio);
     // An estimate that refuses jobs must not be far below reality (it would
     // let an OOM through) nor far above (it would refuse jobs that fit).
-    EXPECT_GT(hostRatio, 0.8) << id;
-    EXPECT_LT(hostRatio, 2.0) << id;
+    if (!kRssInflatedByAsan) {
+      EXPECT_GT(hostRatio, 0.8) << id;
+      EXPECT_LT(hostRatio, 2.0) << id;
+    }
     EXPECT_GT(devRatio, 0.9) << id;
     EXPECT_LT(devRatio, 2.0) << id;
   }
+  if (kRssInflatedByAsan)
+    std::printf("  host ratio not checked: built with AddressSanitizer, whose shadow memory and quarantine "
+                "inflate the peak RSS (device ratios checked)\n");
 }
 
 TEST(ResourceLimits, WallClockLimitStopsALongSolveAndFailsIt) {
