@@ -9,25 +9,6 @@
 
 namespace volstyle {
 
-namespace {
-// Slab test against [lo, hi]; same formulation as intersectBox in common.glsl.
-std::pair<double, double> intersectBox(glm::dvec3 o, glm::dvec3 d, glm::dvec3 lo, glm::dvec3 hi) {
-  double t0 = -std::numeric_limits<double>::infinity(), t1 = std::numeric_limits<double>::infinity();
-  for (int a = 0; a < 3; ++a) {
-    double inv = 1.0 / d[a];
-    double ta = (lo[a] - o[a]) * inv, tb = (hi[a] - o[a]) * inv;
-    t0 = std::max(t0, std::min(ta, tb));
-    t1 = std::min(t1, std::max(ta, tb));
-  }
-  return {t0, t1};
-}
-// Support of the basis functions (same as basisLo/basisHi in common.glsl).
-std::pair<glm::dvec3, glm::dvec3> basisSupport(Basis b, glm::ivec3 dims) {
-  double lo = b == Basis::Box ? -0.5 : -1.0, hi = b == Basis::Box ? -0.5 : 0.0;
-  return {glm::dvec3(lo), glm::dvec3(dims) + hi};
-}
-}  // namespace
-
 CpuTwin::CpuTwin(const Medium& medium, const EnvironmentMap& env, std::vector<Camera> views, MarchSettings settings)
     : medium_(medium), env_(env), views_(std::move(views)), settings_(settings) {
   for (const auto& v : views_) {

@@ -25,8 +25,29 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <utility>
 
 namespace volstyle {
+
+// Slab test of a ray against the axis-aligned box [lo, hi]: (tNear, tFar); the
+// same formulation as intersectBox in common.glsl.
+inline std::pair<double, double> intersectBox(glm::dvec3 o, glm::dvec3 d, glm::dvec3 lo, glm::dvec3 hi) {
+  double t0 = -std::numeric_limits<double>::infinity(), t1 = std::numeric_limits<double>::infinity();
+  for (int a = 0; a < 3; ++a) {
+    double inv = 1.0 / d[a];
+    double ta = (lo[a] - o[a]) * inv, tb = (hi[a] - o[a]) * inv;
+    t0 = std::max(t0, std::min(ta, tb));
+    t1 = std::min(t1, std::max(ta, tb));
+  }
+  return {t0, t1};
+}
+
+// Support of the basis functions of voxels 0..dims-1 in index space (the same as
+// basisLo/basisHi in common.glsl): where a ray's samples start and end.
+inline std::pair<glm::dvec3, glm::dvec3> basisSupport(Basis b, glm::ivec3 dims) {
+  double lo = b == Basis::Box ? -0.5 : -1.0, hi = b == Basis::Box ? -0.5 : 0.0;
+  return {glm::dvec3(lo), glm::dvec3(dims) + hi};
+}
 
 // Gauss-Legendre nodes on [0, 1] (2 points, weight 1/2 each): exact for cubics.
 inline constexpr double kGaussNode0 = 0.21132486540518711775;  // 1/2 - 1/(2 sqrt 3)

@@ -16,23 +16,6 @@ namespace volstyle::autoset {
 
 namespace {
 
-// Slab test and basis support: the same rules as cpu_twin.cpp / common.glsl, so
-// the counted samples are the samples the operators march.
-std::pair<double, double> intersectBox(glm::dvec3 o, glm::dvec3 d, glm::dvec3 lo, glm::dvec3 hi) {
-  double t0 = -std::numeric_limits<double>::infinity(), t1 = std::numeric_limits<double>::infinity();
-  for (int a = 0; a < 3; ++a) {
-    double inv = 1.0 / d[a];
-    double ta = (lo[a] - o[a]) * inv, tb = (hi[a] - o[a]) * inv;
-    t0 = std::max(t0, std::min(ta, tb));
-    t1 = std::min(t1, std::max(ta, tb));
-  }
-  return {t0, t1};
-}
-std::pair<glm::dvec3, glm::dvec3> basisSupport(Basis b, glm::ivec3 dims) {
-  double lo = b == Basis::Box ? -0.5 : -1.0, hi = b == Basis::Box ? -0.5 : 0.0;
-  return {glm::dvec3(lo), glm::dvec3(dims) + hi};
-}
-
 // σt at a grid-space point with the basis of `basis` (for counting only: where
 // early termination stops a ray).
 double sigmaAt(const Medium& m, Basis basis, glm::dvec3 p) {
