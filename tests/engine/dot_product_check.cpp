@@ -41,9 +41,10 @@ DotProductErrors checkDotProduct(const DotProductScene& s, const MarchSettings& 
   CpuTwin twin(s.medium, s.environment, s.views, settings);
   twin.setInscatter(toDouble(scene.downloadInscatter()));
 
-  std::vector<double> x(op.unknownSize(lin)), y(op.residualSize());
-  for (auto& v : x) v = u(rng);
-  for (size_t i = 0; i < y.size(); ++i) y[i] = (i % 4 == 3) ? 0.0 : u(rng);
+  std::vector<float> xf(op.unknownSize(lin)), yf(op.residualSize());
+  for (auto& v : xf) v = float(u(rng));
+  for (size_t i = 0; i < yf.size(); ++i) yf[i] = (i % 4 == 3) ? 0.0f : float(u(rng));
+  const std::vector<double> x(xf.begin(), xf.end()), y(yf.begin(), yf.end());
 
   DotProductErrors e;
   const auto Wx = twin.applyW(lin, x);
@@ -51,8 +52,6 @@ DotProductErrors checkDotProduct(const DotProductScene& s, const MarchSettings& 
   e.scale = std::sqrt(dot(Wx, Wx)) * std::sqrt(dot(y, y));
   e.twin = std::abs(dot(Wx, y) - dot(x, Wty)) / e.scale;
 
-  // The device sees x and y rounded to float; its check uses the rounded values.
-  std::vector<float> xf(x.begin(), x.end()), yf(y.begin(), y.end());
   vk::DeviceBuffer xb(context(), xf.size() * 4, "x"), yb(context(), yf.size() * 4, "y");
   vk::DeviceBuffer wxb(context(), yf.size() * 4, "Wx"), wtyb(context(), xf.size() * 4, "Wty");
   xb.upload(xf.data(), xf.size() * 4);
@@ -61,13 +60,14 @@ DotProductErrors checkDotProduct(const DotProductScene& s, const MarchSettings& 
   op.applyWt(lin, yb, wtyb);
   const auto wx = toDouble(wxb.view<const float>());
   const auto wty = toDouble(wtyb.view<const float>());
-  const std::vector<double> xr(xf.begin(), xf.end()), yr(yf.begin(), yf.end());
-  e.device = std::abs(dot(wx, yr) - dot(xr, wty)) / (std::sqrt(dot(wx, wx)) * std::sqrt(dot(yr, yr)));
-  // The device W is the twin's W, not just some self-consistent pair.
+  e.device = std::abs(dot(wx, y) - dot(x, wty)) / (std::sqrt(dot(wx, wx)) * std::sqrt(dot(y, y)));
+  // The device operators are the twin's, not just some self-consistent pair.
   e.wDeviceVsTwin = relativeRms(Wx, wx);
+  e.wtDeviceVsTwin = relativeRms(Wty, wty);
 
   std::cout << caseName(lin, settings.basis) << (settings.naive ? " naive" : " fast") << ": dot-product twin "
-            << e.twin << ", device " << e.device << "; W device vs twin " << e.wDeviceVsTwin << "\n";
+            << e.twin << ", device " << e.device << "; device vs twin: W " << e.wDeviceVsTwin << ", Wt "
+            << e.wtDeviceVsTwin << "\n";
   return e;
 }
 

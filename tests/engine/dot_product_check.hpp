@@ -1,8 +1,9 @@
 // The dot-product test <W x, y> = <x, Wᵀ y> as one reusable check, for every
 // operator path that must keep Wᵀ the exact transpose of W (march and exact
 // traversal, fast and naive, and whatever path comes next): random x and y
-// (every 4th residual entry, the alpha channel, zero), W and Wᵀ applied on the
-// device (float, atomic accumulation) and in the double-precision CPU twin.
+// (every 4th residual entry, the alpha channel, zero; rounded to float, so the
+// twin and the device see the same vectors), W and Wᵀ applied on the device
+// (float, atomic accumulation) and in the double-precision CPU twin.
 #pragma once
 
 #include "operators/march_settings.hpp"
@@ -19,7 +20,8 @@ namespace volstyle::test {
 struct DotProductErrors {
   double twin = 0;     // |<Wx, y> - <x, Wᵀy>| / (‖Wx‖ ‖y‖), CPU twin (double)
   double device = 0;   // the same on the device (float)
-  double wDeviceVsTwin = 0;  // relative RMS of the device W x against the twin's
+  double wDeviceVsTwin = 0;   // relative RMS of the device W x against the twin's
+  double wtDeviceVsTwin = 0;  // relative RMS of the device Wᵀ y against the twin's
   double scale = 0;    // ‖Wx‖ ‖y‖ of the twin (> 0, or the check tested nothing)
 };
 

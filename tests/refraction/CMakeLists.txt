@@ -6,6 +6,7 @@
 #  test_refraction_job    (own executable) spec -> run with an `ior` grid (render + stylize), loader and spec errors, spool round trip. ~45 s in all (CLI runs).
 add_executable(test_refraction
   ${CMAKE_SOURCE_DIR}/tests/engine/device_fixture.cpp
+  ${CMAKE_SOURCE_DIR}/tests/engine/dot_product_check.cpp
   test_refraction_paths.cpp
   test_refraction_device.cpp
 )

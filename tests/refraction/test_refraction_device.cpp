@@ -6,6 +6,7 @@
 //  - a constant index gives the straight device operators to float rounding;
 //  - the fast path's per-sample empty-space skipping equals the naive march.
 #include "device_fixture.hpp"
+#include "dot_product_check.hpp"
 
 #include "operators/cpu_twin.hpp"
 #include "operators/device_scene.hpp"
@@ -15,16 +16,10 @@
 #include <algorithm>
 #include <cmath>
 #include <iostream>
-#include <random>
 
 namespace volstyle::test {
 namespace {
 
-double dotD(const std::vector<double>& a, const std::vector<double>& b) {
-  double s = 0;
-  for (size_t i = 0; i < a.size(); ++i) s += a[i] * b[i];
-  return s;
-}
 std::vector<double> toDouble(std::span<const float> v) { return {v.begin(), v.end()}; }
 
 // A lens-like field: a smooth bump of +0.25 around the cloud's centre on top of
@@ -62,50 +57,15 @@ class RefractionDotProduct : public DeviceTest, public ::testing::WithParamInter
 
 TEST_P(RefractionDotProduct, AdjointIsExactTransposeOnCurvedRays) {
   const auto [lin, basis, naive] = GetParam();
-  const uint64_t seed = testSeed();
-  std::cout << "seed " << seed << " (replay with VOLSTYLE_SEED=" << seed << ")\n";
-  std::mt19937_64 rng(seed);
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
-
-  Medium m = refractiveCloud();
-  EnvironmentMap env = EnvironmentMap::constant({1.0f, 0.9f, 0.8f});
-  MarchSettings settings{.stepsPerVoxel = 1.5, .basis = basis, .naive = naive};
-  DeviceScene scene(context(), m, env);
-  scene.computeInscatter(sampleLightDirections(env, {}, 16, 2), settings);
-  RayOperator op(scene, views(), settings);
-  CpuTwin twin(m, env, views(), settings);
-  twin.setInscatter(toDouble(scene.downloadInscatter()));
-
-  std::vector<double> x(op.unknownSize(lin)), y(op.residualSize());
-  for (auto& v : x) v = u(rng);
-  for (size_t i = 0; i < y.size(); ++i) y[i] = (i % 4 == 3) ? 0.0 : u(rng);
-  std::vector<float> xf(x.begin(), x.end()), yf(y.begin(), y.end());
-  std::vector<double> xr(xf.begin(), xf.end()), yr(yf.begin(), yf.end());
-
-  auto Wx = twin.applyW(lin, xr);
-  auto Wty = twin.applyWt(lin, yr);
-  const double twinErr = std::abs(dotD(Wx, yr) - dotD(xr, Wty)) / (std::sqrt(dotD(Wx, Wx)) * std::sqrt(dotD(yr, yr)));
-
-  vk::DeviceBuffer xb(context(), xf.size() * 4, "x"), yb(context(), yf.size() * 4, "y");
-  vk::DeviceBuffer wxb(context(), yf.size() * 4, "Wx"), wtyb(context(), xf.size() * 4, "Wty");
-  xb.upload(xf.data(), xf.size() * 4);
-  yb.upload(yf.data(), yf.size() * 4);
-  op.applyW(lin, xb, wxb);
-  op.applyWt(lin, yb, wtyb);
-  auto wx = toDouble(wxb.view<const float>());
-  auto wty = toDouble(wtyb.view<const float>());
-  const double devErr = std::abs(dotD(wx, yr) - dotD(xr, wty)) / (std::sqrt(dotD(wx, wx)) * std::sqrt(dotD(yr, yr)));
-  const double wErr = relativeRms(Wx, wx), wtErr = relativeRms(Wty, wty);
-  std::cout << name(lin) << (basis == Basis::Box ? " box" : " trilinear") << (naive ? " naive" : " fast")
-            << ", curved rays: dot-product twin " << twinErr << ", device " << devErr << "; device vs twin: W " << wErr
-            << ", Wt " << wtErr << "\n";
-  EXPECT_GT(dotD(Wx, Wx), 0.0);
-  EXPECT_LE(twinErr, 1e-12);
-  EXPECT_LE(devErr, 1e-5);
+  const DotProductScene curved{refractiveCloud(), EnvironmentMap::constant({1.0f, 0.9f, 0.8f}), views()};
+  const DotProductErrors e = checkDotProduct(curved, {.stepsPerVoxel = 1.5, .basis = basis, .naive = naive}, lin);
+  EXPECT_GT(e.scale, 0.0);
+  EXPECT_LE(e.twin, 1e-12);
+  EXPECT_LE(e.device, 1e-5);
   // Box too: curved rays do not sit on voxel faces the way straight rays through
   // two parallel faces do (tests/engine/test_forward_vs_twin.cpp), measured <= 2e-6.
-  EXPECT_LE(wErr, 1e-4);
-  EXPECT_LE(wtErr, 1e-4);
+  EXPECT_LE(e.wDeviceVsTwin, 1e-4);
+  EXPECT_LE(e.wtDeviceVsTwin, 1e-4);
 }
 
 std::vector<Case> cases() {
@@ -118,10 +78,7 @@ std::vector<Case> cases() {
 }
 
 INSTANTIATE_TEST_SUITE_P(Refraction, RefractionDotProduct, ::testing::ValuesIn(cases()), [](const auto& info) {
-  std::string n = name(info.param.lin);
-  for (auto& c : n)
-    if (c == '+') c = '_';
-  return n + (info.param.basis == Basis::Box ? "_box" : "_trilinear") + (info.param.naive ? "_naive" : "");
+  return caseName(info.param.lin, info.param.basis) + (info.param.naive ? "_naive" : "");
 });
 
 std::vector<double> deviceRender(const Medium& m, const EnvironmentMap& env, MarchSettings s, std::vector<float>* lscat = nullptr) {
