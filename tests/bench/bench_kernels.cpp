@@ -12,6 +12,7 @@
 #include "volume/vdb_io.hpp"
 
 #include <CLI/CLI.hpp>
+#include "bench_framing.hpp"
 #include <fmt/format.h>
 
 #include <chrono>
@@ -61,11 +62,7 @@ int main(int argc, char** argv) {
 
   Medium m = readVdb(volume, {.densityScale = 1.0, .dense = dense, .maxResolution = res});
   glm::ivec3 d = m.grid.dims();
-  double diagonal = std::sqrt(double(d.x) * d.x + double(d.y) * d.y + double(d.z) * d.z);
-  glm::dvec3 lo(m.grid.worldFromGrid() * glm::dvec4(0, 0, 0, 1)), hi(m.grid.worldFromGrid() * glm::dvec4(glm::dvec3(d), 1));
-  double radius = glm::length(hi - lo) * 0.5;
-  auto cams = ringCameras((lo + hi) * 0.5, radius / std::sin(glm::radians(20.0)), 15.0, views, {0, 1, 0}, 40.0, pixels,
-                          pixels, 30.0);
+  auto cams = bench::ringAroundVolume(m, views, pixels);
   EnvironmentMap env = EnvironmentMap::load(hdr, 1.0f, 0.0, UpAxis::Y);
   volstyle::vk::Context ctx;
   size_t nonzero = 0;
@@ -76,7 +73,7 @@ int main(int argc, char** argv) {
   DeviceScene scene(ctx, m, env);
   std::cout << fmt::format("4^3 blocks the fast march skips (extinction bit clear): {:.1f}%\n",
                            100.0 * scene.skippableBlockFraction());
-  MarchSettings march{.stepsPerVoxel = stepsDiagonal / diagonal, .minTransmittance = minT};
+  MarchSettings march{.stepsPerVoxel = bench::stepsPerVoxelForDiagonal(m, stepsDiagonal), .minTransmittance = minT};
   auto dirs = sampleLightDirections(env, {}, lights, 1);
   double tIn = meanSeconds(1, [&] { scene.computeInscatter(dirs, march); });
   std::cout << fmt::format("{:<40}{:>10.4f} s\n", "in-scatter precompute", tIn);

@@ -12,6 +12,7 @@
 #include "volume/vdb_io.hpp"
 
 #include <CLI/CLI.hpp>
+#include "bench_framing.hpp"
 #include <fmt/format.h>
 
 #include <chrono>
@@ -52,11 +53,7 @@ int main(int argc, char** argv) {
   Medium m = readVdb(volume, {.densityScale = 1.0, .maxResolution = res});
   m.setConstantEmission({0.05f, 0.03f, 0.01f});
   glm::ivec3 d = m.grid.dims();
-  double diagonal = std::sqrt(double(d.x) * d.x + double(d.y) * d.y + double(d.z) * d.z);
-  glm::dvec3 lo(m.grid.worldFromGrid() * glm::dvec4(0, 0, 0, 1)), hi(m.grid.worldFromGrid() * glm::dvec4(glm::dvec3(d), 1));
-  double radius = glm::length(hi - lo) * 0.5;
-  auto cams = ringCameras((lo + hi) * 0.5, radius / std::sin(glm::radians(20.0)), 15.0, views, {0, 1, 0}, 40.0, pixels,
-                          pixels, 30.0);
+  auto cams = bench::ringAroundVolume(m, views, pixels);
   EnvironmentMap env = EnvironmentMap::load(hdr, 1.0f, 0.0, UpAxis::Y);
   volstyle::vk::Context ctx;
   std::cout << fmt::format("{}: grid {}x{}x{}, {} slots; {} views of {}^2, {} unknowns\n", volume, d.x, d.y, d.z,
@@ -67,7 +64,7 @@ int main(int argc, char** argv) {
             << "\n";
   for (const auto& f : decision.fallbacks) std::cout << "  " << f << "\n";
 
-  MarchSettings full{.stepsPerVoxel = stepsDiagonal / diagonal};
+  MarchSettings full{.stepsPerVoxel = bench::stepsPerVoxelForDiagonal(m, stepsDiagonal)};
   MarchSettings half = full;
   half.storage = StoragePrecision::uniform(Precision::Fp16);  // forced: timing is what is asked here
   DeviceScene sFull(ctx, m, env), sHalf(ctx, m, env, half.storage);

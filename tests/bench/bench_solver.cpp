@@ -35,6 +35,7 @@
 #include "volume/vdb_io.hpp"
 
 #include <CLI/CLI.hpp>
+#include "bench_framing.hpp"
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
@@ -153,15 +154,11 @@ CaseResult runCase(const volstyle::vk::Context& ctx, const Case& c, const std::s
   out.dims = m.grid.dims();
   out.bricks = m.grid.brickCount();
   out.slots = m.grid.slotCount();
-  glm::dvec3 d(out.dims);
-  MarchSettings march{.stepsPerVoxel = stepsDiagonal / glm::length(d)};
+  MarchSettings march{.stepsPerVoxel = bench::stepsPerVoxelForDiagonal(m, stepsDiagonal)};
   MarchSettings naive = march;
   naive.naive = true;
   march.minTransmittance = minTransmittance;  // early ray termination: fast path only, its error is printed
-  glm::dvec3 lo(m.grid.worldFromGrid() * glm::dvec4(0, 0, 0, 1)), hi(m.grid.worldFromGrid() * glm::dvec4(d, 1));
-  double radius = glm::length(hi - lo) * 0.5;
-  auto cams = ringCameras((lo + hi) * 0.5, radius / std::sin(glm::radians(20.0)), 15.0, c.views, {0, 1, 0}, 40.0, c.pixels,
-                          c.pixels, 30.0);
+  auto cams = bench::ringAroundVolume(m, c.views, c.pixels);
   EnvironmentMap env = EnvironmentMap::load(hdr, 1.0f, 0.0, UpAxis::Y);
   out.samples = countSamples(m, cams, march);
 
