@@ -114,10 +114,13 @@ TEST(ResourceLimits, EstimateIsCloseToMeasuredPeaks) {
 
 TEST(ResourceLimits, WallClockLimitStopsALongSolveAndFailsIt) {
   const HostileWorld w = HostileWorld::create("wallclock");
-  writeTarget(w.data / "target_32.exr", 32);
+  // 128^2: long by construction. At 32^2 the solve can reach the solver's
+  // stagnation stop (~110 iterations) in under the 1 s limit on a fast run, and
+  // the job then completes before the limit is seen.
+  writeTarget(w.data / "target_128.exr", 128);
   volstyle::jobs::Spool spool(w.spool);
   fs::create_directories(w.root / "jobs");
-  writeText(w.root / "jobs/long.json", stylizeJob("long_solve", "data/cloud.vdb", 32, 100000, ", \"tolerance\": 0"));
+  writeText(w.root / "jobs/long.json", stylizeJob("long_solve", "data/cloud.vdb", 128, 100000, ", \"tolerance\": 0"));
   ASSERT_EQ(runShell(kCli + " submit --log-level warn --spool " + w.spool.string() + " --base " + w.root.string() + " " +
                      (w.root / "jobs/long.json").string() + " >/dev/null"),
             0);
