@@ -16,6 +16,17 @@ endif()
 option(VOLSTYLE_BUILD_TESTS "Build the test suite" ON)
 option(VOLSTYLE_BUILD_BENCHMARKS "Build the benchmarks" ON)
 
+# ccache speeds up rebuilds where it is installed; it is not a dependency (a
+# fresh Debian machine, CI and the Docker images build without it).
+option(VOLSTYLE_USE_CCACHE "Compile through ccache when it is installed" ON)
+if(VOLSTYLE_USE_CCACHE AND NOT CMAKE_CXX_COMPILER_LAUNCHER)
+  find_program(VOLSTYLE_CCACHE_PROGRAM ccache)
+  if(VOLSTYLE_CCACHE_PROGRAM)
+    set(CMAKE_C_COMPILER_LAUNCHER ${VOLSTYLE_CCACHE_PROGRAM})
+    set(CMAKE_CXX_COMPILER_LAUNCHER ${VOLSTYLE_CCACHE_PROGRAM})
+  endif()
+endif()
+
 # OpenVDB's package ships its find module under its own cmake folder.
 list(APPEND CMAKE_MODULE_PATH /usr/lib/x86_64-linux-gnu/cmake/OpenVDB)
 
