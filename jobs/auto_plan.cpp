@@ -1,6 +1,7 @@
 #include "jobs/auto_plan.hpp"
 
 #include "jobs/engine_bridge.hpp"
+#include "operators/storage_decision.hpp"
 #include "stylize/stylize.hpp"
 #include "volume/resample.hpp"
 
@@ -54,9 +55,16 @@ AutoPlan planSettings(const JobSpec& spec, const vk::Context& ctx, const Medium&
   req.pinSteps = spec.render.isPinned("/render/steps_per_voxel");
   req.pinLights = spec.render.isPinned("/lighting/light_directions");
   req.pinTermination = spec.render.isPinned("/render/early_termination_transmittance");
+  // 16-bit volume fields: offered unless the spec gives render.precision (then
+  // its value holds), for the groups the scene's ranges allow.
+  if (!spec.render.isPinned("/render/precision"))
+    req.fp16Candidate = decideStoragePrecision(solveMedium, volstyle::Precision::Fp16,
+                                               {.inscatterUpperBound = inscatterUpperBound(env, lights), .solves = false})
+                            .storage;
   const autoset::AutoSettings a = autoset::chooseSettings(ctx, solveMedium, env, lights, views, req);
   plan.march = a.march;
   plan.lightDirections = a.lightDirections;
+  plan.fp16 = a.fp16;
   plan.choices = a.choices;
   if (spec.render.isPinned("/render/precision"))
     for (auto& c : plan.choices)
@@ -82,9 +90,12 @@ nlohmann::json AutoPlan::toJson() const {
   return {{"auto", automatic},
           {"accuracy", accuracy},
           {"steps_per_voxel", march.stepsPerVoxel},
+          // 0: the shadow rays march at the camera rays' step
+          {"shadow_steps_per_voxel", march.shadowStepsPerVoxel},
           {"light_directions", lightDirections},
           {"early_termination_transmittance", march.minTransmittance},
           {"solve_coarsening", solveCoarsening},
+          {"fp16_fields", fp16},
           {"knobs", knobs},
           {"chooser_work", {{"inscatter_samples", chooserInscatterSamples}, {"twin_samples", chooserTwinSamples}}}};
 }

@@ -36,29 +36,30 @@ double secondsSince(Clock::time_point t) { return std::chrono::duration<double>(
 // Storage precision: the job asks (render.precision), the scene decides per field
 // group (operators/storage_decision.hpp). Fallbacks to fp32 are logged, reported as
 // warnings and listed in report.json's "storage_precision".
-StoragePrecision storageFor(const JobSpec& spec, const Medium& medium, const EnvironmentMap& env,
+StoragePrecision storageFor(const JobSpec& spec, const AutoPlan& plan, const Medium& medium, const EnvironmentMap& env,
                             const std::vector<volstyle::DirectionalLight>& lights, const StorageScene& partial,
                             std::vector<std::string>& warnings, nlohmann::json& report) {
   StorageScene scene = partial;
-  double envMax = 0.0;
-  for (const auto& p : env.pixels()) envMax = std::max({envMax, double(p.r), double(p.g), double(p.b)});
-  if (env.isConstant()) {
-    const glm::vec3 c = env.constantRadiance();
-    envMax = std::max({double(c.r), double(c.g), double(c.b)});
-  }
-  double directional = 0.0;
-  for (const auto& l : lights) directional += std::max({l.irradiance.x, l.irradiance.y, l.irradiance.z}) / (4.0 * M_PI);
-  scene.inscatterUpperBound = envMax + directional;
-  const volstyle::Precision requested =
-      spec.render.precision == jobs::Precision::Fp16 ? volstyle::Precision::Fp16 : volstyle::Precision::Fp32;
-  const StorageDecision d = decideStoragePrecision(medium, requested, scene);
+  scene.inscatterUpperBound = inscatterUpperBound(env, lights);
+  // render.auto may choose 16-bit volume fields (plan.fp16: measured within
+  // its precision share); the unknowns then stay fp32, which only the spec's
+  // own "fp16" request changes.
+  const bool askedFp16 = spec.render.precision == jobs::Precision::Fp16;
+  const bool autoFp16 = plan.fp16 && !askedFp16;
+  const volstyle::Precision requested = askedFp16 || autoFp16 ? volstyle::Precision::Fp16 : volstyle::Precision::Fp32;
+  StorageDecision d = decideStoragePrecision(medium, requested, scene);
+  if (autoFp16) d.storage.unknown = volstyle::Precision::Fp32;
   for (const auto& f : d.fallbacks) {
+    if (autoFp16) {  // render.auto's own choice, not the TD's request: no warning
+      spdlog::info("job {}: auto: {}", spec.jobId, f);
+      continue;
+    }
     spdlog::warn("job {}: {}", spec.jobId, f);
     warnings.push_back(f);
   }
   if (requested == volstyle::Precision::Fp16) spdlog::info("job {}: storage precision: {}", spec.jobId, describe(d.storage));
   auto nm = [](volstyle::Precision p) { return std::string(volstyle::name(p)); };
-  report["storage_precision"] = {{"requested", nm(requested)},
+  report["storage_precision"] = {{"requested", autoFp16 ? "fp16 (render.auto, volume fields)" : nm(requested)},
                                  {"sigma_t", nm(d.storage.sigmaT)},
                                  {"emission", nm(d.storage.emission)},
                                  {"albedo", nm(d.storage.albedo)},
@@ -159,6 +160,12 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
   if (spec.frame) report["frame"] = *spec.frame;  // one frame of a frame job (jobs/frame_jobs.hpp)
   report["software"] = softwareVersion();
   std::vector<std::string> warnings;
+  // A stop (SIGTERM, the wall-clock limit) is honoured at every solver
+  // iteration and between the phases below, so that a render job or the
+  // settings chooser does not run on until the hard exit.
+  auto stopPoint = [&] {
+    if (stop.load()) throw StopRequested();
+  };
 
   progress.update(0.0, "loading");
   const ColourConfig colour = ColourConfig::fromEnvironment();
@@ -193,6 +200,7 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
   // render.auto (jobs/auto_plan.hpp): the solve grid, then the cheapest settings
   // meeting render.accuracy on it; given fields are kept. Logged per knob and
   // recorded in report.json and result.json (metrics.settings).
+  stopPoint();
   progress.update(0.02, "choosing settings");
   const autoset::KnobChoice coarsening = solveCoarseningFor(spec, viewCams, medium.grid);
   const int solveFactor = int(coarsening.value);
@@ -202,6 +210,7 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
   for (const auto& c : plan.choices) spdlog::info("job {}: auto: {}", spec.jobId, autoset::describe(c));
   if (!plan.automatic) spdlog::info("job {}: render.auto is off: the spec's settings are used as given", spec.jobId);
   report["settings"] = plan.toJson();
+  stopPoint();
   MarchSettings march = plan.march;  // .storage: decided below, once the targets are known
   const int lightDirections = plan.lightDirections;
   const NovelRing ring = novelRingFor(spec, medium, viewCams);
@@ -218,7 +227,7 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
 
   nlohmann::json metrics;
   if (spec.task == Task::Render) {
-    march.storage = storageFor(spec, medium, env, lights, {.solves = false}, warnings, report);
+    march.storage = storageFor(spec, plan, medium, env, lights, {.solves = false}, warnings, report);
     progress.update(0.1, "rendering");
     const auto imgs = renderViews(ctx, medium, env, lights, viewCams, march, lightDirections);
     for (size_t i = 0; i < imgs.size(); ++i) {
@@ -226,7 +235,8 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
       out.writePreview("views", viewNames[i], imgs[i]);
     }
     if (!ring.cameras.empty()) {
-      progress.update(0.6, "novel views");
+      stopPoint();
+    progress.update(0.6, "novel views");
       out.writeNovelViews(renderViews(ctx, medium, env, lights, ring.cameras, march, lightDirections),
                           ring.cameras, ring.azimuthsDeg, "input volume");
     }
@@ -239,7 +249,7 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
       for (const auto& t : targets)
         for (size_t i = 0; i < t.target.rgba.size(); ++i)
           if (i % 4 != 3 && std::isfinite(t.target.rgba[i])) targetMax = std::max(targetMax, std::fabs(double(t.target.rgba[i])));
-      march.storage = storageFor(spec, solveMedium, env, lights, {.targetMax = targetMax, .unknowns = ss.unknowns},
+      march.storage = storageFor(spec, plan, solveMedium, env, lights, {.targetMax = targetMax, .unknowns = ss.unknowns},
                                  warnings,
                                  report);
       ss.march.storage = march.storage;
@@ -269,6 +279,7 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
       progress.update(0.1 + 0.7 * double(r.iteration) / std::max(1, sv.maxIterations),
                       fmt::format("solve {}/{}", r.iteration, sv.maxIterations));
     };
+    stopPoint();
     progress.update(0.05, "in-scatter and set-up");
     ss.march = march;
     ss.lightDirections = lightDirections;
@@ -278,6 +289,7 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
                               lightDirections);
     warnings.insert(warnings.end(), res.warnings.begin(), res.warnings.end());
     for (const auto& w : res.warnings) spdlog::warn("job {}: {}", spec.jobId, w);
+    stopPoint();
     progress.update(0.8, "writing renders and reports");
 
     const std::string unknowns(toString(sv.unknowns));
@@ -397,7 +409,7 @@ JobExecutor makeEngineExecutor() {
     try {
       return execute(spec, outDir, progress, stop);
     } catch (const StopRequested&) {
-      return JobOutcome::retry(ExitCode::Failure, "stopped at an iteration boundary on request; retry later");
+      return JobOutcome::retry(ExitCode::Failure, "stopped at a phase or solver-iteration boundary on request; retry later");
     } catch (const InputError& e) {
       return JobOutcome::retry(ExitCode::MissingInput, e.what());
     } catch (const OutputError& e) {

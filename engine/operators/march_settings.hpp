@@ -52,11 +52,20 @@ struct MarchSettings {
   // Fast path: 64-bit field loads (VS_SC_WIDE_LOADS; same values, fewer loads on
   // lavapipe). Off only to measure what the lever buys (volstyle_bench_kernels).
   bool wideLoads = true;
+  // Ray-march samples per voxel of the shadow rays that build the in-scatter
+  // field; 0 = the camera rays' stepsPerVoxel. The field is most of a job's
+  // samples (slots x light directions x shadow samples) and only needs each
+  // shadow ray's optical depth, so render.auto may march it coarser than the
+  // camera rays when its own error estimate allows (auto_settings.hpp).
+  double shadowStepsPerVoxel = 0.0;
   double stepIndex() const { return 1.0 / stepsPerVoxel; }
-  // Shadow rays (the in-scatter field) need only the optical depth, which exact
-  // traversal integrates exactly with one part per cell: more parts would cost
-  // and change nothing. (No cell segment is longer than sqrt 3 < 2.)
-  double shadowStepIndex() const { return traversal == Traversal::Exact ? std::max(2.0, stepIndex()) : stepIndex(); }
+  // Shadow rays under exact traversal: the optical depth is integrated exactly
+  // with one part per cell, so more parts would cost and change nothing (no
+  // cell segment is longer than sqrt 3 < 2) and shadowStepsPerVoxel does not apply.
+  double shadowStepIndex() const {
+    if (traversal == Traversal::Exact) return std::max(2.0, stepIndex());
+    return shadowStepsPerVoxel > 0 ? 1.0 / shadowStepsPerVoxel : stepIndex();
+  }
 };
 
 // Residual (pixel) vectors hold 4 floats per pixel: RGB and, for full renders,

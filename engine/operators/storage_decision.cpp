@@ -2,7 +2,23 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
+#include <cmath>
+
 namespace volstyle {
+
+double inscatterUpperBound(const EnvironmentMap& env, const std::vector<DirectionalLight>& lights) {
+  double envMax = 0.0;
+  if (env.isConstant()) {
+    const glm::vec3 c = env.constantRadiance();
+    envMax = std::max({double(c.r), double(c.g), double(c.b)});
+  } else {
+    for (const auto& p : env.pixels()) envMax = std::max({envMax, double(p.r), double(p.g), double(p.b)});
+  }
+  double directional = 0.0;
+  for (const auto& l : lights) directional += std::max({l.irradiance.x, l.irradiance.y, l.irradiance.z}) / (4.0 * M_PI);
+  return envMax + directional;
+}
 
 namespace {
 // Applies the rule to one field; on failure records why and keeps fp32.

@@ -7,6 +7,7 @@
 
 #include "operators/march_settings.hpp"
 #include "operators/storage_precision.hpp"
+#include "scene/lighting.hpp"
 #include "volume/medium.hpp"
 
 #include <string>
@@ -33,6 +34,10 @@ struct StorageScene {
 // target radiance where the medium is thin (Le (1 - T) = L), so fp16 unknowns are
 // refused when the targets come within this factor of 65504.
 inline constexpr double kUnknownHeadroom = 16.0;
+
+// The bound StorageScene::inscatterUpperBound wants: the brightest environment
+// pixel plus every directional light's irradiance / 4π (T <= 1, phase <= 1/4π).
+double inscatterUpperBound(const EnvironmentMap& env, const std::vector<DirectionalLight>& lights);
 
 // `requested` fp32: all fp32, no fallbacks. fp16: every group that passes is fp16.
 StorageDecision decideStoragePrecision(const Medium& medium, Precision requested, const StorageScene& scene);

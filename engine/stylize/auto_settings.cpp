@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <functional>
 #include <map>
 
 namespace volstyle::autoset {
@@ -118,9 +119,9 @@ double shadowSamplesPerSlotAndDirection(const Medium& medium, const MarchSetting
 // ----- pure parts ---------------------------------------------------------------
 
 ErrorBudget splitErrorBudget(double accuracy, const BudgetShares& s) {
-  const double sum = s.steps + s.lights + s.termination + s.precision;
+  const double sum = s.steps + s.lights + s.termination + s.precision + s.shadowSteps;
   auto part = [&](double share) { return sum > 0 ? accuracy * std::sqrt(share / sum) : 0.0; };
-  return {accuracy, part(s.steps), part(s.lights), part(s.termination), part(s.precision)};
+  return {accuracy, part(s.steps), part(s.lights), part(s.termination), part(s.precision), part(s.shadowSteps)};
 }
 
 double pixelFootprintVoxels(const Camera& view, const SparseGrid& grid) {
@@ -249,41 +250,51 @@ AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const 
     return twin.render();
   };
 
-  // 1. Steps per voxel, with a fixed small set of light directions (the same
-  // for every level, so light sampling cancels in the differences).
+  // Both step knobs estimate their error by Richardson extrapolation from
+  // renders at s, 2s, 4s of the sample rays, cheapest candidate first.
+  const double p0 = theoreticalOrder(req.march);
+  auto richardsonAt = [&](const std::function<const std::vector<double>&(double)>& renderAt, double s, double* order) {
+    const double d1 = relativeRmsRgb(renderAt(s), renderAt(2 * s));
+    const double d2 = relativeRmsRgb(renderAt(2 * s), renderAt(4 * s));
+    *order = measuredOrder(d1, d2, p0);
+    return richardsonError(d1, *order);
+  };
+  const int probeLights = std::min(8, req.lightDirections);  // the same directions at every level: they cancel
+
+  // 1. Steps per voxel of the camera rays, over ONE in-scatter field (shadow
+  // rays at the requested step): only the camera march differs between the
+  // levels, so the field's own errors cancel, and the ladder costs one small
+  // field instead of one per level.
   {
     KnobChoice c{"steps_per_voxel", req.march.stepsPerVoxel, -1, budget.steps, req.pinSteps, ""};
-    const int probeLights = std::min(8, req.lightDirections);  // the same directions at every level: they cancel
+    MarchSettings fieldMarch = req.march;
+    fieldMarch.minTransmittance = 0.0;
+    // The field is the same input at every level, so its own accuracy cancels:
+    // coarse shadow rays keep it cheap.
+    MarchSettings coarseShadow = fieldMarch;
+    coarseShadow.shadowStepsPerVoxel = 0.5;
+    const std::vector<double> lscat = inscatter(probeLights, coarseShadow);
     std::map<double, std::vector<double>> renders;
     auto renderAt = [&](double s) -> const std::vector<double>& {
       auto it = renders.find(s);
       if (it != renders.end()) return it->second;
-      MarchSettings m = req.march;
+      MarchSettings m = fieldMarch;
       m.stepsPerVoxel = s;
-      m.minTransmittance = 0.0;
-      return renders[s] = render(m, inscatter(probeLights, m));
-    };
-    const double p0 = theoreticalOrder(req.march);
-    // Estimated error of step s: Richardson from s, 2s, 4s.
-    auto estimate = [&](double s, double* order) {
-      const double d1 = relativeRmsRgb(renderAt(s), renderAt(2 * s));
-      const double d2 = relativeRmsRgb(renderAt(2 * s), renderAt(4 * s));
-      *order = measuredOrder(d1, d2, p0);
-      return richardsonError(d1, *order);
+      return renders[s] = render(m, lscat);
     };
     if (req.march.traversal == Traversal::Exact && req.march.basis == Basis::Box) {
       c.estimate = 0;
       c.reason = "exact traversal with the box basis integrates each voxel segment exactly: steps do not apply";
     } else if (req.pinSteps) {
       double p = p0;
-      c.estimate = estimate(req.march.stepsPerVoxel, &p);
+      c.estimate = richardsonAt(renderAt, req.march.stepsPerVoxel, &p);
       c.reason = fmt::format("given in the spec (Richardson estimate, order {:.2f})", p);
     } else {
       const std::vector<double> ladder = stepCandidates(footprint);
       bool met = false;
       for (double s : ladder) {
         double p = p0;
-        const double e = estimate(s, &p);
+        const double e = richardsonAt(renderAt, s, &p);
         c.value = s;
         c.estimate = e;
         if (e <= budget.steps) {
@@ -302,6 +313,77 @@ AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const 
             "voxels): finer steps would resolve nothing the targets show",
             ladder.back(), footprint);
       out.march.stepsPerVoxel = c.value;
+    }
+    out.choices.push_back(c);
+  }
+
+  // The shadow ladder's fields (probeLights directions), by shadow step; the
+  // one at the chosen step serves steps 3 and 4 too.
+  std::map<double, std::vector<double>> shadowFields;
+  // 1b. Steps per voxel of the shadow rays (the in-scatter field), with the
+  // chosen camera step: fields at σ, 2σ, 4σ from the same few directions.
+  // Candidates below the camera step only; none within budget keeps the
+  // camera's step (what every job did before this knob).
+  {
+    KnobChoice c{"shadow_steps_per_voxel", req.march.shadowStepsPerVoxel, -1, budget.shadowSteps, req.pinShadowSteps,
+                 ""};
+    MarchSettings cam = out.march;
+    cam.minTransmittance = 0.0;
+    std::map<double, std::vector<double>> renders;
+    auto renderAt = [&](double sigma) -> const std::vector<double>& {
+      auto it = renders.find(sigma);
+      if (it != renders.end()) return it->second;
+      MarchSettings m = cam;
+      m.shadowStepsPerVoxel = sigma;
+      return renders[sigma] = render(m, shadowFields[sigma] = inscatter(probeLights, m));
+    };
+    if (req.march.traversal == Traversal::Exact) {
+      c.value = 0;
+      c.estimate = 0;
+      c.reason = "exact traversal integrates the shadow rays' optical depth exactly (one part per cell): steps do not apply";
+    } else if (req.pinShadowSteps) {
+      const double sigma = req.march.shadowStepsPerVoxel > 0 ? req.march.shadowStepsPerVoxel : cam.stepsPerVoxel;
+      double p = p0;
+      c.estimate = richardsonAt(renderAt, sigma, &p);
+      c.reason = fmt::format("given (Richardson estimate, order {:.2f})", p);
+    } else {
+      std::vector<double> ladder;
+      for (double sigma = 0.25; sigma < cam.stepsPerVoxel * (1 - 1e-9); sigma *= 2) ladder.push_back(sigma);
+      c.value = 0;
+      // The first candidate measures the order from σ, 2σ, 4σ; each later one
+      // (σ' = 2σ) reuses the pair below it, d(σ, σ') / d(σ', 2σ'), so a rung
+      // costs one new field, not two.
+      for (size_t k = 0; k < ladder.size(); ++k) {
+        const double sigma = ladder[k];
+        double p = p0, e;
+        if (k == 0) {
+          e = richardsonAt(renderAt, sigma, &p);
+        } else {
+          const double dFine = relativeRmsRgb(renderAt(sigma), renderAt(2 * sigma));
+          p = measuredOrder(relativeRmsRgb(renderAt(ladder[k - 1]), renderAt(sigma)), dFine, p0);
+          e = richardsonError(dFine, p);
+        }
+        if (e <= budget.shadowSteps) {
+          c.value = sigma;
+          c.estimate = e;
+          c.reason = fmt::format(
+              "cheapest of {} within budget (Richardson from in-scatter fields at {:g}/{:g} shadow steps, order "
+              "measured with {:g}; {} light directions, rendered on the sample rays at {:g} camera steps; measured "
+              "order {:.2f}, theory {:g})",
+              fmt::join(ladder, "/"), sigma, 2 * sigma, k == 0 ? 4 * sigma : ladder[k - 1], probeLights,
+              cam.stepsPerVoxel, p, p0);
+          break;
+        }
+        c.estimate = e;
+      }
+      if (c.value == 0)
+        c.reason = ladder.empty()
+                       ? fmt::format("the camera's step ({:g} per voxel) is the coarsest candidate", cam.stepsPerVoxel)
+                       : fmt::format("no step coarser than the camera's within budget (estimate {:.2g} at {:g}): shadow "
+                                     "rays use the camera's step ({:g} per voxel)",
+                                     c.estimate, ladder.back(), cam.stepsPerVoxel);
+      if (c.value == 0) c.estimate = -1;  // the camera's step: covered by the steps estimate's field
+      out.march.shadowStepsPerVoxel = c.value;
     }
     out.choices.push_back(c);
   }
@@ -368,6 +450,15 @@ AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const 
     out.choices.push_back(c);
   }
 
+  // A small field at the chosen steps for steps 3 and 4 (the shadow ladder's
+  // when it made one at that step).
+  const std::vector<double> fieldAtChosen = [&] {
+    auto it = shadowFields.find(out.march.shadowStepsPerVoxel);
+    if (it != shadowFields.end()) return it->second;
+    MarchSettings m = out.march;
+    m.minTransmittance = 0.0;
+    return inscatter(probeLights, m);
+  }();
   // 3. Early termination from the tail bound: a ray stopped at T < T_cut
   // loses at most T_cut times the largest radiance behind it, Le + ρ Lscat
   // or the background. Lscat ≤ Σ_k w_k (the unshadowed in-scatter of the
@@ -375,7 +466,7 @@ AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const 
   {
     MarchSettings m = out.march;
     m.minTransmittance = 0.0;
-    const std::vector<double> lscat = inscatter(16, m);
+    const std::vector<double>& lscat = fieldAtChosen;
     const auto full = render(m, lscat);
     glm::dvec3 unshadowed(0.0);
     for (const auto& l : sampleLightDirections(env, lights, std::max(16, out.lightDirections), req.lightSeed))
@@ -414,15 +505,33 @@ AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const 
     out.choices.push_back(c);
   }
 
-  // 4. Precision: the fp16 hook.
+  // 4. Precision: the volume fields in 16 bits where the scene allows it and
+  // the rounding's effect on the sample rays (twin, a 16-direction field at
+  // the chosen settings) is within the share.
   {
-    KnobChoice c{"precision", 32, 0, budget.precision, false, ""};
-    if (req.fp16Allowed) {
-      out.fp16 = req.fp16Allowed(budget.precision);
-      c.value = out.fp16 ? 16 : 32;
-      c.reason = out.fp16 ? "fp16 storage judged safe within the budget" : "fp16 storage not safe for these fields";
+    KnobChoice c{"precision", 32, -1, budget.precision, false, ""};
+    StoragePrecision candidate;
+    if (req.fp16Candidate) {
+      candidate = *req.fp16Candidate;
+      candidate.unknown = Precision::Fp32;
+    }
+    if (!req.fp16Candidate) {
+      c.reason = "fp32 as requested (16-bit storage not offered for this job)";
+    } else if (!candidate.anyHalf()) {
+      c.reason = "fp32: no field group's range allows 16-bit storage";
     } else {
-      c.reason = "fp32: this build has no fp16 storage path (share reserved)";
+      MarchSettings m = out.march;
+      const std::vector<double>& lscat = fieldAtChosen;
+      const auto full = render(m, lscat);
+      m.storage = candidate;
+      c.estimate = relativeRmsRgb(render(m, lscat), full);
+      out.fp16 = c.estimate <= budget.precision;
+      c.value = out.fp16 ? 16 : 32;
+      if (out.fp16) out.march.storage = candidate;
+      c.reason = fmt::format("{} ({}): the sample-ray render with those fields rounded to half differs by {:.2g} from "
+                             "fp32{}",
+                             out.fp16 ? "16-bit fields" : "fp32: 16-bit fields would exceed the budget",
+                             describe(candidate), c.estimate, out.fp16 ? "; sums stay fp32, the unknowns fp32" : "");
     }
     out.choices.push_back(c);
   }

@@ -7,12 +7,17 @@
 // explicitly (splitErrorBudget) and each knob is one small unit that takes its
 // share, measures or bounds its error and picks the cheapest value inside it:
 //
-//  * steps per voxel: a ladder from 0.5 up to the finest step the views
-//    resolve (half the smaller of a voxel and the pixel footprint at the
-//    volume); the error of step s is the Richardson estimate from renders at
-//    s, 2s, 4s on a sample of rays (the CPU twin, double precision), with the
-//    convergence order measured from the three levels and capped at the
-//    theoretical one (2 trilinear, 1 box);
+//  * steps per voxel (camera rays): a ladder from 0.5 up to the finest step
+//    the views resolve (half the smaller of a voxel and the pixel footprint at
+//    the volume); the error of step s is the Richardson estimate from renders
+//    at s, 2s, 4s on a sample of rays (the CPU twin, double precision) over one
+//    in-scatter field (so only the camera march differs), with the convergence
+//    order measured from the three levels and capped at the theoretical one
+//    (2 trilinear, 1 box);
+//  * shadow steps per voxel (the rays that build the in-scatter field, most
+//    of a job's samples): a ladder from 0.25 up to the camera step, the same
+//    Richardson estimate on fields at σ, 2σ, 4σ rendered with the chosen
+//    camera step;
 //  * light directions: the in-scatter estimate is unbiased, so its error is
 //    its spread: at N = 16, 32, ... 4 fields from independent seeds (device,
 //    on the medium coarsened 2x: 1/16 of the cost), sample-ray renders
@@ -21,8 +26,11 @@
 //    T_cut · max(medium radiance Le + ρ Lscat, background), with Lscat
 //    bounded by the unshadowed in-scatter; relative to the render's RMS that
 //    is the error bound, so T_cut = budget · RMS / max;
-//  * precision: a hook (fp16Allowed) for 16-bit storage; without one this
-//    build keeps fp32 and the share stays reserved.
+//  * precision: 16-bit storage of the volume fields (σt, emission, albedo,
+//    in-scatter) when the caller offers a candidate (the groups the scene's
+//    ranges allow, storage_decision.hpp) and the sample-ray render with those
+//    fields rounded to half (the twin rounds as the device stores) differs
+//    from the fp32 one by no more than the precision share.
 //
 // The resolution choice (solveCoarsening) is a rule on the pixel footprint:
 // no point solving for detail no target view can resolve.
@@ -35,6 +43,7 @@
 #include "volume/medium.hpp"
 
 #include <functional>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -45,12 +54,12 @@ namespace volstyle::autoset {
 // Shares of ε² per knob. Precision keeps its share even before there is an
 // fp16 path, so adding it later does not change the others' budgets.
 struct BudgetShares {
-  // Lights get the larger share: the in-scatter field is most of a job's
-  // counted samples (slots x directions x shadow samples).
-  double steps = 0.3, lights = 0.5, termination = 0.1, precision = 0.1;
+  // Lights and shadow steps get the larger shares: the in-scatter field is
+  // most of a job's counted samples (slots x directions x shadow samples).
+  double steps = 0.2, lights = 0.4, termination = 0.1, precision = 0.1, shadowSteps = 0.2;
 };
 struct ErrorBudget {
-  double total = 0, steps = 0, lights = 0, termination = 0, precision = 0;  // relative RMS each
+  double total = 0, steps = 0, lights = 0, termination = 0, precision = 0, shadowSteps = 0;  // relative RMS each
 };
 // ε_k = ε sqrt(share_k / Σ shares): the squares add up to ε².
 ErrorBudget splitErrorBudget(double accuracy, const BudgetShares& shares = {});
@@ -90,7 +99,8 @@ double terminationThreshold(double budget, double rmsRadiance, double maxRadianc
 // What was chosen for one knob and why (one log line each, and result.json's
 // `settings` block).
 struct KnobChoice {
-  std::string knob;     // "steps_per_voxel", "light_directions", "early_termination_transmittance", "precision", "solve_coarsening"
+  std::string knob;     // "steps_per_voxel", "shadow_steps_per_voxel", "light_directions",
+                        // "early_termination_transmittance", "precision", "solve_coarsening"
   double value = 0;     // the value used (precision: 16 or 32 bits)
   double estimate = 0;  // its estimated relative RMS error (-1: not estimated)
   double budget = 0;    // the share of the accuracy it was given
@@ -104,9 +114,11 @@ struct AutoRequest {
   MarchSettings march;  // basis and traversal are kept; the rest is the pinned value where pinned
   int lightDirections = 256;
   bool pinSteps = false, pinLights = false, pinTermination = false;
-  // The fp16 hook: given the precision budget, may the fields be stored in 16
-  // bits? Unset: this build has no fp16 path (fp32, share reserved).
-  std::function<bool(double precisionBudget)> fp16Allowed;
+  bool pinShadowSteps = false;  // keep march.shadowStepsPerVoxel as given (0: the camera's step)
+  // The 16-bit candidate: the field groups the scene's ranges allow in fp16
+  // (decideStoragePrecision; its `unknown` is ignored: the chooser stores only
+  // the volume fields in 16 bits). Unset: precision stays as requested (fp32).
+  std::optional<StoragePrecision> fp16Candidate;
   int probeSide = 32;  // sample rays: each view at this many pixels on its longer side
   uint64_t lightSeed = 1;
 };
@@ -122,7 +134,7 @@ struct WorkCount {
 struct AutoSettings {
   MarchSettings march;
   int lightDirections = 256;
-  bool fp16 = false;
+  bool fp16 = false;  // march.storage holds 16-bit volume fields (the unknowns stay fp32)
   std::vector<KnobChoice> choices;
   double chooserInscatterSamples = 0;  // the work the chooser itself spent
   double chooserTwinSamples = 0;

@@ -1,9 +1,9 @@
 # render.auto (issue 7 item 3): the chooser's pure rules, resampling, the spec's
 # pinned fields (test_auto_rules, no device, < 1 s), and the end-to-end claim:
-# accuracy met for less counted work on a development, two tuned-on and one
-# held-out case (test_auto_end_to_end, lavapipe, 1-4 min per case, ~8 min in
-# all on the shared 2-core machine; labels "auto;long"; skips without
-# ../shared/data).
+# accuracy met for less counted work, the chooser included, on a development,
+# three tuned-on and one held-out case (test_auto_end_to_end, lavapipe,
+# 20 s-3 min per case, ~7 min in all on the shared 2-core machine; labels
+# "auto;long"; skips without ../shared/data).
 add_executable(test_auto_rules test_auto_rules.cpp)
 target_link_libraries(test_auto_rules PRIVATE volstyle_engine volstyle_jobs GTest::gtest_main)
 gtest_discover_tests(test_auto_rules DISCOVERY_TIMEOUT 60 PROPERTIES LABELS auto)

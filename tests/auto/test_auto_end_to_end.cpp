@@ -17,12 +17,18 @@
 //    default. The estimate became a measured ladder (spread at each N, on a
 //    2x coarser medium); kept as a regression check, no longer held out.
 //  * HeldOutDensityAndHeat: usd_densityAndHeat.vdb with its `heat` grid as
-//    emission, StinsonBeach.hdr turned 120°, other views and sun: never run
-//    before the chooser was final (the held-out case).
+//    emission, StinsonBeach.hdr turned 120°, other views and sun: run once
+//    as the held-out case: accuracy met, but with the chooser's own work
+//    1.40x the default's. The shadow rays got their own step and the chooser
+//    cheaper fields (0.42x); kept as a regression check, no longer held out.
+//  * FourthHeldOutGafferSmoke: gaffer_smoke.vdb, never used to tune the
+//    chooser, fixed before the final chooser's runs (the held-out case).
+// Every case asserts the accuracy and the work with the chooser included.
 // Reference: exact traversal, 8 Gauss parts per cell, 1024 light directions
 // from another seed, on the device. Each case ~1 min on lavapipe here.
 #include "device_fixture.hpp"
 #include "operators/device_scene.hpp"
+#include "operators/storage_decision.hpp"
 #include "stylize/auto_settings.hpp"
 #include "stylize/stylize.hpp"
 #include "volume/generate.hpp"
@@ -74,16 +80,16 @@ std::vector<Camera> viewsAround(const Medium& m, const std::vector<glm::dvec3>& 
   return views;
 }
 
-// What the cost assertion includes: the chooser's own work (the claim), or
-// only the solve it sets up (see HeldOutDensityAndHeat).
-enum class CostClaim { WithChooser, SolveOnly };
-
 void expectAutoMeetsAccuracyCheaply(const char* name, const Medium& medium, const EnvironmentMap& env,
-                                    const std::vector<DirectionalLight>& sun, const std::vector<Camera>& views,
-                                    CostClaim claim = CostClaim::WithChooser) {
+                                    const std::vector<DirectionalLight>& sun, const std::vector<Camera>& views) {
   const double accuracy = 0.01;
   autoset::AutoRequest req;
   req.accuracy = accuracy;
+  // As a job without render.precision does (jobs/auto_plan.cpp): 16-bit
+  // volume fields offered for the groups the half-storage rule allows.
+  req.fp16Candidate =
+      decideStoragePrecision(medium, Precision::Fp16, {.inscatterUpperBound = inscatterUpperBound(env, sun), .solves = false})
+          .storage;
   const autoset::AutoSettings chosen = autoset::chooseSettings(test::context(), medium, env, sun, views, req);
   for (const auto& c : chosen.choices) std::printf("[%s] auto: %s\n", name, autoset::describe(c).c_str());
   std::fflush(stdout);
@@ -102,6 +108,7 @@ void expectAutoMeetsAccuracyCheaply(const char* name, const Medium& medium, cons
   // reference's lights, lights with the reference's march.
   MarchSettings stepsOnly = chosen.march;
   stepsOnly.minTransmittance = 0;
+  stepsOnly.storage = {};  // refScene stores fp32
   const auto s = renderViews(refScene, views, stepsOnly);  // camera steps alone (reference in-scatter)
   const auto l = renderViews(test::context(), medium, env, sun, views, reference, chosen.lightDirections);
 
@@ -111,11 +118,12 @@ void expectAutoMeetsAccuracyCheaply(const char* name, const Medium& medium, cons
   const double chooser = chosen.chooserInscatterSamples + chosen.chooserTwinSamples;
   const double costAuto = solveWork(wAuto) + chooser;
   std::printf(
-      "[%s] requested %.3g; error vs reference: auto %.3g (steps %g, %d lights, T_cut %.3g; alone: camera steps "
-      "%.3g, lights %.3g), default %.3g (2 steps, 256 lights)\n"
+      "[%s] requested %.3g; error vs reference: auto %.3g (steps %g, shadow steps %g, %d lights, T_cut %.3g, %s; "
+      "alone: camera steps %.3g, lights %.3g), default %.3g (2 steps, 256 lights)\n"
       "[%s] counted work (samples): auto %.4g (solve %.4g + chooser %.4g) vs default %.4g: ratio %.2f; camera "
       "samples/pass %.4g vs %.4g, in-scatter %.4g vs %.4g\n",
-      name, accuracy, errAuto, chosen.march.stepsPerVoxel, chosen.lightDirections, chosen.march.minTransmittance,
+      name, accuracy, errAuto, chosen.march.stepsPerVoxel, chosen.march.shadowStepsPerVoxel, chosen.lightDirections,
+      chosen.march.minTransmittance, chosen.fp16 ? "fp16 fields" : "fp32",
       relativeRmsRgb(ref, s), relativeRmsRgb(ref, l), errDefault, name, costAuto, solveWork(wAuto), chooser,
       costDefault, costAuto / costDefault, wAuto.cameraSamplesPerPass, wDefault.cameraSamplesPerPass,
       wAuto.inscatterSamples, wDefault.inscatterSamples);
@@ -124,10 +132,7 @@ void expectAutoMeetsAccuracyCheaply(const char* name, const Medium& medium, cons
   ::testing::Test::RecordProperty("cost_ratio_with_chooser", std::to_string(costAuto / costDefault));
   ::testing::Test::RecordProperty("cost_ratio_solve_only", std::to_string(solveWork(wAuto) / costDefault));
   EXPECT_LE(errAuto, accuracy) << name;
-  if (claim == CostClaim::WithChooser)
-    EXPECT_LT(costAuto, costDefault) << name;
-  else
-    EXPECT_LT(solveWork(wAuto), costDefault) << name;
+  EXPECT_LT(costAuto, costDefault) << name;
 }
 
 class AutoEndToEnd : public DeviceTest {};
@@ -172,10 +177,13 @@ TEST_F(AutoEndToEnd, HeldOutDensityAndHeat) {
   // Run once as the held-out case with the full claim: accuracy met (3.0e-3),
   // but auto's counted work WITH the chooser was 1.40x the default's (solve
   // alone 0.50x): the chooser's own in-scatter ladders cost as much as this
-  // small job's solve. The claim that holds here is asserted; the ratio with
-  // the chooser is printed and recorded (cost_ratio_with_chooser).
-  expectAutoMeetsAccuracyCheaply("usd_densityAndHeat (held out)", medium, env, sun,
-                                 viewsAround(medium, {{-1, 0.3, 0.2}, {0.3, 0.6, 1}}, 64), CostClaim::SolveOnly);
+  // small job's solve. Then the shadow rays got their own step (the in-scatter
+  // field is most of the work) and the chooser's fields were made cheaper
+  // (one field for the camera ladder, coarse shadow rays for it, the shadow
+  // ladder reusing its lower pair): 0.42x with the chooser. Tuned on since;
+  // the full claim is asserted, FourthHeldOutGafferSmoke is the held-out case.
+  expectAutoMeetsAccuracyCheaply("usd_densityAndHeat (third held-out, now tuned on)", medium, env, sun,
+                                 viewsAround(medium, {{-1, 0.3, 0.2}, {0.3, 0.6, 1}}, 64));
 }
 
 TEST_F(AutoEndToEnd, SecondHeldOutHydrogen) {
@@ -189,11 +197,30 @@ TEST_F(AutoEndToEnd, SecondHeldOutHydrogen) {
   medium.setConstantAlbedo(glm::vec3(0.7f, 0.85f, 0.95f));
   const EnvironmentMap env = EnvironmentMap::load(hdr, 1.0f, -70.0, UpAxis::Y);
   const std::vector<DirectionalLight> sun{{glm::normalize(glm::dvec3(-0.6, 0.7, 0.4)), glm::dvec3(2, 2.2, 2.6)}};
-  // With the final chooser: accuracy met (4.95e-3), work with the chooser
-  // 1.16x the default's (solve alone 0.50x): asserted like the held-out case.
+  // With the chooser of densityAndHeat's run: accuracy met (4.95e-3), work
+  // with the chooser 1.16x the default's (solve alone 0.50x); with the shadow
+  // step of its own: 0.32x, the full claim asserted.
   expectAutoMeetsAccuracyCheaply("scivis_hydrogen (second held-out, now tuned on)", medium, env, sun,
-                                 viewsAround(medium, {{1, 0.5, 0.3}, {-0.4, 0.1, -1}, {0.2, -0.8, 0.6}}, 56),
-                                 CostClaim::SolveOnly);
+                                 viewsAround(medium, {{1, 0.5, 0.3}, {-0.4, 0.1, -1}, {0.2, -0.8, 0.6}}, 56));
+}
+
+// The fourth held-out case, for the chooser with its own shadow-ray step
+// (MarchSettings::shadowStepsPerVoxel): gaffer_smoke.vdb (dense billowing
+// smoke, never used to tune render.auto) under rooftop_small.hdr turned 200°,
+// a low sun from behind, three views. Fixed before the chooser's final run on
+// the tuned-on cases above, and run once.
+TEST_F(AutoEndToEnd, FourthHeldOutGafferSmoke) {
+  VOLSTYLE_REQUIRE_SHARED(vdb, "gaffer_smoke.vdb");
+  VOLSTYLE_REQUIRE_SHARED(hdr, "rooftop_small.hdr");
+  VdbReadOptions opt;
+  opt.maxResolution = 32;
+  Medium medium = readVdb(vdb, opt);
+  scalePeakOpticalDepth(medium, 0.6);
+  medium.setConstantAlbedo(glm::vec3(0.85f, 0.85f, 0.9f));
+  const EnvironmentMap env = EnvironmentMap::load(hdr, 0.8f, 200.0, UpAxis::Y);
+  const std::vector<DirectionalLight> sun{{glm::normalize(glm::dvec3(-0.2, 0.3, -1)), glm::dvec3(2.5, 2.2, 1.8)}};
+  expectAutoMeetsAccuracyCheaply("gaffer_smoke (fourth held-out)", medium, env, sun,
+                                 viewsAround(medium, {{0, 0.1, 1}, {1, 0.4, 0.1}, {-0.6, -0.3, -0.7}}, 64));
 }
 
 }  // namespace

@@ -15,14 +15,17 @@ namespace {
 
 TEST(AutoRules, BudgetSharesAddUpInQuadrature) {
   const autoset::ErrorBudget b = autoset::splitErrorBudget(0.01);
-  const double sumSq = b.steps * b.steps + b.lights * b.lights + b.termination * b.termination + b.precision * b.precision;
+  const double sumSq = b.steps * b.steps + b.lights * b.lights + b.termination * b.termination +
+                       b.precision * b.precision + b.shadowSteps * b.shadowSteps;
   EXPECT_NEAR(std::sqrt(sumSq), 0.01, 1e-15);
-  EXPECT_NEAR(b.steps, 0.01 * std::sqrt(0.3), 1e-15);
-  EXPECT_NEAR(b.lights, 0.01 * std::sqrt(0.5), 1e-15);
+  EXPECT_NEAR(b.steps, 0.01 * std::sqrt(0.2), 1e-15);
+  EXPECT_NEAR(b.shadowSteps, 0.01 * std::sqrt(0.2), 1e-15);
+  EXPECT_NEAR(b.lights, 0.01 * std::sqrt(0.4), 1e-15);
   EXPECT_NEAR(b.termination, 0.01 * std::sqrt(0.1), 1e-15);
   // Unnormalised shares are normalised.
-  const autoset::ErrorBudget c = autoset::splitErrorBudget(0.02, {1, 1, 1, 1});
+  const autoset::ErrorBudget c = autoset::splitErrorBudget(0.02, {1, 1, 1, 1, 0});
   EXPECT_NEAR(c.lights, 0.01, 1e-15);
+  EXPECT_EQ(c.shadowSteps, 0.0);
 }
 
 Camera viewAt(double distance, int pixels, double fov = 40) {

@@ -105,5 +105,28 @@ TEST_F(DeviceTest, InscatterMatchesTwin) {
   EXPECT_LE(err, 1e-5);
 }
 
+// Shadow rays on their own, coarser step (MarchSettings::shadowStepsPerVoxel,
+// chosen by render.auto): the device field still matches the twin's at that
+// step, and the step is really used (the field differs from the camera-step one
+// by more than the device/twin gap).
+TEST_F(DeviceTest, InscatterWithCoarserShadowStepsMatchesTwin) {
+  Medium m = proceduralCloud(24, 5.0);
+  const EnvironmentMap env = EnvironmentMap::constant({0.6f, 0.7f, 1.0f});
+  auto dirs = sampleLightDirections(env, {{{1, 1, 0}, {2, 2, 2}}}, 24, 5);
+  MarchSettings settings;  // camera rays: 2 steps per voxel
+  settings.shadowStepsPerVoxel = 0.5;
+  DeviceScene scene(context(), m, env);
+  scene.computeInscatter(dirs, settings);
+  CpuTwin twin(m, env, {}, settings);
+  const auto ref = twin.computeInscatter(dirs);
+  const double err = relativeRms(ref, toDouble(scene.downloadInscatter()));
+  CpuTwin atCameraStep(m, env, {}, MarchSettings{});
+  const double stepEffect = relativeRms(atCameraStep.computeInscatter(dirs), ref);
+  std::cout << "in-scatter, shadow rays at 0.5 steps per voxel: relative RMS device vs twin = " << err
+            << "; vs the field at the camera's 2 steps per voxel: " << stepEffect << "\n";
+  EXPECT_LE(err, 1e-5);
+  EXPECT_GT(stepEffect, 10 * err);
+}
+
 }  // namespace
 }  // namespace volstyle::test
