@@ -25,9 +25,6 @@
 // constant emitter gives Le (1 - T) without quadrature error in the weights.
 #if VS_ADJOINT
 #extension GL_EXT_shader_atomic_float : require
-#extension GL_KHR_shader_subgroup_basic : require
-#extension GL_KHR_shader_subgroup_arithmetic : require
-#extension GL_KHR_shader_subgroup_ballot : require
 #endif
 #include "volstyle/common.glsl"
 #include "volstyle/traversal.glsl"
@@ -51,17 +48,10 @@ const bool HALF_UNKNOWN = (PRECISION & VS_HALF_UNKNOWN) != 0u;
 // Refraction (refraction.glsl): curved rays, march traversal only (the host refuses exact).
 layout(constant_id = VS_SC_REFRACT) const int REFRACT = 0;
 layout(constant_id = VS_SC_WIDE_LOADS) const int WIDE_LOADS = 1;
-layout(constant_id = VS_SC_ADJOINT_VARIANT) const int ADJ_VARIANT = 0;
 // 64-bit loads of fp32 fields on the fast path (common.glsl: sampleRGB64,
 // sampleSigmaLscat64): bit-identical values, fewer loads on lavapipe. A product,
 // not &&: glslang emits invalid SPIR-V for && of spec constants at global scope.
 const bool WIDE = (FAST * WIDE_LOADS) != 0;
-
-#if VS_ADJOINT
-#define RAY_DONE() rayDone = true
-#else
-#define RAY_DONE()
-#endif
 
 layout(buffer_reference, std430, buffer_reference_align = 16) readonly buffer MarchParamsRef { MarchParams p; };
 layout(push_constant) uniform Push { MarchPush pc; };
@@ -107,13 +97,12 @@ struct HeldCell {
 void flushTap(FloatRef g, uint slot, vec3 v, vec3 a, uint secondBase, bool useSecond) {
   if (slot == VS_INVALID) return;
   uint i = slot * 3u;
-  const bool guardZero = (ADJ_VARIANT & 15) != 8;  // variant 8: no zero test (regular lane masks)
-  if (!guardZero || v != vec3(0.0)) {
+  if (v != vec3(0.0)) {
     atomicAdd(g.v[i], v.x);
     atomicAdd(g.v[i + 1u], v.y);
     atomicAdd(g.v[i + 2u], v.z);
   }
-  if (useSecond && (!guardZero || a != vec3(0.0))) {
+  if (useSecond && a != vec3(0.0)) {
     uint k = secondBase + i;
     atomicAdd(g.v[k], a.x);
     atomicAdd(g.v[k + 1u], a.y);
@@ -127,124 +116,6 @@ void flushHeld(FloatRef g, inout HeldCell h, uint secondBase, bool useSecond) {
   h.taps.count = 0;
 }
 
-// Sliding cell (variant 6, trilinear): when the sample's cell c differs from the
-// held cell h, the voxels that are corners of both (old corner o is new corner
-// o - d, d = c - h, where that lies in {0,1}^3) keep their sums; only the others
-// are flushed. A voxel is a corner of the cells of one contiguous run of samples
-// (the ray is straight, the set of points whose cell has it as a corner is a
-// box), so each voxel a ray touches is flushed once per ray. Constant indices
-// only: selects, no run-time-indexed (scratch) arrays.
-// One axis of slideHeld's shift; `bit` is a constant at each call, so that after
-// unrolling every index is a constant.
-void shiftAxis(inout HeldCell h, int da, const int bit, bool useSecond) {
-  vec3 f0 = h.first[0], f1 = h.first[1], f2 = h.first[2], f3 = h.first[3];
-  vec3 f4 = h.first[4], f5 = h.first[5], f6 = h.first[6], f7 = h.first[7];
-  vec3 g0 = h.second[0], g1 = h.second[1], g2 = h.second[2], g3 = h.second[3];
-  vec3 g4 = h.second[4], g5 = h.second[5], g6 = h.second[6], g7 = h.second[7];
-  bool up = da == 1, down = da == -1, stay = da == 0;
-#define VS_SHIFT(k, F, G, FO, GO)                                                  \
-  {                                                                                \
-    bool fromOther = ((k & bit) != 0) ? down : up;                                 \
-    h.first[k] = stay ? F : fromOther ? FO : vec3(0.0);                            \
-    if (useSecond) h.second[k] = stay ? G : fromOther ? GO : vec3(0.0);            \
-  }
-  if (bit == 1) {
-    VS_SHIFT(0, f0, g0, f1, g1) VS_SHIFT(1, f1, g1, f0, g0) VS_SHIFT(2, f2, g2, f3, g3) VS_SHIFT(3, f3, g3, f2, g2)
-    VS_SHIFT(4, f4, g4, f5, g5) VS_SHIFT(5, f5, g5, f4, g4) VS_SHIFT(6, f6, g6, f7, g7) VS_SHIFT(7, f7, g7, f6, g6)
-  } else if (bit == 2) {
-    VS_SHIFT(0, f0, g0, f2, g2) VS_SHIFT(1, f1, g1, f3, g3) VS_SHIFT(2, f2, g2, f0, g0) VS_SHIFT(3, f3, g3, f1, g1)
-    VS_SHIFT(4, f4, g4, f6, g6) VS_SHIFT(5, f5, g5, f7, g7) VS_SHIFT(6, f6, g6, f4, g4) VS_SHIFT(7, f7, g7, f5, g5)
-  } else {
-    VS_SHIFT(0, f0, g0, f4, g4) VS_SHIFT(1, f1, g1, f5, g5) VS_SHIFT(2, f2, g2, f6, g6) VS_SHIFT(3, f3, g3, f7, g7)
-    VS_SHIFT(4, f4, g4, f0, g0) VS_SHIFT(5, f5, g5, f1, g1) VS_SHIFT(6, f6, g6, f2, g2) VS_SHIFT(7, f7, g7, f3, g3)
-  }
-#undef VS_SHIFT
-}
-
-void slideHeld(FloatRef g, inout HeldCell h, ivec3 cell, uint secondBase, bool useSecond, bool live) {
-  ivec3 d = cell - h.cell;
-  if ((ADJ_VARIANT & 15) == 7) {
-    // Variant 7: the leaving corners packed to the front (flush slot j = the j-th
-    // leaving corner), so that a lane's atomics are active in a prefix of the
-    // slots and the lanes' masks agree from slot to slot.
-    bool leave[8];
-    int rank[8];
-    int n = 0;
-    for (int c = 0; c < 8; ++c) {
-      ivec3 o = ivec3(c & 1, (c >> 1) & 1, (c >> 2) & 1);
-      bvec3 keep = bvec3(d.x == 0 || d.x == 2 * o.x - 1, d.y == 0 || d.y == 2 * o.y - 1, d.z == 0 || d.z == 2 * o.z - 1);
-      leave[c] = !all(keep) && c < h.taps.count;
-      rank[c] = n;
-      n += leave[c] ? 1 : 0;
-    }
-    for (int j = 0; j < 8; ++j) {
-      vec3 a = vec3(0.0), b = vec3(0.0);
-      uint slot = VS_INVALID;
-      for (int c = j; c < 8; ++c) {
-        if (leave[c] && rank[c] == j) {
-          a = h.first[c];
-          b = h.second[c];
-          slot = h.taps.slot[c];
-        }
-      }
-      flushTap(g, slot, a, b, secondBase, useSecond);
-    }
-  } else {
-    // Unrolled by hand, literal indices: a loop here that the compiler keeps would
-    // index the held arrays at run time (scratch memory, per-lane loops on llvmpipe).
-    bool noFlush = h.taps.count == 0 || (ADJ_VARIANT & 15) == 10 && !live;
-#define VS_LEAVE(c)                                                                                         \
-  {                                                                                                         \
-    const ivec3 o = ivec3(c & 1, (c >> 1) & 1, (c >> 2) & 1);                                               \
-    bool kept = (d.x == 0 || d.x == 2 * o.x - 1) && (d.y == 0 || d.y == 2 * o.y - 1) &&                    \
-                (d.z == 0 || d.z == 2 * o.z - 1);                                                           \
-    if (!noFlush && !kept) flushTap(g, h.taps.slot[c], h.first[c], h.second[c], secondBase, useSecond); \
-  }
-    VS_LEAVE(0) VS_LEAVE(1) VS_LEAVE(2) VS_LEAVE(3) VS_LEAVE(4) VS_LEAVE(5) VS_LEAVE(6) VS_LEAVE(7)
-#undef VS_LEAVE
-  }
-  // Shift axis by axis: new corner k takes old corner k + d (per axis, where it exists).
-  shiftAxis(h, d.x, 1, useSecond);
-  shiftAxis(h, d.y, 2, useSecond);
-  shiftAxis(h, d.z, 4, useSecond);
-}
-
-// Subgroup flush (variant 3): the active lanes that hold the same cell sum their
-// held values with subgroupAdd and share the atomics out, one tap per lane. A
-// waterfall over the distinct cells among the active lanes: correct for any set
-// of active lanes, each lane's values are added exactly once.
-void flushHeldSubgroup(FloatRef g, inout HeldCell h, uint secondBase, bool useSecond) {
-  bool pending = h.taps.count > 0;
-  while (pending) {
-    ivec3 lead = ivec3(subgroupBroadcastFirst(h.cell.x), subgroupBroadcastFirst(h.cell.y),
-                       subgroupBroadcastFirst(h.cell.z));
-    if (h.cell == lead) {
-      uvec4 members = subgroupBallot(true);
-      uint n = subgroupBallotBitCount(members);
-      uint r = subgroupBallotExclusiveBitCount(members);
-      vec3 s1[8], s2[8];
-      for (int c = 0; c < 8; ++c) {
-        s1[c] = subgroupAdd(h.first[c]);
-        s2[c] = useSecond ? subgroupAdd(h.second[c]) : vec3(0.0);
-      }
-      for (uint t = r; t < uint(h.taps.count); t += n) {
-        vec3 a = vec3(0.0), b = vec3(0.0);
-        uint slot = VS_INVALID;
-        for (int c = 0; c < 8; ++c) {
-          if (t == uint(c)) {
-            a = s1[c];
-            b = s2[c];
-            slot = h.taps.slot[c];
-          }
-        }
-        flushTap(g, slot, a, b, secondBase, useSecond);
-      }
-      pending = false;
-    }
-  }
-  h.taps.count = 0;
-}
-
 // Adds a sample's yw1 (block 0) and yw2 (block 1) to the held cell, flushing
 // first when the sample lies in another cell. (Measured and dropped: a sliding
 // 2x2x2 window that flushes only the voxels leaving it when the ray steps to a
@@ -252,40 +123,9 @@ void flushHeldSubgroup(FloatRef g, inout HeldCell h, uint secondBase, bool useSe
 // time on lavapipe: the shifts and per-tap flush guards cost more than the
 // atomics they save.)
 void holdOrFlush(FloatRef g, inout HeldCell h, ivec3 cell, BasisTaps taps, vec3 yw1, vec3 yw2, uint secondBase,
-                 bool useSecond, bool live) {
+                 bool useSecond) {
   if (h.taps.count == 0 || cell != h.cell) {
-    const int scheme = ADJ_VARIANT & 15;
-    if ((scheme == 6 || scheme == 7 || scheme == 10) && BASIS == VS_BASIS_TRILINEAR) {
-      slideHeld(g, h, cell, secondBase, useSecond, live);
-      h.cell = cell;
-      h.taps = taps;
-      for (int c = 0; c < 8; ++c) {
-        if (c >= taps.count) continue;
-        h.first[c] += yw1 * taps.weight[c];
-        if (useSecond) h.second[c] += yw2 * taps.weight[c];
-      }
-      return;
-    }
-    if (scheme == 3) flushHeldSubgroup(g, h, secondBase, useSecond);
-    else if (scheme != 1 && scheme != 2 && scheme != 10 || live) flushHeld(g, h, secondBase, useSecond);
-    h.cell = cell;
-    h.taps = taps;
-    for (int c = 0; c < 8; ++c) {
-      h.first[c] = vec3(0.0);
-      h.second[c] = vec3(0.0);
-    }
-  }
-  for (int c = 0; c < 8; ++c) {
-    if (c >= taps.count) continue;
-    h.first[c] += yw1 * taps.weight[c];
-    if (useSecond) h.second[c] += yw2 * taps.weight[c];
-  }
-}
-
-// Nested variants (4, 5): adds a sample to the held cell, which is empty or the
-// sample's own; no atomics here (they run once per pass of the outer loop).
-void holdAdd(inout HeldCell h, ivec3 cell, BasisTaps taps, vec3 yw1, vec3 yw2, bool useSecond) {
-  if (h.taps.count == 0) {
+    flushHeld(g, h, secondBase, useSecond);
     h.cell = cell;
     h.taps = taps;
     for (int c = 0; c < 8; ++c) {
@@ -304,12 +144,6 @@ void holdAdd(inout HeldCell h, ivec3 cell, BasisTaps taps, vec3 yw1, vec3 yw2, b
 void main() {
   MarchParams P = MarchParamsRef(pc.params).p;
   uvec2 px = gl_GlobalInvocationID.xy;
-#if VS_ADJOINT
-  if ((ADJ_VARIANT & 16) != 0) {  // subgroups of 4x2 pixels instead of 8x1 rows
-    uint i = gl_LocalInvocationIndex, lane = i & 7u, sg = i >> 3u;
-    px = gl_WorkGroupID.xy * 8u + uvec2((sg & 1u) * 4u + (lane & 3u), (sg >> 1u) * 2u + (lane >> 2u));
-  }
-#endif
   if (px.x >= P.width || px.y >= P.height) return;
   uint pixel = P.pixelOffset + px.y * P.width + px.x;
   Vec4Ref pixels = Vec4Ref(P.pixels);
@@ -347,22 +181,8 @@ void main() {
   const bool fastScatter = FAST != 0;
   const bool useSecond = MODE == VS_MODE_JOINT;
   HeldCell held;
-  bool live = P.stepIndex < 0.0;  // measurement variant 1: a flush that never runs (the compiler cannot tell)
   held.taps.count = 0;
   held.cell = ivec3(0);
-  for (int c = 0; c < 8; ++c) {
-    held.first[c] = vec3(0.0);
-    held.second[c] = vec3(0.0);
-  }
-  // Nested variants: the march loop stops at the first sample in a new cell
-  // (stashed, `waiting`), the outer loop flushes and resumes: the atomics run
-  // once per outer pass, not in every sample iteration.
-  const bool NESTED = (ADJ_VARIANT & 15) >= 4;
-  bool waiting = false, rayDone = false;
-  ivec3 pendCell = ivec3(0);
-  BasisTaps pendTaps;
-  pendTaps.count = 0;
-  vec3 pendYw1 = vec3(0.0), pendYw2 = vec3(0.0);
 #endif
   vec2 span = intersectBox(origin, dir, vec3(basisLo(BASIS)), vec3(gridDims) + basisHi(BASIS));
   span.x = max(span.x, 0.0);
@@ -378,23 +198,11 @@ void main() {
       R = RefractionParamsRef(P.refraction).p;
       bent = refractBegin(R, gridDims, origin + dir * span.x, dir, it.dt * worldPerT);
     }
-#if VS_ADJOINT
-    do {
-    if (waiting) {
-      holdAdd(held, pendCell, pendTaps, pendYw1, pendYw2, useSecond);
-      waiting = false;
-    }
-    while (!rayDone) {
-#else
     while (true) {
-#endif
       float ds;
       vec3 p;
       if (REFRACT != 0) {
-        if (!refractNext(bent, R, gridDims, vec3(basisLo(BASIS)), vec3(gridDims) + basisHi(BASIS), p, ds)) {
-          RAY_DONE();
-          break;
-        }
+        if (!refractNext(bent, R, gridDims, vec3(basisLo(BASIS)), vec3(gridDims) + basisHi(BASIS), p, ds)) break;
         if (FAST != 0) {
           // A curved ray cannot jump to a straight-line block exit: skip the
           // sample, not the block (the occupancy promise holds per sample).
@@ -403,10 +211,7 @@ void main() {
           if (inGrid && (occupancy.v[b.x + occDims.x * (b.y + occDims.y * b.z)] & occupiedBit) == 0u) continue;
         }
       } else {
-        if (!iterNext(it, t, dt)) {
-          RAY_DONE();
-          break;
-        }
+        if (!iterNext(it, t, dt)) break;
         ds = dt * worldPerT;
         p = origin + dir * t;
       }
@@ -431,16 +236,7 @@ void main() {
 #endif
       if (MODE == VS_MODE_EXTINCTION) {
 #if VS_ADJOINT
-        if (fastScatter && NESTED) {
-          if (held.taps.count != 0 && cell != held.cell) {
-            waiting = true;
-            pendCell = cell;
-            pendTaps = taps;
-            pendYw1 = y * ds;
-            break;
-          }
-          holdAdd(held, cell, taps, y * ds, vec3(0.0), false);
-        } else if (fastScatter) holdOrFlush(unknown, held, cell, taps, y * ds, vec3(0.0), 0u, false, live);
+        if (fastScatter) holdOrFlush(unknown, held, cell, taps, y * ds, vec3(0.0), 0u, false);
         else scatterRGB(unknown, taps, 0u, y * ds);
 #else
         acc += ds * fieldRGB(P.unknown, taps, 0u, HALF_UNKNOWN);
@@ -476,19 +272,7 @@ void main() {
           vec3 ls = packedSL ? lsHere
                              : (MODE == VS_MODE_EMISSION) ? vec3(0.0) : fieldRGB(P.lscat, taps, 0u, HALF_LSCAT);
           vec3 yw1 = (MODE == VS_MODE_ALBEDO) ? y * wT * ls : y * wT;
-          if (NESTED) {
-            if (held.taps.count != 0 && cell != held.cell) {
-              waiting = true;
-              pendCell = cell;
-              pendTaps = taps;
-              pendYw1 = yw1;
-              pendYw2 = y * wT * ls;
-            } else {
-              holdAdd(held, cell, taps, yw1, y * wT * ls, useSecond);
-            }
-          } else {
-            holdOrFlush(unknown, held, cell, taps, yw1, y * wT * ls, albedoBase, useSecond, live);
-          }
+          holdOrFlush(unknown, held, cell, taps, yw1, y * wT * ls, albedoBase, useSecond);
         } else
 #endif
         {
@@ -514,22 +298,8 @@ void main() {
       tauCarry = (sum - tau) - term;
       tau = sum;
       T = exp(-tau);
-      if (T < P.minTransmittance) {
-        T = 0.0;
-        RAY_DONE();
-        break;
-      }
-#if VS_ADJOINT
-      if (NESTED && waiting) break;
-#endif
+      if (T < P.minTransmittance) { T = 0.0; break; }
     }
-#if VS_ADJOINT
-    if (NESTED) {
-      if ((ADJ_VARIANT & 15) == 5) flushHeldSubgroup(unknown, held, albedoBase, useSecond);
-      else flushHeld(unknown, held, albedoBase, useSecond);
-    }
-    } while (NESTED && waiting);
-#endif
   }
 #if VS_ADJOINT
   if (fastScatter) flushHeld(unknown, held, albedoBase, useSecond);

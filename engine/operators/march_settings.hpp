@@ -52,8 +52,6 @@ struct MarchSettings {
   // Fast path: 64-bit field loads (VS_SC_WIDE_LOADS; same values, fewer loads on
   // lavapipe). Off only to measure what the lever buys (volstyle_bench_kernels).
   bool wideLoads = true;
-  // Fast Wᵀ flush scheme (VS_SC_ADJOINT_VARIANT), a measurement lever: 0 = the default.
-  int adjointVariant = 0;
   double stepIndex() const { return 1.0 / stepsPerVoxel; }
   // Shadow rays (the in-scatter field) need only the optical depth, which exact
   // traversal integrates exactly with one part per cell: more parts would cost

@@ -78,8 +78,7 @@ const vk::Kernel& RayOperator::kernel(bool adjoint, int mode) {
     std::vector<int32_t> spec{mode, int32_t(settings_.basis), settings_.naive ? 0 : 1, int32_t(settings_.traversal),
                               int32_t(settings_.storage.halfMask() & (adjoint ? ~VS_HALF_UNKNOWN : ~0u)),  // VS_SC_PRECISION
                               scene_.hasRefraction() ? 1 : 0,                                              // VS_SC_REFRACT
-                              settings_.wideLoads ? 1 : 0,                                                  // VS_SC_WIDE_LOADS
-                              settings_.adjointVariant};                                                    // VS_SC_ADJOINT_VARIANT
+                              settings_.wideLoads ? 1 : 0};                                                 // VS_SC_WIDE_LOADS
     k = std::make_unique<vk::Kernel>(scene_.context(), adjoint ? "ray_march_adjoint" : "ray_march_forward", spec,
                                      sizeof(gpu::MarchPush));
   }

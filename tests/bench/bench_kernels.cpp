@@ -15,14 +15,10 @@
 #include "bench_framing.hpp"
 #include <fmt/format.h>
 
-#include <array>
 #include <chrono>
 #include <cmath>
 #include <ctime>
 #include <iostream>
-#include <memory>
-#include <string>
-#include <vector>
 
 using namespace volstyle;
 
@@ -60,12 +56,8 @@ int main(int argc, char** argv) {
   app.add_option("--steps-diagonal", stepsDiagonal)->capture_default_str();
   app.add_option("--min-transmittance", minT)->capture_default_str();
   app.add_flag("--dense", dense);
-  bool operatorsOnly = false, fastOnly = false, skipRender = false;
-  std::vector<int> variants;
+  bool operatorsOnly = false;
   app.add_flag("--operators-only", operatorsOnly, "W, Wt and render only (skip the vector-op, dot and Laplacian timings)");
-  app.add_flag("--fast-only", fastOnly, "time the fast path (and --variants) only, not naive and fast32");
-  app.add_flag("--no-render", skipRender, "W and Wt only");
-  app.add_option("--variants", variants, "also time the fast path with these MarchSettings::adjointVariant values");
   CLI11_PARSE(app, argc, argv);
 
   Medium m = readVdb(volume, {.densityScale = 1.0, .dense = dense, .maxResolution = res});
@@ -86,38 +78,22 @@ int main(int argc, char** argv) {
   double tIn = meanSeconds(1, [&] { scene.computeInscatter(dirs, march); });
   std::cout << fmt::format("{:<40}{:>10.4f} s\n", "in-scatter precompute", tIn);
 
-  // Every path built up front and timed alternately, so machine load drifts
-  // affect all alike.
+  // Both paths built up front and timed alternately, so machine load drifts
+  // affect both alike.
   MarchSettings naiveMarch = march;
   naiveMarch.naive = true;
   MarchSettings narrowMarch = march;
   narrowMarch.wideLoads = false;  // the fast path without 64-bit loads: what that lever buys
-  struct Path {
-    std::string name;
-    std::unique_ptr<RayOperator> op;
-  };
-  std::vector<Path> paths;
-  paths.push_back({"fast", std::make_unique<RayOperator>(scene, cams, march)});
-  if (!fastOnly) {
-    paths.push_back({"naive", std::make_unique<RayOperator>(scene, cams, naiveMarch)});
-    paths.push_back({"fast32", std::make_unique<RayOperator>(scene, cams, narrowMarch)});  // fast path, 32-bit loads
-  }
-  for (int v : variants) {  // fast path with another Wt flush scheme (MarchSettings::adjointVariant)
-    MarchSettings s = march;
-    s.adjointVariant = v;
-    paths.push_back({fmt::format("fastv{}", v), std::make_unique<RayOperator>(scene, cams, s)});
-  }
-  const size_t np = paths.size();
+  RayOperator fastOp(scene, cams, march), naiveOp(scene, cams, naiveMarch), narrowOp(scene, cams, narrowMarch);
   const Linearisation lin = Linearisation::Joint;
-  RayOperator& fastOp = *paths[0].op;
   volstyle::vk::DeviceBuffer x(ctx, fastOp.unknownSize(lin) * 4, "x"), y(ctx, fastOp.residualSize() * 4, "y");
   volstyle::vk::DeviceBuffer xt(ctx, fastOp.unknownSize(lin) * 4, "xt"), px(ctx, fastOp.residualSize() * 4, "px");
   std::vector<float> xv(fastOp.unknownSize(lin), 0.5f);
   x.upload(xv.data(), xv.size() * 4);
-  std::vector<std::array<double, 3>> t(np), cpu(np);
+  double t[3][3] = {}, cpu[3][3] = {};
   for (int rep = 0; rep <= reps; ++rep)
-    for (size_t k = 0; k < np; ++k) {
-      RayOperator& op = *paths[k].op;
+    for (int k = 0; k < 3; ++k) {
+      RayOperator& op = k == 0 ? fastOp : k == 1 ? naiveOp : narrowOp;
       double c0 = 0;
       auto time = [&](auto f) {
         c0 = processCpuSeconds();
@@ -129,8 +105,8 @@ int main(int argc, char** argv) {
       double ac = processCpuSeconds() - c0;
       double b = time([&] { op.applyWt(lin, y, xt); });
       double bc = processCpuSeconds() - c0;
-      double c = skipRender ? 0.0 : time([&] { op.render(px); });
-      double cc = skipRender ? 0.0 : processCpuSeconds() - c0;
+      double c = time([&] { op.render(px); });
+      double cc = processCpuSeconds() - c0;
       if (rep > 0) {  // rep 0 warms up (pipeline creation)
         t[k][0] += a / reps;
         t[k][1] += b / reps;
@@ -140,24 +116,19 @@ int main(int argc, char** argv) {
         cpu[k][2] += cc / reps;
       }
     }
-  for (size_t k = 0; k < np; ++k)
-    std::cout << fmt::format("{:<8} W {:8.4f} s   Wt {:8.4f} s   render {:8.4f} s   Wt/W {:.2f}\n", paths[k].name,
+  const char* pathName[3] = {"fast", "naive", "fast32"};  // fast32: fast path, 32-bit loads
+  for (int k = 0; k < 3; ++k)
+    std::cout << fmt::format("{:<8} W {:8.4f} s   Wt {:8.4f} s   render {:8.4f} s   Wt/W {:.2f}\n", pathName[k],
                              t[k][0], t[k][1], t[k][2], t[k][1] / t[k][0]);
-  if (!fastOnly)
-    std::cout << fmt::format("fast/naive: W {:.3f}  Wt {:.3f}  render {:.3f}\n", t[0][0] / t[1][0], t[0][1] / t[1][1],
-                             t[0][2] / t[1][2]);
-  for (size_t k = 0; k < np; ++k)
+  std::cout << fmt::format("fast/naive: W {:.3f}  Wt {:.3f}  render {:.3f}\n", t[0][0] / t[1][0], t[0][1] / t[1][1],
+                           t[0][2] / t[1][2]);
+  for (int k = 0; k < 3; ++k)
     std::cout << fmt::format("{:<8} process CPU s: W {:8.4f}   Wt {:8.4f}   render {:8.4f}   Wt/W {:.2f}\n",
-                             paths[k].name, cpu[k][0], cpu[k][1], cpu[k][2], cpu[k][1] / cpu[k][0]);
-  if (!fastOnly) {
-    std::cout << fmt::format("fast/naive, process CPU: W {:.3f}  Wt {:.3f}  render {:.3f}\n", cpu[0][0] / cpu[1][0],
-                             cpu[0][1] / cpu[1][1], cpu[0][2] / cpu[1][2]);
-    std::cout << fmt::format("fast/fast32 (64-bit loads on/off), process CPU: W {:.3f}  Wt {:.3f}  render {:.3f}\n",
-                             cpu[0][0] / cpu[2][0], cpu[0][1] / cpu[2][1], cpu[0][2] / cpu[2][2]);
-  }
-  for (size_t k = np - variants.size(); k < np; ++k)
-    std::cout << fmt::format("{}/fast, process CPU: W {:.3f}  Wt {:.3f}\n", paths[k].name, cpu[k][0] / cpu[0][0],
-                             cpu[k][1] / cpu[0][1]);
+                             pathName[k], cpu[k][0], cpu[k][1], cpu[k][2], cpu[k][1] / cpu[k][0]);
+  std::cout << fmt::format("fast/naive, process CPU: W {:.3f}  Wt {:.3f}  render {:.3f}\n", cpu[0][0] / cpu[1][0],
+                           cpu[0][1] / cpu[1][1], cpu[0][2] / cpu[1][2]);
+  std::cout << fmt::format("fast/fast32 (64-bit loads on/off), process CPU: W {:.3f}  Wt {:.3f}  render {:.3f}\n",
+                           cpu[0][0] / cpu[2][0], cpu[0][1] / cpu[2][1], cpu[0][2] / cpu[2][2]);
 
   if (operatorsOnly) return 0;
   const size_t n = m.grid.slotCount() * 6, nr = size_t(views) * pixels * pixels * 4;

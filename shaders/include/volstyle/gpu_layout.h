@@ -55,7 +55,6 @@ struct ivec4 { int32_t x, y, z, w; };
 #define VS_SC_PRECISION 4  // VS_HALF_* bits: which fields are stored as packed halves (ray_march, inscatter)
 #define VS_SC_REFRACT 5  // 1: camera rays bend in the refractive-index field (refraction.glsl); 0: straight
 #define VS_SC_WIDE_LOADS 6  // fast path, fp32 fields only: 1 = 64-bit field loads (sampleRGB64, sampleSigmaLscat64); 0 = 32-bit
-#define VS_SC_ADJOINT_VARIANT 7  // fast Wᵀ: which flush scheme (measurement lever, MarchSettings::adjointVariant)
 
 // Storage precision per field group (engine/operators/storage_precision.hpp): a set
 // bit means the field is stored as IEEE halves, two per 32-bit word (element i in
