@@ -6,6 +6,7 @@
 
 #include "colour/chromaticities.hpp"
 
+#include <cstdint>
 #include <filesystem>
 #include <map>
 #include <optional>
@@ -78,10 +79,23 @@ void writeExr(const std::filesystem::path& file, const ImageRGBA& image);
 // pixels are what the file holds and `alpha` says which rule they follow:
 // Straight where the file is unassociated (OIIO sets oiio:UnassociatedAlpha=1:
 // PNG, TIFF with unassociated extra samples), Premultiplied otherwise (EXR).
-// Missing file or undecodable pixels: InputError naming the file.
+// Missing file, undecodable pixels, a volume (depth > 1) image, or one whose
+// pixels would take more than maxImageBytes(): InputError naming the file.
 ImageRGBA readImage(const std::filesystem::path& file);
 // Only the header: size, ImageFileInfo and metadata; rgba stays empty.
 ImageRGBA readImageHeader(const std::filesystem::path& file);
+
+// The most memory readImage may allocate for one image's pixels: the file's
+// channels plus the RGBA result, as floats, width * height * (channels + 4) * 4
+// bytes. It is checked against the header before anything is allocated, so a
+// corrupt or hostile header claiming e.g. 30000 x 30000 pixels is an InputError
+// rather than an exhausted node. The default, 4 GiB, admits a 16384 x 8192
+// RGBA float image (a 16K latlong environment map; RGB: 3.5 GiB).
+inline constexpr uint64_t kDefaultMaxImageBytes = uint64_t(16384) * 8192 * (4 + 4) * sizeof(float);
+// Process-wide; the fuzz target lowers it so that any other large allocation
+// hits libFuzzer's -malloc_limit_mb. Not for use while images are being read.
+void setMaxImageBytes(uint64_t bytes);
+uint64_t maxImageBytes();
 
 // PNG of a display-encoded image (e.g. ColourConfig::toDisplay): values are
 // clamped to [0, 1] and quantised (round to nearest) to 8 or 16 bits, RGB, no

@@ -1,14 +1,18 @@
 // Image files: the sRGB round trip through the working space, EXR metadata,
 // what readImage says about alpha and sample types.
 #include "colour/colour_config.hpp"
+#include "core/errors.hpp"
 #include "io/image_io.hpp"
 #include "temp_dir.hpp"
 
 #include <OpenImageIO/imageio.h>
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <cstring>
+#include <fstream>
+#include <iterator>
 
 namespace volstyle {
 namespace {
@@ -179,6 +183,101 @@ TEST(ImageIO, SixteenBitPngWriterKeepsFineCodes) {
   EXPECT_EQ(px[2], 65535);  // clamped
   EXPECT_EQ(px[3], 0);      // NaN -> 0
   EXPECT_EQ(px[4], 0);
+}
+
+// A Radiance HDR header claiming width x height pixels, with no pixels after it.
+void writeHdrHeaderOnly(const fs::path& file, int width, int height) {
+  std::ofstream out(file, std::ios::binary);
+  out << "#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y " << height << " +X " << width << "\n";
+}
+
+// Restores readImage's limit when a test that lowered it ends.
+struct MaxImageBytesGuard {
+  uint64_t saved = maxImageBytes();
+  ~MaxImageBytesGuard() { setMaxImageBytes(saved); }
+};
+
+TEST(ImageIO, HeaderClaimingHugeImageIsRejectedBeforeAllocating) {
+  const auto dir = test::freshTempDir();
+  const fs::path file = dir / "huge.hdr";
+  writeHdrHeaderOnly(file, 30000, 30000);  // 3 channels: 30000^2 * 7 floats = 23.5 GiB
+  EXPECT_EQ(readImageHeader(file).width, 30000);  // the header alone is fine
+  ASSERT_EQ(maxImageBytes(), kDefaultMaxImageBytes);
+  try {
+    readImage(file);
+    FAIL() << "readImage accepted a header claiming 30000 x 30000 pixels";
+  } catch (const InputError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find(file.string()), std::string::npos) << what;
+    EXPECT_NE(what.find("30000 x 30000 pixels with 3 channels"), std::string::npos) << what;
+    EXPECT_NE(what.find("23.5 GiB, over the 4.0 GiB limit"), std::string::npos) << what;
+  }
+}
+
+TEST(ImageIO, ImageLimitAdmitsExactlyItsBytes) {
+  // A real 4 x 4 RGB image needs 16 * (3 + 4) * 4 = 448 bytes in readImage.
+  const auto dir = test::freshTempDir();
+  std::vector<uint8_t> px(4 * 4 * 3, 128);
+  writeRaw8(dir / "s.png", 4, 4, 3, px);
+  MaxImageBytesGuard guard;
+  setMaxImageBytes(448);
+  EXPECT_EQ(readImage(dir / "s.png").rgba.size(), 64u);
+  setMaxImageBytes(447);
+  EXPECT_THROW(readImage(dir / "s.png"), InputError);
+}
+
+std::string readBytes(const fs::path& file) {
+  std::ifstream in(file, std::ios::binary);
+  return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+}
+
+void writeBytes(const fs::path& file, const std::string& bytes) {
+  std::ofstream(file, std::ios::binary | std::ios::trunc) << bytes;
+}
+
+TEST(ImageIO, ExrAttributeLargerThanTheFileIsRejectedBeforeOpenExrAllocatesIt) {
+  // OpenEXR would allocate (and zero) the 2 GiB string before finding the file too short.
+  const auto dir = test::freshTempDir();
+  writeExr(dir / "ok.exr", ImageRGBA{1, 1, {1, 2, 3, 1}}, ImageMetadata{.colourSpace = "ACEScg", .strings = {{"note", "abc"}}});
+  EXPECT_EQ(readImage(dir / "ok.exr").metadata.strings.at("note"), "abc");  // the walk accepts what we write
+  std::string bytes = readBytes(dir / "ok.exr");
+  const std::string attr("note\0string\0", 12);
+  const size_t at = bytes.find(attr);
+  ASSERT_NE(at, std::string::npos);
+  ASSERT_EQ(bytes.substr(at + attr.size(), 4), std::string("\x03\0\0\0", 4));
+  bytes.replace(at + attr.size(), 4, std::string("\xf0\xff\xff\x7f", 4));  // 2147483632 bytes
+  writeBytes(dir / "bad.exr", bytes);
+  try {
+    readImageHeader(dir / "bad.exr");
+    FAIL() << "accepted an EXR attribute of 2 GiB in a file of " << bytes.size() << " bytes";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("corrupt EXR header: attribute 'note' (string) claims 2147483632 bytes"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
+TEST(ImageIO, TruncatedPngIsRejectedNamingWhereItEnds) {
+  // OIIO 2.4 leaks its error message on a PNG that ends early; ours says where it ends.
+  const auto dir = test::freshTempDir();
+  writeRaw8(dir / "whole.png", 4, 4, 3, std::vector<uint8_t>(48, 7));
+  std::string bytes = readBytes(dir / "whole.png");
+  EXPECT_EQ(readImage(dir / "whole.png").rgba.size(), 64u);
+  auto rejection = [&](size_t keep) {
+    writeBytes(dir / "cut.png", bytes.substr(0, keep));
+    try {
+      readImageHeader(dir / "cut.png");
+    } catch (const InputError& e) {
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
+  // Into the 12-byte IEND chunk, then into the CRC of the IDAT chunk before it.
+  EXPECT_NE(rejection(bytes.size() - 6).find(fmt::format("truncated PNG: it ends at byte {}, before its IEND chunk",
+                                                         bytes.size() - 6)),
+            std::string::npos);
+  EXPECT_NE(rejection(bytes.size() - 14).find("truncated PNG: chunk 'IDAT' at byte "), std::string::npos)
+      << rejection(bytes.size() - 14);
 }
 
 TEST(ImageIO, ShippedHdrEnvironmentMapLoadsAsSceneLinear) {

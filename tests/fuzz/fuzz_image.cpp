@@ -34,8 +34,17 @@ void checkImage(const ImageRGBA& img, bool pixels, const std::string& where) {
 }
 }  // namespace
 
+// readImage's own limit, lowered from 4 GiB: an input whose header claims more
+// pixels is rejected before anything is allocated (the check under test), and
+// any other allocation of more than -malloc_limit_mb (2 GiB in ci_fuzz.sh and
+// run_fuzzers.sh) is then a finding, in OIIO or elsewhere. 64 MiB is a 2M
+// pixel RGBA image: inputs are at most 64 KB (-max_len), and the decoding paths
+// past this check are the same for larger images.
+constexpr uint64_t kFuzzMaxImageBytes = uint64_t(64) << 20;
+
 extern "C" int LLVMFuzzerInitialize(int*, char***) {
   OIIO::attribute("threads", 1);  // reproducible, and libFuzzer's -timeout applies to one thread
+  setMaxImageBytes(kFuzzMaxImageBytes);
   (void)colour();
   return 0;
 }
