@@ -422,6 +422,9 @@ Medium readVdb(const fs::path& file, const VdbReadOptions& opt) {
     throw InputError(file, fmt::format("grid '{}' is a level set, not a fog volume; convert it first "
                                        "(e.g. openvdb::tools::sdfToFogVolume or Houdini's Convert VDB to Fog)",
                                        opt.densityGrid));
+  if (densityBase->activeVoxelCount() > opt.maxActiveVoxels)
+    throw InputError(file, fmt::format("grid '{}' is {}: more than the limit of {} active voxels", opt.densityGrid,
+                                       describeGrid(*densityBase), opt.maxActiveVoxels));
   Medium m;
   if (auto g = openvdb::GridBase::grid<openvdb::FloatGrid>(densityBase))
     m = readDensity<openvdb::FloatGrid>(file, g, opt);

@@ -30,6 +30,7 @@
 
 #include "volume/medium.hpp"
 
+#include <cstdint>
 #include <filesystem>
 #include <map>
 #include <optional>
@@ -54,6 +55,11 @@ struct VdbReadOptions {
   // by index when it shares the density's transform, else trilinearly in world
   // space. Every value must be finite and > 0 (InputError naming the voxel).
   std::optional<std::string> refractiveIndexGrid;
+  // The most active voxels the density grid may have (active tiles count as the
+  // voxels they cover), checked from the tree before any voxel is visited: one
+  // flipped byte in a tile's value mask can activate a 4096^3 tile. The default
+  // 2^31: the engine addresses voxel slots in 32 bits (brick * 512 + offset).
+  std::uint64_t maxActiveVoxels = std::uint64_t(1) << 31;
 };
 
 // Throws InputError (one line, naming the file and the grid) for: a missing or

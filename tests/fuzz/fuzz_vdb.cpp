@@ -15,6 +15,11 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const uint8_t mode = data[0];
   const auto file = fuzz::writeInput(data + 1, size - 1, ".vdb");
   VdbReadOptions opt;
+  // readVdb's own limit, lowered from 2^31: a flipped byte in a tile's value
+  // mask activates millions of voxels (the first finding of the fixed-seed CI
+  // run: one byte, 289 s under ASan and coverage, past the 10 s timeout). The
+  // voxel paths past the check are the same for a 64^3 grid.
+  opt.maxActiveVoxels = uint64_t(1) << 18;
   if (mode & 1) opt.albedoGrid = "albedo";
   if (mode & 2) opt.emissionGrid = "emission";
   if (mode & 4) opt.maxResolution = 8;
