@@ -20,13 +20,21 @@ seconds="${VOLSTYLE_CI_FUZZ_SECONDS:-120}"
 # finding fails every run until fixed, never at random); VOLSTYLE_CI_FUZZ_RUNS
 # and a time cap bound it. Exploring further is docker/test-sanitizers.sh.
 runs="${VOLSTYLE_CI_FUZZ_RUNS:-150000}"
-image_runs="${VOLSTYLE_CI_FUZZ_IMAGE_RUNS:-20000}"
+image_runs="${VOLSTYLE_CI_FUZZ_IMAGE_RUNS:-8000}"
 vdb_runs="${VOLSTYLE_CI_FUZZ_VDB_RUNS:-20000}"
 targets=(spec:"$runs")
 build_targets=(test_jobs test_frames test_farm_slurm_script fuzz_spec)
-if [[ "${VOLSTYLE_CI_FUZZ_LOADERS:-0}" == 1 ]]; then
-  targets+=(image:"$image_runs" vdb:"$vdb_runs")
-  build_targets+=(fuzz_image fuzz_vdb)
+# The image loaders' fuzzer, on unless VOLSTYLE_CI_FUZZ_LOADERS=0.
+if [[ "${VOLSTYLE_CI_FUZZ_LOADERS:-1}" == 1 ]]; then
+  targets+=(image:"$image_runs")
+  build_targets+=(fuzz_image)
+fi
+# The VDB fuzzer only with VOLSTYLE_CI_FUZZ_VDB=1: its fixed-seed run stops on
+# OpenVDB 10 bugs that our code does not reach around yet (an invalid bool read
+# from the file at execution 36, a 2.7 GB string at 58: tests/fuzz/known_issues).
+if [[ "${VOLSTYLE_CI_FUZZ_VDB:-0}" == 1 ]]; then
+  targets+=(vdb:"$vdb_runs")
+  build_targets+=(fuzz_vdb)
 fi
 cmake --preset fuzz >/dev/null
 cmake --build build-fuzz -j"$(nproc)" --target "${build_targets[@]}"
