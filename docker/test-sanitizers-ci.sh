@@ -1,17 +1,23 @@
 #!/usr/bin/env bash
 # The part of the sanitizer and fuzzing work that fits CI's time budget (called
 # by docker/test.sh): the engine-free code (job spec parser and validator,
-# spool, worker, frames, the Slurm batch script) built with clang under
-# AddressSanitizer + UndefinedBehaviorSanitizer (+ libFuzzer coverage, preset
-# "fuzz"), its unit tests run under the sanitizers, then a deterministic bounded
-# libFuzzer run of the spec fuzzer (tests/fuzz/ci_fuzz.sh: seed 1, a fixed run
-# count, a fresh work corpus). ~7 min on 2 cores.
-# Not here (measured on this 2-core machine, shared: see README "Sanitizers and
-# fuzzing"): the whole suite under the sanitizers (clang build of everything
-# ~22 CPU-min, i.e. ~11 min on 2 idle cores, plus the suite itself, ~30 min under
-# ASan): docker/test-sanitizers.sh. VOLSTYLE_CI_FUZZ_LOADERS=1 adds the image and
-# VDB fuzzers here (the engine built with clang, ~5 min more, plus ~1 min each);
-# it is off by default until their fixed-seed runs have been measured clean.
+# spool, worker, frames, the Slurm batch script) and the device-free file code
+# (engine/CMakeLists.txt: volstyle_io) built with clang under AddressSanitizer +
+# UndefinedBehaviorSanitizer (+ libFuzzer coverage, preset "fuzz"), the unit
+# tests of the former run under the sanitizers, then deterministic bounded
+# libFuzzer runs (tests/fuzz/ci_fuzz.sh: seed 1, a fixed run count, a fresh work
+# corpus, each capped at 120 s) of the spec fuzzer and the image loaders'
+# fuzzer. Measured on this 2-core machine, shared with other builds, from an
+# empty build-fuzz without ccache: 467 s in all (7.8 min); the spec run 150 000
+# executions in 49 s (8882 edges), the image run 8000 in 47 s (170/s; 130/s
+# under heavier load, 1055 edges), no findings. VOLSTYLE_CI_FUZZ_LOADERS=0
+# leaves the image fuzzer out. VOLSTYLE_CI_FUZZ_VDB=1 adds the VDB fuzzer
+# (20 000 runs), which fails: its fixed-seed run stops on OpenVDB 10 bugs
+# (tests/fuzz/known_issues/README.md).
+# Not here (see README "Sanitizers and fuzzing"): the whole suite under the
+# sanitizers (clang build of everything ~22 CPU-min, i.e. ~11 min on 2 idle
+# cores, plus the suite itself, ~30 min under ASan): docker/test-sanitizers.sh;
+# longer fuzzing with a kept corpus: tests/fuzz/run_fuzzers.sh.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 here="$(pwd)"
@@ -30,8 +36,8 @@ if [[ "${VOLSTYLE_CI_FUZZ_LOADERS:-1}" == 1 ]]; then
   build_targets+=(fuzz_image)
 fi
 # The VDB fuzzer only with VOLSTYLE_CI_FUZZ_VDB=1: its fixed-seed run stops on
-# OpenVDB 10 bugs that our code does not reach around yet (an invalid bool read
-# from the file at execution 36, a 2.7 GB string at 58: tests/fuzz/known_issues).
+# OpenVDB 10 bugs that our code does not reach around yet (a bool read raw from
+# the file at execution 36, a 2.7 GB string after it: tests/fuzz/known_issues).
 if [[ "${VOLSTYLE_CI_FUZZ_VDB:-0}" == 1 ]]; then
   targets+=(vdb:"$vdb_runs")
   build_targets+=(fuzz_vdb)
