@@ -6,6 +6,7 @@
 #include "jobs/auto_plan.hpp"
 #include "jobs/engine_bridge.hpp"
 #include "jobs/job_outputs.hpp"
+#include "operators/device_scene.hpp"
 #include "operators/storage_decision.hpp"
 #include "stylize/stylize.hpp"
 #include "vk/buffer.hpp"
@@ -161,8 +162,10 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
   report["software"] = softwareVersion();
   std::vector<std::string> warnings;
   // A stop (SIGTERM, the wall-clock limit) is honoured at every solver
-  // iteration and between the phases below, so that a render job or the
-  // settings chooser does not run on until the hard exit.
+  // iteration and before each expensive phase (the settings chooser, the
+  // in-scatter and set-up, each rendered camera of a render job), so that a
+  // render job does not run on until the hard exit. Work already finished
+  // (a completed solve, the last render) is written out, not discarded.
   auto stopPoint = [&] {
     if (stop.load()) throw StopRequested();
   };
@@ -228,18 +231,28 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
   nlohmann::json metrics;
   if (spec.task == Task::Render) {
     march.storage = storageFor(spec, plan, medium, env, lights, {.solves = false}, warnings, report);
-    progress.update(0.1, "rendering");
-    const auto imgs = renderViews(ctx, medium, env, lights, viewCams, march, lightDirections);
+    progress.update(0.05, "in-scatter");
+    // One in-scatter field for the views and the novel ring; the cameras one
+    // at a time, so that a stop (the wall-clock limit) is honoured between them.
+    DeviceScene scene(ctx, medium, env, march.storage);
+    scene.computeInscatter(sampleLightDirections(env, lights, lightDirections, /*seed, as renderViews*/ 1), march);
+    auto renderEach = [&](const std::vector<Camera>& cams, double from, double to, const std::string& what) {
+      std::vector<ImageRGBA> imgs;
+      for (size_t i = 0; i < cams.size(); ++i) {
+        stopPoint();
+        progress.update(from + (to - from) * double(i) / double(cams.size()), fmt::format("{} {}/{}", what, i + 1, cams.size()));
+        imgs.push_back(renderViews(scene, {cams[i]}, march).front());
+      }
+      return imgs;
+    };
+    const auto imgs = renderEach(viewCams, 0.1, 0.5, "rendering view");
     for (size_t i = 0; i < imgs.size(); ++i) {
       out.writeRender("views", viewNames[i], imgs[i], viewCams[i]);
       out.writePreview("views", viewNames[i], imgs[i]);
     }
-    if (!ring.cameras.empty()) {
-      stopPoint();
-    progress.update(0.6, "novel views");
-      out.writeNovelViews(renderViews(ctx, medium, env, lights, ring.cameras, march, lightDirections),
-                          ring.cameras, ring.azimuthsDeg, "input volume");
-    }
+    if (!ring.cameras.empty())
+      out.writeNovelViews(renderEach(ring.cameras, 0.5, 0.9, "novel view"), ring.cameras, ring.azimuthsDeg,
+                          "input volume");
   } else {
     const SolveSpec& sv = *spec.solve;
     const std::vector<TargetView> targets = loadTargets(spec, viewCams, colour, warnings);
@@ -289,7 +302,6 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
                               lightDirections);
     warnings.insert(warnings.end(), res.warnings.begin(), res.warnings.end());
     for (const auto& w : res.warnings) spdlog::warn("job {}: {}", spec.jobId, w);
-    stopPoint();
     progress.update(0.8, "writing renders and reports");
 
     const std::string unknowns(toString(sv.unknowns));
