@@ -13,6 +13,7 @@ add_library(volstyle_io STATIC
   volume/vdb_io.cpp
   volume/refractive_index.cpp
   io/image_io.cpp
+  io/image_preflight.cpp
   io/target_image.cpp
   colour/colour_config.cpp
   colour/chromaticities.cpp
