@@ -112,61 +112,54 @@ TEST(ResourceLimits, EstimateIsCloseToMeasuredPeaks) {
                 "inflate the peak RSS (device ratios checked)\n");
 }
 
+// Submits `jobJson` as jobs/<jobId>.json, runs `serve --once --max-seconds 1`
+// and checks the job ended failed (exit 1) with the limit's message and
+// published nothing, well before serve's hard exit.
+void expectStoppedByTheWallClockLimit(const HostileWorld& w, const std::string& jobId, const std::string& jobJson) {
+  volstyle::jobs::Spool spool(w.spool);
+  fs::create_directories(w.root / "jobs");
+  const fs::path job = w.root / "jobs" / (jobId + ".json");
+  writeText(job, jobJson);
+  ASSERT_EQ(runShell(kCli + " submit --log-level warn --spool " + w.spool.string() + " --base " + w.root.string() + " " +
+                     job.string() + " >/dev/null"),
+            0);
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_EQ(runShell(kCli + " serve --once --poll 0.05 --max-seconds 1 --log-level warn --spool " + w.spool.string() +
+                     " 2>" + (w.root / "serve.log").string()),
+            0);
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const auto failed = HostileWorld::listTree(w.spool / "failed");
+  ASSERT_FALSE(failed.empty()) << jobId << ": the job was not failed";
+  const json r = readJson(w.spool / "failed" / failed.front() / "result.json");
+  std::printf("  wall-clock (%s): serve took %.1f s with --max-seconds 1: %s\n", jobId.c_str(), seconds,
+              r["message"].get<std::string>().c_str());
+  EXPECT_EQ(r["exit_code"], 1);
+  EXPECT_NE(r["message"].get<std::string>().find("wall-clock limit of 1 s (--max-seconds)"), std::string::npos);
+  EXPECT_LT(seconds, 60.0);
+  EXPECT_FALSE(fs::exists(w.out / jobId));
+}
+
 TEST(ResourceLimits, WallClockLimitStopsALongSolveAndFailsIt) {
   const HostileWorld w = HostileWorld::create("wallclock");
   // 128^2: long by construction. At 32^2 the solve can reach the solver's
   // stagnation stop (~110 iterations) in under the 1 s limit on a fast run, and
   // the job then completes before the limit is seen.
   writeTarget(w.data / "target_128.exr", 128);
-  volstyle::jobs::Spool spool(w.spool);
-  fs::create_directories(w.root / "jobs");
-  writeText(w.root / "jobs/long.json", stylizeJob("long_solve", "data/cloud.vdb", 128, 100000, ", \"tolerance\": 0"));
-  ASSERT_EQ(runShell(kCli + " submit --log-level warn --spool " + w.spool.string() + " --base " + w.root.string() + " " +
-                     (w.root / "jobs/long.json").string() + " >/dev/null"),
-            0);
-  const auto t0 = std::chrono::steady_clock::now();
-  EXPECT_EQ(runShell(kCli + " serve --once --poll 0.05 --max-seconds 1 --log-level warn --spool " + w.spool.string() +
-                     " 2>" + (w.root / "serve.log").string()),
-            0);
-  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  const auto failed = HostileWorld::listTree(w.spool / "failed");
-  ASSERT_FALSE(failed.empty()) << "the job was not failed";
-  const json r = readJson(w.spool / "failed" / failed.front() / "result.json");
-  std::printf("  wall-clock: serve took %.1f s with --max-seconds 1: %s\n", seconds, r["message"].get<std::string>().c_str());
-  EXPECT_EQ(r["exit_code"], 1);
-  EXPECT_NE(r["message"].get<std::string>().find("wall-clock limit of 1 s (--max-seconds)"), std::string::npos);
-  EXPECT_LT(seconds, 60.0);
-  EXPECT_FALSE(fs::exists(w.out / "long_solve"));
+  expectStoppedByTheWallClockLimit(w, "long_solve",
+                                   stylizeJob("long_solve", "data/cloud.vdb", 128, 100000, ", \"tolerance\": 0"));
 }
 
-// A render job has no solver iterations: the limit is honoured between its
-// phases (after the settings chooser, before the novel views, ...), so it ends
-// failed with the limit's message rather than at the hard exit 30 s later,
-// which would leave no result at all (the lease would recover the ticket).
+// A render job has no solver iterations: the limit is honoured before each
+// camera it renders, so it ends failed with the limit's message rather than at
+// the hard exit 30 s later, which would leave no result at all (the lease would
+// recover the ticket).
 TEST(ResourceLimits, WallClockLimitStopsARenderJobBetweenPhases) {
   const HostileWorld w = HostileWorld::create("wallclock_render");
-  volstyle::jobs::Spool spool(w.spool);
-  fs::create_directories(w.root / "jobs");
   // One 512^2 view, then 24 novel views of the same size: many times the 1 s limit.
-  writeText(w.root / "jobs/render.json",
-            tinyRenderJob("long_render", 512,
-                          ", \"outputs\": {\"renders\": [\"targets\", \"novel\"], \"novel_views\": {\"count\": 24}}"));
-  ASSERT_EQ(runShell(kCli + " submit --log-level warn --spool " + w.spool.string() + " --base " + w.root.string() + " " +
-                     (w.root / "jobs/render.json").string() + " >/dev/null"),
-            0);
-  const auto t0 = std::chrono::steady_clock::now();
-  EXPECT_EQ(runShell(kCli + " serve --once --poll 0.05 --max-seconds 1 --log-level warn --spool " + w.spool.string() +
-                     " 2>" + (w.root / "serve.log").string()),
-            0);
-  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  const auto failed = HostileWorld::listTree(w.spool / "failed");
-  ASSERT_FALSE(failed.empty()) << "the job was not failed";
-  const json r = readJson(w.spool / "failed" / failed.front() / "result.json");
-  std::printf("  wall-clock (render job): serve took %.1f s with --max-seconds 1: %s\n", seconds,
-              r["message"].get<std::string>().c_str());
-  EXPECT_EQ(r["exit_code"], 1);
-  EXPECT_NE(r["message"].get<std::string>().find("wall-clock limit of 1 s (--max-seconds)"), std::string::npos);
-  EXPECT_FALSE(fs::exists(w.out / "long_render"));
+  expectStoppedByTheWallClockLimit(
+      w, "long_render",
+      tinyRenderJob("long_render", 512,
+                    ", \"outputs\": {\"renders\": [\"targets\", \"novel\"], \"novel_views\": {\"count\": 24}}"));
 }
 
 // serve as a child whose writes above `maxFileBytes` fail (EFBIG), as on a full disk.
