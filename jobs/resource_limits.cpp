@@ -330,10 +330,13 @@ JobExecutor withResourceLimits(JobExecutor inner, ResourceLimits limits, Footpri
     watchdog.join();
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
     if (timedOut.load() && !stop.load() && o.status != JobOutcome::Status::Done) {
+      // What makes this kind of job long: iterations for a solve, pixels for renders.
+      const char* advice = spec.task == Task::Stylize
+                               ? "reduce solve.max_iterations or the job's size, or raise the limit"
+                               : "reduce the views' resolution or outputs.novel_views.count, or raise the limit";
       JobOutcome t = JobOutcome::failed(
-          ExitCode::Failure, fmt::format("exceeded the wall-clock limit of {:g} s (--max-seconds): stopped after {:.1f} s; "
-                                         "reduce solve.max_iterations or the job's size, or raise the limit",
-                                         limits.maxSeconds, seconds));
+          ExitCode::Failure, fmt::format("exceeded the wall-clock limit of {:g} s (--max-seconds): stopped after {:.1f} s; {}",
+                                         limits.maxSeconds, seconds, advice));
       t.metrics = o.metrics;
       t.device = o.device;
       o = std::move(t);
