@@ -237,13 +237,10 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
     DeviceScene scene(ctx, medium, env, march.storage);
     scene.computeInscatter(sampleLightDirections(env, lights, lightDirections, /*seed, as renderViews*/ 1), march);
     auto renderEach = [&](const std::vector<Camera>& cams, double from, double to, const std::string& what) {
-      std::vector<ImageRGBA> imgs;
-      for (size_t i = 0; i < cams.size(); ++i) {
+      return renderViews(scene, cams, march, [&](size_t i) {
         stopPoint();
         progress.update(from + (to - from) * double(i) / double(cams.size()), fmt::format("{} {}/{}", what, i + 1, cams.size()));
-        imgs.push_back(renderViews(scene, {cams[i]}, march).front());
-      }
-      return imgs;
+      });
     };
     const auto imgs = renderEach(viewCams, 0.1, 0.5, "rendering view");
     for (size_t i = 0; i < imgs.size(); ++i) {

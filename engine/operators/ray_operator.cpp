@@ -1,5 +1,7 @@
 #include "operators/ray_operator.hpp"
 
+#include <algorithm>
+
 #include "linalg/device_vectors.hpp"
 #include "operators/refraction_setup.hpp"
 
@@ -97,10 +99,12 @@ vk::DeviceBuffer& RayOperator::params(Pass pass, int mode, uint64_t unknownAddr,
   return buf;
 }
 
-void RayOperator::recordMarch(vk::Recorder& r, Pass pass, int mode, uint64_t unknownAddr, uint64_t pixelAddr) {
+void RayOperator::recordMarch(vk::Recorder& r, Pass pass, int mode, uint64_t unknownAddr, uint64_t pixelAddr,
+                              size_t first, size_t count) {
   vk::DeviceBuffer& buf = params(pass, mode, unknownAddr, pixelAddr);
   const vk::Kernel& k = kernel(pass == Pass::Adjoint, mode);
-  for (size_t v = 0; v < views_.size(); ++v) {
+  const size_t end = first + std::min(count, views_.size() - std::min(first, views_.size()));
+  for (size_t v = first; v < end; ++v) {
     gpu::MarchPush push{buf.address() + v * sizeof(gpu::MarchParams)};
     r.dispatch(k, push, (views_[v].width + 7) / 8, (views_[v].height + 7) / 8, 1);
   }
@@ -134,6 +138,14 @@ void RayOperator::render(vk::DeviceBuffer& pixels) {
   scene_.context().submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
     vk::Recorder r(cmd);
     recordRender(r, pixels);
+    r.finish();
+  });
+}
+
+void RayOperator::renderView(size_t view, vk::DeviceBuffer& pixels) {
+  scene_.context().submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
+    vk::Recorder r(cmd);
+    recordMarch(r, Pass::Render, VS_MODE_RENDER, 0, pixels.address(), view, 1);
     r.finish();
   });
 }

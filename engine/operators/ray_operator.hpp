@@ -14,6 +14,7 @@
 #include "vk/buffer.hpp"
 #include "vk/kernel.hpp"
 
+#include <cstdint>
 #include <map>
 #include <memory>
 #include <vector>
@@ -37,6 +38,10 @@ class RayOperator {
 
   // Full single-scattering render of every view into `pixels` (residualSize floats).
   void render(vk::DeviceBuffer& pixels);
+  // The same for view `view` alone, into its part of `pixels` (pixelOffset(view)):
+  // one submission per view, so a caller can stop between views, with the
+  // pipeline compiled once for all of them.
+  void renderView(size_t view, vk::DeviceBuffer& pixels);
   // y = W x. With settings().storage.unknown == Fp16, W reads x rounded to half (a
   // packed copy made on the device first); Wᵀ always writes fp32.
   void applyW(Linearisation l, const vk::DeviceBuffer& x, vk::DeviceBuffer& y);
@@ -53,7 +58,9 @@ class RayOperator {
   const vk::Kernel& kernel(bool adjoint, int mode);
   // Writes this pass's per-view parameter blocks and returns their buffer.
   vk::DeviceBuffer& params(Pass pass, int mode, uint64_t unknownAddr, uint64_t pixelAddr);
-  void recordMarch(vk::Recorder& r, Pass pass, int mode, uint64_t unknownAddr, uint64_t pixelAddr);
+  // Dispatches views [first, first + count) (all by default).
+  void recordMarch(vk::Recorder& r, Pass pass, int mode, uint64_t unknownAddr, uint64_t pixelAddr, size_t first = 0,
+                   size_t count = SIZE_MAX);
 
   DeviceScene& scene_;
   std::vector<Camera> views_;

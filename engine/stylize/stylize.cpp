@@ -561,21 +561,40 @@ std::vector<ImageRGBA> renderViews(const vk::Context& ctx, const Medium& medium,
   return renderViews(scene, cameras, march);
 }
 
+namespace {
+// The RGBA images of `op`'s views from its pixel buffer (alpha = 1 - T).
+std::vector<ImageRGBA> imagesFrom(const RayOperator& op, vk::DeviceBuffer& px) {
+  auto v = px.view<const float>();
+  std::vector<ImageRGBA> out;
+  for (size_t i = 0; i < op.views().size(); ++i) {
+    const Camera& cam = op.views()[i];
+    ImageRGBA img{cam.width, cam.height, {}};
+    size_t first = op.pixelOffset(i) * kPixelComponents;
+    img.rgba.assign(v.begin() + first, v.begin() + first + cam.pixelCount() * kPixelComponents);
+    for (size_t p = 0; p < cam.pixelCount(); ++p) img.rgba[p * 4 + 3] = 1.0f - img.rgba[p * 4 + 3];
+    out.push_back(std::move(img));
+  }
+  return out;
+}
+}  // namespace
+
 std::vector<ImageRGBA> renderViews(DeviceScene& scene, const std::vector<Camera>& cameras,
                                    const MarchSettings& march) {
   RayOperator op(scene, cameras, march);
   vk::DeviceBuffer px(scene.context(), op.residualSize() * 4, "renders");
   op.render(px);
-  auto v = px.view<const float>();
-  std::vector<ImageRGBA> out;
+  return imagesFrom(op, px);
+}
+
+std::vector<ImageRGBA> renderViews(DeviceScene& scene, const std::vector<Camera>& cameras, const MarchSettings& march,
+                                   const std::function<void(size_t)>& beforeEach) {
+  RayOperator op(scene, cameras, march);
+  vk::DeviceBuffer px(scene.context(), op.residualSize() * 4, "renders");
   for (size_t i = 0; i < cameras.size(); ++i) {
-    ImageRGBA img{cameras[i].width, cameras[i].height, {}};
-    size_t first = op.pixelOffset(i) * kPixelComponents;
-    img.rgba.assign(v.begin() + first, v.begin() + first + cameras[i].pixelCount() * kPixelComponents);
-    for (size_t p = 0; p < cameras[i].pixelCount(); ++p) img.rgba[p * 4 + 3] = 1.0f - img.rgba[p * 4 + 3];
-    out.push_back(std::move(img));
+    beforeEach(i);
+    op.renderView(i, px);
   }
-  return out;
+  return imagesFrom(op, px);
 }
 
 }  // namespace volstyle

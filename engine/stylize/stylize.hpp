@@ -121,6 +121,11 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
 // the device (RGBA, alpha = 1 - T).
 std::vector<ImageRGBA> renderViews(DeviceScene& scene, const std::vector<Camera>& cameras,
                                    const MarchSettings& march);
+// The same one camera at a time (one pipeline for all), calling
+// `beforeEach(i)` before camera i: a job's stop points and progress (throwing
+// from it abandons the rest).
+std::vector<ImageRGBA> renderViews(DeviceScene& scene, const std::vector<Camera>& cameras, const MarchSettings& march,
+                                   const std::function<void(size_t)>& beforeEach);
 // Full single-scattering renders of `medium` from `cameras` (RGBA, alpha = 1 - T).
 std::vector<ImageRGBA> renderViews(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
                                    const std::vector<DirectionalLight>& lights, const std::vector<Camera>& cameras,
