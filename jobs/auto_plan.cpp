@@ -64,7 +64,6 @@ AutoPlan planSettings(const JobSpec& spec, const vk::Context& ctx, const Medium&
   const autoset::AutoSettings a = autoset::chooseSettings(ctx, solveMedium, env, lights, views, req);
   plan.march = a.march;
   plan.lightDirections = a.lightDirections;
-  plan.fp16 = a.fp16;
   plan.choices = a.choices;
   if (spec.render.isPinned("/render/precision"))
     for (auto& c : plan.choices)
@@ -95,7 +94,7 @@ nlohmann::json AutoPlan::toJson() const {
           {"light_directions", lightDirections},
           {"early_termination_transmittance", march.minTransmittance},
           {"solve_coarsening", solveCoarsening},
-          {"fp16_fields", fp16},
+          {"fp16_fields", march.storage.anyHalf()},
           {"knobs", knobs},
           {"chooser_work", {{"inscatter_samples", chooserInscatterSamples}, {"twin_samples", chooserTwinSamples}}}};
 }

@@ -13,10 +13,9 @@
 namespace volstyle::jobs {
 
 struct AutoPlan {
-  MarchSettings march;
+  MarchSettings march;  // .storage: 16-bit volume fields where render.auto chose them (the runner decides the rest)
   int lightDirections = 256;
   int solveCoarsening = 1;  // solve on a grid this many times coarser (stylize only)
-  bool fp16 = false;        // render.auto chose 16-bit volume fields (the runner's storage decision applies it)
   std::vector<autoset::KnobChoice> choices;  // empty when render.auto is off
   double chooserInscatterSamples = 0, chooserTwinSamples = 0;
   // {"auto": bool, "accuracy", "knobs": {name: {value, estimate, budget, pinned, reason}}, "chooser_work": {...}}

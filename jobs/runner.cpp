@@ -42,11 +42,11 @@ StoragePrecision storageFor(const JobSpec& spec, const AutoPlan& plan, const Med
                             std::vector<std::string>& warnings, nlohmann::json& report) {
   StorageScene scene = partial;
   scene.inscatterUpperBound = inscatterUpperBound(env, lights);
-  // render.auto may choose 16-bit volume fields (plan.fp16: measured within
-  // its precision share); the unknowns then stay fp32, which only the spec's
-  // own "fp16" request changes.
+  // render.auto may choose 16-bit volume fields (plan.march.storage: measured
+  // within its precision share); the unknowns then stay fp32, which only the
+  // spec's own "fp16" request changes.
   const bool askedFp16 = spec.render.precision == jobs::Precision::Fp16;
-  const bool autoFp16 = plan.fp16 && !askedFp16;
+  const bool autoFp16 = plan.march.storage.anyHalf() && !askedFp16;
   const volstyle::Precision requested = askedFp16 || autoFp16 ? volstyle::Precision::Fp16 : volstyle::Precision::Fp32;
   StorageDecision d = decideStoragePrecision(medium, requested, scene);
   if (autoFp16) d.storage.unknown = volstyle::Precision::Fp32;
@@ -235,7 +235,7 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
     // One in-scatter field for the views and the novel ring; the cameras one
     // at a time, so that a stop (the wall-clock limit) is honoured between them.
     DeviceScene scene(ctx, medium, env, march.storage);
-    scene.computeInscatter(sampleLightDirections(env, lights, lightDirections, /*seed, as renderViews*/ 1), march);
+    scene.computeInscatter(sampleLightDirections(env, lights, lightDirections, kJobLightSeed), march);
     auto renderEach = [&](const std::vector<Camera>& cams, double from, double to, const std::string& what) {
       return renderViews(scene, cams, march, [&](size_t i) {
         stopPoint();

@@ -376,13 +376,14 @@ AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const 
         }
         c.estimate = e;
       }
-      if (c.value == 0)
+      if (c.value == 0) {
         c.reason = ladder.empty()
                        ? fmt::format("the camera's step ({:g} per voxel) is the coarsest candidate", cam.stepsPerVoxel)
                        : fmt::format("no step coarser than the camera's within budget (estimate {:.2g} at {:g}): shadow "
                                      "rays use the camera's step ({:g} per voxel)",
                                      c.estimate, ladder.back(), cam.stepsPerVoxel);
-      if (c.value == 0) c.estimate = -1;  // the camera's step: covered by the steps estimate's field
+        c.estimate = -1;  // the camera's step: covered by the steps estimate
+      }
       out.march.shadowStepsPerVoxel = c.value;
     }
     out.choices.push_back(c);
@@ -506,8 +507,8 @@ AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const 
   }
 
   // 4. Precision: the volume fields in 16 bits where the scene allows it and
-  // the rounding's effect on the sample rays (twin, a 16-direction field at
-  // the chosen settings) is within the share.
+  // the rounding's effect on the sample rays (twin, the small field at the
+  // chosen settings) is within the share.
   {
     KnobChoice c{"precision", 32, -1, budget.precision, false, ""};
     StoragePrecision candidate;
@@ -525,13 +526,13 @@ AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const 
       const auto full = render(m, lscat);
       m.storage = candidate;
       c.estimate = relativeRmsRgb(render(m, lscat), full);
-      out.fp16 = c.estimate <= budget.precision;
-      c.value = out.fp16 ? 16 : 32;
-      if (out.fp16) out.march.storage = candidate;
+      const bool half = c.estimate <= budget.precision;
+      c.value = half ? 16 : 32;
+      if (half) out.march.storage = candidate;  // what the job then stores (the unknowns fp32)
       c.reason = fmt::format("{} ({}): the sample-ray render with those fields rounded to half differs by {:.2g} from "
                              "fp32{}",
-                             out.fp16 ? "16-bit fields" : "fp32: 16-bit fields would exceed the budget",
-                             describe(candidate), c.estimate, out.fp16 ? "; sums stay fp32, the unknowns fp32" : "");
+                             half ? "16-bit fields" : "fp32: 16-bit fields would exceed the budget",
+                             describe(candidate), c.estimate, half ? "; sums stay fp32, the unknowns fp32" : "");
     }
     out.choices.push_back(c);
   }

@@ -134,7 +134,6 @@ struct WorkCount {
 struct AutoSettings {
   MarchSettings march;
   int lightDirections = 256;
-  bool fp16 = false;  // march.storage holds 16-bit volume fields (the unknowns stay fp32)
   std::vector<KnobChoice> choices;
   double chooserInscatterSamples = 0;  // the work the chooser itself spent
   double chooserTwinSamples = 0;

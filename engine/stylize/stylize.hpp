@@ -40,6 +40,10 @@ enum class SolveMethod { Bounded, Cgls, CglsClamp };
 SolveMethod parseSolveMethod(const std::string& s);  // "bounded" | "cgls" | "cgls_clamp"
 const char* name(SolveMethod m);
 
+// The light-direction sample seed of a job's in-scatter field (stylize, renders
+// and a render job's views): the same everywhere, so renders of one job match.
+inline constexpr uint64_t kJobLightSeed = 1;
+
 struct StylizeSettings {
   Linearisation unknowns = Linearisation::Joint;
   SolveMethod method = SolveMethod::Bounded;
@@ -68,7 +72,7 @@ struct StylizeSettings {
   double discrepancyFactor = 1.1;
   MarchSettings march;
   int lightDirections = 256;
-  uint64_t lightSeed = 1;
+  uint64_t lightSeed = kJobLightSeed;
   std::function<void(const solve::IterationRecord&)> onIteration;  // may throw to stop at an iteration boundary
 };
 
@@ -129,6 +133,6 @@ std::vector<ImageRGBA> renderViews(DeviceScene& scene, const std::vector<Camera>
 // Full single-scattering renders of `medium` from `cameras` (RGBA, alpha = 1 - T).
 std::vector<ImageRGBA> renderViews(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
                                    const std::vector<DirectionalLight>& lights, const std::vector<Camera>& cameras,
-                                   const MarchSettings& march, int lightDirections, uint64_t lightSeed = 1);
+                                   const MarchSettings& march, int lightDirections, uint64_t lightSeed = kJobLightSeed);
 
 }  // namespace volstyle

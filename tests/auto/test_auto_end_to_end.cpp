@@ -123,7 +123,7 @@ void expectAutoMeetsAccuracyCheaply(const char* name, const Medium& medium, cons
       "[%s] counted work (samples): auto %.4g (solve %.4g + chooser %.4g) vs default %.4g: ratio %.2f; camera "
       "samples/pass %.4g vs %.4g, in-scatter %.4g vs %.4g\n",
       name, accuracy, errAuto, chosen.march.stepsPerVoxel, chosen.march.shadowStepsPerVoxel, chosen.lightDirections,
-      chosen.march.minTransmittance, chosen.fp16 ? "fp16 fields" : "fp32",
+      chosen.march.minTransmittance, chosen.march.storage.anyHalf() ? "fp16 fields" : "fp32",
       relativeRmsRgb(ref, s), relativeRmsRgb(ref, l), errDefault, name, costAuto, solveWork(wAuto), chooser,
       costDefault, costAuto / costDefault, wAuto.cameraSamplesPerPass, wDefault.cameraSamplesPerPass,
       wAuto.inscatterSamples, wDefault.inscatterSamples);
