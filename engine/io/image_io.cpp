@@ -44,8 +44,13 @@ std::unique_ptr<OIIO::ImageInput> openForRead(const fs::path& file) {
   return in;
 }
 
-ImageRGBA headerFrom(const OIIO::ImageInput& in) {
+// The header of an open image; one with no pixels is an InputError here, so
+// that readImageHeader (what validation and targets check sizes with) refuses
+// it as readImage does.
+ImageRGBA headerFrom(const OIIO::ImageInput& in, const fs::path& file) {
   const OIIO::ImageSpec& spec = in.spec();
+  if (spec.width <= 0 || spec.height <= 0 || spec.nchannels <= 0)
+    throw InputError(file, fmt::format("has no pixels ({} x {}, {} channels)", spec.width, spec.height, spec.nchannels));
   ImageRGBA img;
   img.width = spec.width;
   img.height = spec.height;
@@ -139,7 +144,7 @@ void writeExr(const fs::path& file, const ImageRGBA& img) { writeExr(file, img, 
 
 ImageRGBA readImageHeader(const fs::path& file) {
   auto in = openForRead(file);
-  return headerFrom(*in);
+  return headerFrom(*in, file);
 }
 
 void setMaxImageBytes(uint64_t bytes) { gMaxImageBytes.store(bytes, std::memory_order_relaxed); }
@@ -147,13 +152,12 @@ uint64_t maxImageBytes() { return gMaxImageBytes.load(std::memory_order_relaxed)
 
 ImageRGBA readImage(const fs::path& file) {
   auto in = openForRead(file);
-  ImageRGBA img = headerFrom(*in);
+  ImageRGBA img = headerFrom(*in, file);
   const OIIO::ImageSpec& spec = in->spec();
   const int n = spec.nchannels;
-  // From the header, before allocating: read_image fills width * height *
-  // depth * n samples, so a volume image would overrun a 2D buffer.
-  if (spec.width <= 0 || spec.height <= 0 || n <= 0)
-    throw InputError(file, fmt::format("has no pixels ({} x {}, {} channels)", spec.width, spec.height, n));
+  // From the header, before allocating (headerFrom refused no pixels):
+  // read_image fills width * height * depth * n samples, so a volume image
+  // would overrun a 2D buffer.
   if (spec.depth != 1) throw InputError(file, fmt::format("is a volume image (depth {}), not a 2D image", spec.depth));
   const uint64_t pixels = uint64_t(spec.width) * uint64_t(spec.height);  // < 2^62
   const uint64_t bytesPerPixel = (uint64_t(n) + 4) * sizeof(float);       // < 2^34
