@@ -156,18 +156,32 @@ ImageRGBA readImage(const fs::path& file) {
   const OIIO::ImageSpec& spec = in->spec();
   const int n = spec.nchannels;
   // From the header, before allocating (headerFrom refused no pixels):
-  // read_image fills width * height * depth * n samples, so a volume image
-  // would overrun a 2D buffer.
+  // read_image fills width * height * depth pixels, so a volume image would
+  // overrun a 2D buffer.
   if (spec.depth != 1) throw InputError(file, fmt::format("is a volume image (depth {}), not a 2D image", spec.depth));
+  // The pixels are read in the file's own formats and converted here. Asking
+  // OIIO 2.4 for float instead makes ImageInput::read_scanlines convert through
+  // a buffer of at least 64 rows (a multiple of tiff:RowsPerStrip, which a TIFF
+  // header sets) whatever the image's height: a 1-row EXR 1M pixels wide took
+  // 2 GiB for 8 MiB of pixels (fuzz_image; tests/fuzz/regressions/image). Read
+  // natively, the rows go straight into our buffer; a tiled file still reads
+  // through one tile buffer, so a tile counts against the limit too.
   const uint64_t pixels = uint64_t(spec.width) * uint64_t(spec.height);  // < 2^62
-  const uint64_t bytesPerPixel = (uint64_t(n) + 4) * sizeof(float);       // < 2^34
-  if (pixels > maxImageBytes() / bytesPerPixel)  // pixels * bytesPerPixel > limit, without overflow
-    throw InputError(file, fmt::format("is {} x {} pixels with {} channels: reading it would take {}, over the {} "
+  const uint64_t filePixelBytes = spec.pixel_bytes(true);                // n * <= 8 bytes, < 2^34
+  // In double: no product overflows (a tile claims up to 2^93 bytes), and the
+  // rounding does not matter at a limit of gigabytes.
+  const double tileBytes =
+      spec.tile_width > 0 ? double(spec.tile_width) * spec.tile_height * std::max(1, spec.tile_depth) * filePixelBytes : 0;
+  const double bytes = double(pixels) * double(filePixelBytes + 4 * sizeof(float)) + tileBytes;  // file's + ours (RGBA float)
+  if (bytes > double(maxImageBytes()))
+    throw InputError(file, fmt::format("is {} x {} pixels with {} channels{}: reading it would take {}, over the {} "
                                        "limit on one image",
-                                       spec.width, spec.height, n, byteSize(double(pixels) * double(bytesPerPixel)),
-                                       byteSize(double(maxImageBytes()))));
-  std::vector<float> data(size_t(pixels) * n);
-  if (!in->read_image(0, 0, 0, n, OIIO::TypeDesc::FLOAT, data.data()))
+                                       spec.width, spec.height, n,
+                                       spec.tile_width > 0 ? fmt::format(" in {} x {} tiles", spec.tile_width, spec.tile_height)
+                                                           : std::string(),
+                                       byteSize(bytes), byteSize(double(maxImageBytes()))));
+  std::vector<unsigned char> native(size_t(pixels * filePixelBytes));
+  if (!in->read_image(0, 0, 0, n, OIIO::TypeDesc::UNKNOWN, native.data()))
     throw InputError(file, "cannot read pixels (" + in->geterror() + ")");
 
   // Which file channel feeds R, G, B, A: named R, G, B; else a named Y (grey);
@@ -184,11 +198,20 @@ ImageRGBA readImage(const fs::path& file) {
     else if (!colour.empty()) src[0] = src[1] = src[2] = colour[0];
     else throw InputError(file, "has no colour channel (only alpha)");
   }
-  img.rgba.resize(size_t(spec.width) * spec.height * 4);
-  for (size_t i = 0; i < size_t(spec.width) * spec.height; ++i) {
-    const float* p = &data[i * n];
-    for (int c = 0; c < 3; ++c) img.rgba[i * 4 + c] = p[src[c]];
-    img.rgba[i * 4 + 3] = src[3] >= 0 ? p[src[3]] : 1.0f;
+  // Each output channel converted from its file channel (channels may differ
+  // in format: an EXR with half colour and float alpha), with the file pixel's
+  // stride; no alpha: 1.
+  img.rgba.assign(size_t(pixels) * 4, 1.0f);
+  const OIIO::stride_t outPixel = 4 * sizeof(float);
+  for (int k = 0; k < 4; ++k) {
+    if (src[k] < 0) continue;
+    const size_t offset = spec.pixel_bytes(0, src[k], true);
+    const OIIO::TypeDesc type = spec.channelformat(src[k]);
+    if (!OIIO::convert_image(1, spec.width, spec.height, 1, native.data() + offset, type, OIIO::stride_t(filePixelBytes),
+                             OIIO::stride_t(filePixelBytes) * spec.width, OIIO::AutoStride, img.rgba.data() + k,
+                             OIIO::TypeDesc::FLOAT, outPixel, outPixel * spec.width, OIIO::AutoStride))
+      throw InputError(file, fmt::format("cannot convert channel '{}' ({}) to float", spec.channelnames[src[k]],
+                                         type.c_str()));
   }
   return img;
 }

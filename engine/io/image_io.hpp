@@ -86,8 +86,8 @@ ImageRGBA readImage(const std::filesystem::path& file);
 ImageRGBA readImageHeader(const std::filesystem::path& file);
 
 // The most memory readImage may allocate for one image's pixels: the file's
-// channels plus the RGBA result, as floats, width * height * (channels + 4) * 4
-// bytes. It is checked against the header before anything is allocated, so a
+// pixels in their own formats plus the RGBA float result, width * height *
+// (file pixel bytes + 16), plus one tile of a tiled file. It is checked against the header before anything is allocated, so a
 // corrupt or hostile header claiming e.g. 30000 x 30000 pixels is an InputError
 // rather than an exhausted node. The default, 4 GiB, admits a 16384 x 8192
 // RGBA float image (a 16K latlong environment map; RGB: 3.5 GiB).

@@ -215,15 +215,73 @@ TEST(ImageIO, HeaderClaimingHugeImageIsRejectedBeforeAllocating) {
 }
 
 TEST(ImageIO, ImageLimitAdmitsExactlyItsBytes) {
-  // A real 4 x 4 RGB image needs 16 * (3 + 4) * 4 = 448 bytes in readImage.
+  // A real 4 x 4 8-bit RGB image needs 16 * (3 + 4 * 4) = 304 bytes in
+  // readImage: the file's pixels as stored, and the RGBA float result.
   const auto dir = test::freshTempDir();
   std::vector<uint8_t> px(4 * 4 * 3, 128);
   writeRaw8(dir / "s.png", 4, 4, 3, px);
   MaxImageBytesGuard guard;
-  setMaxImageBytes(448);
+  setMaxImageBytes(304);
   EXPECT_EQ(readImage(dir / "s.png").rgba.size(), 64u);
-  setMaxImageBytes(447);
+  setMaxImageBytes(303);
   EXPECT_THROW(readImage(dir / "s.png"), InputError);
+}
+
+TEST(ImageIO, ChannelsOfDifferentFormatsAndOrderConvertEachFromItsOwn) {
+  // readImage reads the file's own formats and converts channel by channel: an
+  // EXR with half colour, a float alpha and a 16-bit integer extra channel
+  // stored first must come back value for value.
+  const auto dir = test::freshTempDir();
+  const fs::path file = dir / "mixed.exr";
+  const int w = 5, h = 3;
+  OIIO::ImageSpec spec(w, h, 5, OIIO::TypeDesc::FLOAT);
+  spec.channelnames = {"Z", "B", "G", "R", "A"};
+  spec.channelformats = {OIIO::TypeDesc::UINT, OIIO::TypeDesc::HALF, OIIO::TypeDesc::HALF, OIIO::TypeDesc::HALF,
+                         OIIO::TypeDesc::FLOAT};
+  spec.alpha_channel = 4;
+  std::vector<float> px(size_t(w) * h * 5);
+  for (size_t i = 0; i < size_t(w) * h; ++i) {
+    px[i * 5 + 0] = float(1000 + i);
+    px[i * 5 + 1] = 0.25f * float(i);         // B: exact in half
+    px[i * 5 + 2] = 0.5f + 0.125f * float(i);  // G
+    px[i * 5 + 3] = 2.0f + float(i);           // R
+    px[i * 5 + 4] = 1.0f / 3.0f + float(i);    // A: float, not exact in half
+  }
+  auto out = OIIO::ImageOutput::create(file.string());
+  ASSERT_TRUE(out);
+  ASSERT_TRUE(out->open(file.string(), spec) && out->write_image(OIIO::TypeDesc::FLOAT, px.data()) && out->close());
+  const ImageRGBA img = readImage(file);
+  ASSERT_EQ(img.width, w);
+  ASSERT_EQ(img.height, h);
+  for (size_t i = 0; i < size_t(w) * h; ++i) {
+    EXPECT_EQ(img.rgba[i * 4 + 0], 2.0f + float(i)) << i;
+    EXPECT_EQ(img.rgba[i * 4 + 1], 0.5f + 0.125f * float(i)) << i;
+    EXPECT_EQ(img.rgba[i * 4 + 2], 0.25f * float(i)) << i;
+    EXPECT_EQ(img.rgba[i * 4 + 3], 1.0f / 3.0f + float(i)) << i;
+  }
+}
+
+TEST(ImageIO, TiledExrWithPartialEdgeTilesReadsEveryPixel) {
+  // Tiled files read through one tile buffer (counted against the limit);
+  // 7 x 5 in 4 x 4 tiles leaves partial tiles on two edges.
+  const auto dir = test::freshTempDir();
+  const fs::path file = dir / "tiled.exr";
+  const int w = 7, h = 5;
+  OIIO::ImageSpec spec(w, h, 4, OIIO::TypeDesc::HALF);
+  spec.tile_width = spec.tile_height = 4;
+  std::vector<float> px(size_t(w) * h * 4);
+  for (size_t i = 0; i < px.size(); ++i) px[i] = float(i % 97) * 0.5f;
+  auto out = OIIO::ImageOutput::create(file.string());
+  ASSERT_TRUE(out);
+  ASSERT_TRUE(out->open(file.string(), spec) && out->write_image(OIIO::TypeDesc::FLOAT, px.data()) && out->close());
+  const ImageRGBA img = readImage(file);
+  ASSERT_EQ(img.rgba.size(), px.size());
+  for (size_t i = 0; i < px.size(); ++i) EXPECT_EQ(img.rgba[i], px[i]) << i;
+  MaxImageBytesGuard guard;
+  setMaxImageBytes(uint64_t(w) * h * (8 + 16) + 4 * 4 * 8);  // pixels as stored + RGBA float + one tile
+  EXPECT_NO_THROW(readImage(file));
+  setMaxImageBytes(uint64_t(w) * h * (8 + 16) + 4 * 4 * 8 - 1);
+  EXPECT_THROW(readImage(file), InputError);
 }
 
 std::string readBytes(const fs::path& file) {
