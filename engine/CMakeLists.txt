@@ -11,6 +11,7 @@ add_library(volstyle_io STATIC
   volume/sparse_grid.cpp
   volume/medium.cpp
   volume/vdb_io.cpp
+  volume/vdb_preflight.cpp
   volume/refractive_index.cpp
   io/image_io.cpp
   io/image_preflight.cpp

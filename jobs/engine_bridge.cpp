@@ -1,7 +1,9 @@
 #include "jobs/engine_bridge.hpp"
 
 #include "core/errors.hpp"
+#include "io/image_preflight.hpp"
 #include "scene/dcc_camera.hpp"
+#include "volume/vdb_preflight.hpp"
 
 #include <OpenImageIO/imageio.h>
 #include <fmt/format.h>
@@ -102,6 +104,13 @@ VdbReadOptions vdbReadOptionsFor(const JobSpec& spec) {
 SemanticHooks engineHooks() {
   SemanticHooks h;
   h.imageSize = [](const fs::path& f) -> std::optional<std::pair<int, int>> {
+    // The preflight first: OIIO's open reads the header, where OpenEXR would
+    // allocate what a corrupt attribute claims (image_preflight.hpp).
+    try {
+      preflightImageFile(f);
+    } catch (const InputError&) {
+      return std::nullopt;  // reported, with what is wrong, when the job loads it
+    }
     auto in = OIIO::ImageInput::open(f.string());
     if (!in) return std::nullopt;  // unreadable: reported when the job loads it
     return std::make_pair(in->spec().width, in->spec().height);
@@ -109,6 +118,7 @@ SemanticHooks engineHooks() {
   h.volumeBounds = [](const VolumeSpec& v) -> std::optional<Bounds3> {
     try {
       openvdb::initialize();
+      preflightVdbFile(v.file);  // OpenVDB reads the descriptors and this grid's metadata below
       openvdb::io::File file(v.file.string());
       file.open(false);
       auto grid = file.readGridMetadata(v.densityGrid);

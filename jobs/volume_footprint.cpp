@@ -1,5 +1,9 @@
 #include "jobs/volume_footprint.hpp"
 
+#include "core/errors.hpp"
+#include "io/image_preflight.hpp"
+#include "volume/vdb_preflight.hpp"
+
 #include <OpenImageIO/imageio.h>
 #include <openvdb/io/File.h>
 #include <openvdb/openvdb.h>
@@ -126,6 +130,7 @@ void initOpenVdb() {
 std::optional<VolumeFootprint> readVolumeFootprintInProcess(const JobSpec& spec, bool fullRead) {
   try {
     initOpenVdb();
+    preflightVdbFile(spec.volume.file);  // a corrupt structure: the loader says what (InputError below)
     openvdb::io::File file(spec.volume.file.string());
     file.open(/*delayLoad=*/!fullRead);
     const openvdb::GridPtrVec grids = *file.getGrids();
@@ -141,6 +146,7 @@ std::optional<VolumeFootprint> readVolumeFootprintInProcess(const JobSpec& spec,
     for (const auto& g : colourGrids(grids, spec.volume.albedoGrid)) fp.vdbTreeBytes += treeBytes(*g);
     for (const auto& g : colourGrids(grids, spec.volume.emissionGrid)) fp.vdbTreeBytes += treeBytes(*g);
     if (spec.lighting.environment) {
+      preflightImageFile(spec.lighting.environment->file);
       if (auto in = OIIO::ImageInput::open(spec.lighting.environment->file.string())) {
         const OIIO::ImageSpec& s = in->spec();
         fp.environmentTexels = u64(std::max(0, s.width)) * u64(std::max(0, s.height));

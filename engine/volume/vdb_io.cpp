@@ -2,6 +2,7 @@
 
 #include "core/errors.hpp"
 #include "core/version.hpp"
+#include "volume/vdb_preflight.hpp"
 
 #include <fmt/format.h>
 #include <fmt/ranges.h>
@@ -11,12 +12,15 @@
 #include <openvdb/tools/Interpolation.h>
 #include <openvdb/tools/Morphology.h>
 
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <filesystem>
 #include <functional>
+#include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 
 namespace volstyle {
 namespace fs = std::filesystem;
@@ -44,13 +48,105 @@ openvdb::math::Mat4d toVdb(const glm::dmat4& g) {
   return m;
 }
 
+// A grid's transform as volstyle uses it: a linear map OpenVDB can invert
+// with finite entries. OpenVDB reads a ScaleMap's scale as stored, and its
+// getAffineMap (which volstyle reads every grid's matrix through) throws an
+// ArithmeticError for |det| < 3e-15 (found by fuzz_vdb: a scale of 0). A
+// frustum map is read as its affine part (OpenVDB checked that one).
+void requireUsableTransform(const fs::path& file, const openvdb::GridBase& g) {
+  const openvdb::math::MapBase::ConstPtr map = g.transform().baseMap();
+  if (!map->isLinear()) return;
+  const double det = map->determinant();
+  if (!(std::isfinite(det) && std::abs(det) >= 3.0 * openvdb::math::Tolerance<double>::value()))
+    throw InputError(file, fmt::format("grid '{}' has a {} whose voxels have no volume (determinant {}): not a usable "
+                                       "transform",
+                                       g.getName(), map->type(), det));
+  const openvdb::math::Mat4d m = map->getAffineMap()->getMat4();
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < 4; ++j)
+      if (!std::isfinite(m(i, j)))
+        throw InputError(file, fmt::format("grid '{}' has a {} with a non-finite entry ({} at row {}, column {})",
+                                           g.getName(), map->type(), m(i, j), i, j));
+}
+
+// The file's grids: every one as metadata (name, type, class, transform, no
+// tree) for choosing by name, and a grid's tree read only when a role needs it
+// — walked first (preflightVdbTree: OpenVDB 10 checks neither its sizes nor its
+// stream), then read by a fresh io::File. OpenVDB never checks its stream: a
+// grid whose tree claims more than its block holds reads on to the end of the
+// file and leaves the stream failed, and the next grid's reads then fill
+// nothing (its lengths stay uninitialised: fuzz_vdb, a 30 KB file whose third
+// grid's transform type came out "2.6 GB long"). A tree volstyle does not load
+// (int, bool, points, ...) is never read: its metadata grid says its type.
+class VdbGrids {
+ public:
+  explicit VdbGrids(const fs::path& file) : file_(file) {
+    for (VdbGridLayout& l : preflightVdbFile(file)) layouts_.emplace(l.uniqueName, std::move(l));
+    openvdb::io::File f(file.string());
+    f.open(false);
+    // Both walk the file's descriptor map: the same order, getGrids' order.
+    for (auto it = f.beginName(); it != f.endName(); ++it) names_.push_back(it.gridName());
+    metadata_ = *f.readAllGridMetadata();
+    f.close();
+    if (names_.size() != metadata_.size())
+      throw InputError(file, fmt::format("OpenVDB lists {} grids but reads {}", names_.size(), metadata_.size()));
+    full_.resize(metadata_.size());
+  }
+  const openvdb::GridPtrVec& all() const { return metadata_; }
+
+  // `grid` (one of all()) with its tree, or as it is when its tree is not one
+  // volstyle loads (the caller refuses it by its value type).
+  openvdb::GridBase::Ptr full(const openvdb::GridBase::Ptr& grid) {
+    const size_t i = size_t(std::find(metadata_.begin(), metadata_.end(), grid) - metadata_.begin());
+    if (i == metadata_.size()) return grid;
+    if (full_[i]) return full_[i];
+    const VdbGridLayout& own = layout(names_[i]);
+    const VdbGridLayout& tree = own.instanceOf.empty() ? own : layout(own.instanceOf);
+    if (!preflightWalksTree(tree)) return grid;
+    preflightVdbTree(file_, tree);
+    try {
+      openvdb::io::File f(file_.string());
+      f.open(false);  // no delayed loading: read everything now, while the file is open
+      full_[i] = f.readGrid(names_[i]);
+      f.close();
+    } catch (const std::exception& e) {
+      throw InputError(file_, fmt::format("grid '{}' is not readable ({})", names_[i], e.what()));
+    }
+    requireUsableTransform(file_, *full_[i]);
+    return full_[i];
+  }
+
+ private:
+  const VdbGridLayout& layout(const std::string& uniqueName) const {
+    auto it = layouts_.find(uniqueName);
+    if (it == layouts_.end())
+      throw InputError(file_, fmt::format("OpenVDB names a grid '{}' that the file's descriptors do not", uniqueName));
+    return it->second;
+  }
+  fs::path file_;
+  std::map<std::string, VdbGridLayout> layouts_;  // by unique name
+  std::vector<std::string> names_;                // unique names, in all()'s order
+  openvdb::GridPtrVec metadata_;
+  std::vector<openvdb::GridBase::Ptr> full_;      // read trees, by index in all()
+};
+
 // ---------------------------------------------------------------------------
 // Grid selection by name.
 
+// A grid read as metadata only (VdbGrids::all) is described by the statistics
+// OpenVDB writes with it (file_voxel_count, file_bbox_min/max), a full grid by
+// its tree.
 std::string describeGrid(const openvdb::GridBase& g) {
-  auto box = g.evalActiveVoxelBoundingBox();
-  return fmt::format("{} with {} active voxels in [{}, {}, {}] -> [{}, {}, {}]", g.valueType(), g.activeVoxelCount(),
-                     box.min().x(), box.min().y(), box.min().z(), box.max().x(), box.max().y(), box.max().z());
+  openvdb::CoordBBox box = g.evalActiveVoxelBoundingBox();
+  openvdb::Index64 voxels = g.activeVoxelCount();
+  if (voxels == 0 && g[openvdb::GridBase::META_FILE_VOXEL_COUNT]) {
+    voxels = openvdb::Index64(g.metaValue<openvdb::Int64>(openvdb::GridBase::META_FILE_VOXEL_COUNT));
+    if (g[openvdb::GridBase::META_FILE_BBOX_MIN] && g[openvdb::GridBase::META_FILE_BBOX_MAX])
+      box = openvdb::CoordBBox(openvdb::Coord(g.metaValue<openvdb::Vec3i>(openvdb::GridBase::META_FILE_BBOX_MIN)),
+                               openvdb::Coord(g.metaValue<openvdb::Vec3i>(openvdb::GridBase::META_FILE_BBOX_MAX)));
+  }
+  return fmt::format("{} with {} active voxels in [{}, {}, {}] -> [{}, {}, {}]", g.valueType(), voxels, box.min().x(),
+                     box.min().y(), box.min().z(), box.max().x(), box.max().y(), box.max().z());
 }
 
 std::string listGrids(const openvdb::GridPtrVec& grids) {
@@ -131,7 +227,15 @@ struct GridSampler {
   bool indexAligned = false;
   typename GridT::ValueType at(const openvdb::Vec3d& world, const openvdb::Coord& densityIndex) const {
     if (indexAligned) return accessor.getValue(densityIndex);
-    return openvdb::tools::BoxSampler::sample(accessor, grid->transform().worldToIndex(world));
+    const openvdb::Vec3d index = grid->transform().worldToIndex(world);
+    // Beyond OpenVDB's int32 index space (or NaN): no voxel is there, only the
+    // background. BoxSampler would floor it into an int, which is undefined
+    // behaviour (fuzz_vdb: a colour grid whose transform put a density voxel
+    // at index -8.8e158).
+    constexpr double kIndexLimit = 2.0e9;
+    for (int a = 0; a < 3; ++a)
+      if (!(std::abs(index[a]) < kIndexLimit)) return grid->background();
+    return openvdb::tools::BoxSampler::sample(accessor, index);
   }
 };
 
@@ -164,8 +268,9 @@ struct ColourSource {
 //  1. a grid of that name: vec3 (float/double) or scalar (float/double/half);
 //  2. otherwise `<name>.x/.y/.z`, all three scalar (Houdini's split vectors);
 //  3. a request for one component of such a triple is refused (ask for the base name).
-ColourSource resolveColour(const fs::path& file, const openvdb::GridPtrVec& grids, const std::string& request,
+ColourSource resolveColour(const fs::path& file, VdbGrids& vdb, const std::string& request,
                            const std::string& role, const glm::dmat4& densityWorldFromIndex) {
+  const openvdb::GridPtrVec& grids = vdb.all();
   static const char* kAxes[3] = {".x", ".y", ".z"};
   // A component of a split vector: "Cd.y" with "Cd.x" or "Cd.z" beside it.
   for (const char* axis : kAxes) {
@@ -182,7 +287,7 @@ ColourSource resolveColour(const fs::path& file, const openvdb::GridPtrVec& grid
     }
   }
 
-  if (auto g = findGrid(file, grids, request, role)) {
+  if (auto g = vdb.full(findGrid(file, grids, request, role))) {
     const std::string name = g->getName();
     if (auto v = openvdb::GridBase::constGrid<openvdb::Vec3SGrid>(g)) {
       auto s = std::make_shared<GridSampler<openvdb::Vec3SGrid>>(v, densityWorldFromIndex);
@@ -212,7 +317,7 @@ ColourSource resolveColour(const fs::path& file, const openvdb::GridPtrVec& grid
   ScalarLookup parts[3];
   std::vector<std::string> present, missing;
   for (int a = 0; a < 3; ++a) {
-    auto g = findGrid(file, grids, request + kAxes[a], role);
+    auto g = vdb.full(findGrid(file, grids, request + kAxes[a], role));
     if (!g) {
       missing.push_back(request + kAxes[a]);
       continue;
@@ -239,7 +344,7 @@ enum class ColourRole { Albedo, Emission };
 
 // Fills `field` (3 components) at every stored voxel from `source`, sampled at
 // the voxel centre; clamps to the role's bounds and records one warning per kind.
-void loadColour(const fs::path& file, const openvdb::GridPtrVec& grids, const std::string& request, ColourRole role,
+void loadColour(const fs::path& file, VdbGrids& grids, const std::string& request, ColourRole role,
                 const glm::vec3& defaultEmission, Medium& m, VoxelField& field) {
   const char* roleName = role == ColourRole::Albedo ? "albedo" : "emission";
   ColourSource src = resolveColour(file, grids, request, roleName, m.grid.worldFromIndex());
@@ -361,8 +466,8 @@ Medium readDensity(const fs::path& file, typename GridT::Ptr density, const VdbR
 // ---------------------------------------------------------------------------
 // The refractive index (optional): dense over the grid box, see refractive_index.hpp.
 
-void loadRefractiveIndex(const fs::path& file, const openvdb::GridPtrVec& grids, const std::string& request, Medium& m) {
-  auto g = requireGrid(file, grids, request, "refractive index");
+void loadRefractiveIndex(const fs::path& file, VdbGrids& grids, const std::string& request, Medium& m) {
+  auto g = grids.full(requireGrid(file, grids.all(), request, "refractive index"));
   ScalarLookup lookup = scalarLookup(g, m.grid.worldFromIndex());
   if (!lookup)
     throw InputError(file, fmt::format("grid '{}' ({}) for the refractive index must be a float, double or half scalar grid",
@@ -407,21 +512,22 @@ Medium readVdb(const fs::path& file, const VdbReadOptions& opt) {
   std::error_code ec;
   if (!fs::exists(file, ec)) throw InputError(file, "file not found");
   if (fs::is_directory(file, ec)) throw InputError(file, "is a directory, not a .vdb file");
-  openvdb::GridPtrVec grids;
+  std::optional<VdbGrids> vdb;
   try {
-    openvdb::io::File f(file.string());
-    f.open(false);  // no delayed loading: read everything now, while the file is open
-    grids = *f.getGrids();
-    f.close();
+    vdb.emplace(file);  // the structure walk first (vdb_preflight.hpp), then the grids' metadata
+  } catch (const InputError&) {
+    throw;
   } catch (const std::exception& e) {
     throw InputError(file, fmt::format("not a readable OpenVDB file ({})", e.what()));
   }
 
-  auto densityBase = requireGrid(file, grids, opt.densityGrid, "density");
+  VdbGrids& grids = *vdb;
+  auto densityBase = requireGrid(file, grids.all(), opt.densityGrid, "density");
   if (densityBase->getGridClass() == openvdb::GRID_LEVEL_SET)
     throw InputError(file, fmt::format("grid '{}' is a level set, not a fog volume; convert it first "
                                        "(e.g. openvdb::tools::sdfToFogVolume or Houdini's Convert VDB to Fog)",
                                        opt.densityGrid));
+  densityBase = grids.full(densityBase);
   if (densityBase->activeVoxelCount() > opt.maxActiveVoxels)
     throw InputError(file, fmt::format("grid '{}' is {}: more than the limit of {} active voxels", opt.densityGrid,
                                        describeGrid(*densityBase), opt.maxActiveVoxels));

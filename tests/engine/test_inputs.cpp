@@ -6,6 +6,7 @@
 #include "core/errors.hpp"
 #include "volume/vdb_io.hpp"
 
+#include <fmt/format.h>
 #include <openvdb/openvdb.h>
 #include <openvdb/tools/LevelSetSphere.h>
 
@@ -67,7 +68,10 @@ TEST(VdbInput, TruncatedRealFileIsRefused) {
   std::ifstream in(src, std::ios::binary);
   std::string bytes((std::istreambuf_iterator<char>(in)), {});
   std::ofstream(f, std::ios::binary).write(bytes.data(), std::streamsize(bytes.size() / 2));
-  EXPECT_NE(readError(f).find("not a readable OpenVDB file"), std::string::npos);
+  // The structure walk (vdb_preflight.hpp) finds it before OpenVDB reads a tree.
+  const std::string e = readError(f);
+  EXPECT_NE(e.find("corrupt VDB file: grid 'density' claims to lie at bytes"), std::string::npos) << e;
+  EXPECT_NE(e.find(fmt::format("the end of the file ({})", bytes.size() / 2)), std::string::npos) << e;
 }
 
 TEST(VdbInput, NonScalarDensityIsRefused) {

@@ -6,6 +6,7 @@ add_executable(test_volume
   test_shared_files.cpp
   test_colour_grids.cpp
   test_vdb_output.cpp
+  test_vdb_preflight.cpp
 )
 target_link_libraries(test_volume PRIVATE volstyle_engine GTest::gtest_main)
 target_include_directories(test_volume PRIVATE ${CMAKE_SOURCE_DIR}/tests/common)
