@@ -6,14 +6,13 @@
 # UndefinedBehaviorSanitizer (+ libFuzzer coverage, preset "fuzz"), the unit
 # tests of the former run under the sanitizers, then deterministic bounded
 # libFuzzer runs (tests/fuzz/ci_fuzz.sh: seed 1, a fixed run count, a fresh work
-# corpus, each capped at 120 s) of the spec fuzzer and the image loaders'
-# fuzzer. Measured on this 2-core machine, shared with other builds, from an
-# empty build-fuzz without ccache: 467 s in all (7.8 min); the spec run 150 000
-# executions in 49 s (8882 edges), the image run 8000 in 47 s (170/s; 130/s
-# under heavier load, 1055 edges), no findings. VOLSTYLE_CI_FUZZ_LOADERS=0
-# leaves the image fuzzer out. VOLSTYLE_CI_FUZZ_VDB=1 adds the VDB fuzzer
-# (20 000 runs), which fails: its fixed-seed run stops on OpenVDB 10 bugs
-# (tests/fuzz/known_issues/README.md).
+# corpus, each capped at 120 s) of the spec fuzzer and the image and VDB
+# loaders' fuzzers. Measured on this 2-core machine (session 6, one other
+# fuzzer beside it): the image run 8000 executions in 22 s, the VDB run 20 000
+# in 54 s (7275 edges), no findings; the whole stage from an empty build-fuzz
+# without ccache took 467 s (session 5, before the VDB run was added).
+# VOLSTYLE_CI_FUZZ_LOADERS=0 leaves the image fuzzer out, VOLSTYLE_CI_FUZZ_VDB=0
+# the VDB fuzzer.
 # Not here (see README "Sanitizers and fuzzing"): the whole suite under the
 # sanitizers (clang build of everything ~22 CPU-min, i.e. ~11 min on 2 idle
 # cores, plus the suite itself, ~30 min under ASan): docker/test-sanitizers.sh;
@@ -30,18 +29,13 @@ image_runs="${VOLSTYLE_CI_FUZZ_IMAGE_RUNS:-8000}"
 vdb_runs="${VOLSTYLE_CI_FUZZ_VDB_RUNS:-20000}"
 targets=(spec:"$runs")
 build_targets=(test_jobs test_frames test_farm_slurm_script fuzz_spec)
-# The image loaders' fuzzer only with VOLSTYLE_CI_FUZZ_LOADERS=1: its
-# "fixed-seed" run is not reproducible enough for a gate — in its last CI run it
-# found OIIO 2.4's read_scanlines allocating 2 GiB for a small input
-# (tests/fuzz/known_issues/image/), not fixed yet.
-if [[ "${VOLSTYLE_CI_FUZZ_LOADERS:-0}" == 1 ]]; then
+# The loaders' fuzzers gate CI: every finding so far is fixed and kept as a
+# regression input (tests/fuzz/known_issues/README.md lists what they were).
+if [[ "${VOLSTYLE_CI_FUZZ_LOADERS:-1}" == 1 ]]; then
   targets+=(image:"$image_runs")
   build_targets+=(fuzz_image)
 fi
-# The VDB fuzzer only with VOLSTYLE_CI_FUZZ_VDB=1: its fixed-seed run stops on
-# OpenVDB 10 bugs that our code does not reach around yet (a bool read raw from
-# the file at execution 36, a 2.7 GB string after it: tests/fuzz/known_issues).
-if [[ "${VOLSTYLE_CI_FUZZ_VDB:-0}" == 1 ]]; then
+if [[ "${VOLSTYLE_CI_FUZZ_VDB:-1}" == 1 ]]; then
   targets+=(vdb:"$vdb_runs")
   build_targets+=(fuzz_vdb)
 fi
