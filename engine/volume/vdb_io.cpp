@@ -70,14 +70,14 @@ void requireUsableTransform(const fs::path& file, const openvdb::GridBase& g) {
 }
 
 // The file's grids: every one as metadata (name, type, class, transform, no
-// tree) for choosing by name, and a grid's tree read only when a role needs it
-// — walked first (preflightVdbTree: OpenVDB 10 checks neither its sizes nor its
-// stream), then read by a fresh io::File. OpenVDB never checks its stream: a
-// grid whose tree claims more than its block holds reads on to the end of the
-// file and leaves the stream failed, and the next grid's reads then fill
-// nothing (its lengths stay uninitialised: fuzz_vdb, a 30 KB file whose third
-// grid's transform type came out "2.6 GB long"). A tree volstyle does not load
-// (int, bool, points, ...) is never read: its metadata grid says its type.
+// tree) for choosing by name, and a grid's tree read only when a role needs it:
+// walked first (preflightVdbTree), then read by a fresh io::File. Fresh,
+// because OpenVDB 10 never checks its stream: a grid whose tree claims more
+// than its block holds reads on to the end of the file and leaves the stream
+// failed, and the next grid's reads then fill nothing (its lengths stay
+// uninitialised: fuzz_vdb, a 30 KB file whose third grid's transform type came
+// out "2.6 GB long"). A tree volstyle does not load (int, bool, points, ...) is
+// never read: its metadata grid says its type.
 class VdbGrids {
  public:
   explicit VdbGrids(const fs::path& file) : file_(file) {
@@ -139,11 +139,14 @@ class VdbGrids {
 std::string describeGrid(const openvdb::GridBase& g) {
   openvdb::CoordBBox box = g.evalActiveVoxelBoundingBox();
   openvdb::Index64 voxels = g.activeVoxelCount();
-  if (voxels == 0 && g[openvdb::GridBase::META_FILE_VOXEL_COUNT]) {
-    voxels = openvdb::Index64(g.metaValue<openvdb::Int64>(openvdb::GridBase::META_FILE_VOXEL_COUNT));
-    if (g[openvdb::GridBase::META_FILE_BBOX_MIN] && g[openvdb::GridBase::META_FILE_BBOX_MAX])
-      box = openvdb::CoordBBox(openvdb::Coord(g.metaValue<openvdb::Vec3i>(openvdb::GridBase::META_FILE_BBOX_MIN)),
-                               openvdb::Coord(g.metaValue<openvdb::Vec3i>(openvdb::GridBase::META_FILE_BBOX_MAX)));
+  // getMetadata<T> is null for a missing entry or one of another type (a
+  // corrupt file may store anything under these names).
+  const auto count = g.getMetadata<openvdb::Int64Metadata>(openvdb::GridBase::META_FILE_VOXEL_COUNT);
+  if (voxels == 0 && count) {
+    voxels = openvdb::Index64(count->value());
+    const auto lo = g.getMetadata<openvdb::Vec3IMetadata>(openvdb::GridBase::META_FILE_BBOX_MIN);
+    const auto hi = g.getMetadata<openvdb::Vec3IMetadata>(openvdb::GridBase::META_FILE_BBOX_MAX);
+    if (lo && hi) box = openvdb::CoordBBox(openvdb::Coord(lo->value()), openvdb::Coord(hi->value()));
   }
   return fmt::format("{} with {} active voxels in [{}, {}, {}] -> [{}, {}, {}]", g.valueType(), voxels, box.min().x(),
                      box.min().y(), box.min().z(), box.max().x(), box.max().y(), box.max().z());
