@@ -18,8 +18,9 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   // readVdb's own limit, lowered from 2^31: a flipped byte in a tile's value
   // mask activates millions of voxels (the first finding of the fixed-seed CI
   // run: one byte, 289 s under ASan and coverage, past the 10 s timeout). The
-  // voxel paths past the check are the same for a 32^3 grid (2^15 voxels: 46
-  // executions/s in a 60 s run; 15/s at 2^18 in a 300 s one).
+  // voxel paths past the check are the same for a 32^3 grid (2^15 voxels).
+  // Measured before readVdb read only the named grids: 46 executions/s at
+  // 2^15 against 15/s at 2^18; after it, CI's 20 000 runs take about 55 s.
   opt.maxActiveVoxels = uint64_t(1) << 15;
   if (mode & 1) opt.albedoGrid = "albedo";
   if (mode & 2) opt.emissionGrid = "emission";
