@@ -44,7 +44,11 @@ endfunction()
 # difference is whether a basis coefficient is read or atomically accumulated.
 volstyle_shader(NAME ray_march_forward SOURCE ray_march.comp DEFINES VS_ADJOINT=0)
 volstyle_shader(NAME ray_march_adjoint SOURCE ray_march.comp DEFINES VS_ADJOINT=1)
+# The fast path's field loads through texel buffers (MarchSettings::texelLoads).
+volstyle_shader(NAME ray_march_forward_texels SOURCE ray_march.comp DEFINES VS_ADJOINT=0 VS_TEXEL_FIELDS=1)
+volstyle_shader(NAME ray_march_adjoint_texels SOURCE ray_march.comp DEFINES VS_ADJOINT=1 VS_TEXEL_FIELDS=1)
 volstyle_shader(NAME inscatter         SOURCE inscatter.comp)
+volstyle_shader(NAME inscatter_texels  SOURCE inscatter.comp DEFINES VS_TEXEL_FIELDS=1)
 volstyle_shader(NAME vector_ops        SOURCE vector_ops.comp)
 volstyle_shader(NAME vector_dot        SOURCE vector_dot.comp)
 volstyle_shader(NAME laplacian         SOURCE laplacian.comp)

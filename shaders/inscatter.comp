@@ -8,7 +8,7 @@
 // Shadow rays use the camera march's traversal (volstyle/traversal.glsl: equal
 // steps <= stepIndex with midpoint samples, or the exact cell walk), from the voxel
 // centre to the exit of the basis support (see ray_march.comp).
-#include "volstyle/common.glsl"
+#include "volstyle/common.glsl"  // inscatter_texels: VS_TEXEL_FIELDS (texel_views.hpp)
 #include "volstyle/traversal.glsl"
 
 layout(local_size_x = 64) in;
@@ -57,7 +57,7 @@ void main() {
           float tExit = intersectBox(x, dir, lo, lo + float(VS_OCC_SIZE)).y;
           if (!(tExit > t)) tExit = t;
           bool inGrid = all(greaterThanEqual(b, ivec3(0))) && all(lessThan(b, occDims));
-          if (inGrid && (occupancy.v[b.x + occDims.x * (b.y + occDims.y * b.z)] & VS_OCC_EXTINCTION) == 0u) {
+          if (inGrid && (occupancyAt(occupancy, b.x + occDims.x * (b.y + occDims.y * b.z)) & VS_OCC_EXTINCTION) == 0u) {
             iterSkipTo(it, t, tExit);
             continue;
           }
@@ -66,7 +66,11 @@ void main() {
         BasisTaps taps;
         if (FAST != 0) basisTapsFast(brickTable, gridDims, brickDims, p, BASIS, taps);
         else basisTaps(brickTable, gridDims, brickDims, p, BASIS, taps);
+#ifdef VS_TEXEL_FIELDS
+        tau += (HALF_SIGMA ? sampleScalar(P.sigmaT, taps, true) : sampleScalarTexels(sigmaTexels, taps)) * ds;
+#else
         tau += sampleScalar(P.sigmaT, taps, HALF_SIGMA) * ds;
+#endif
       }
     }
     L += ls.weight.rgb * exp(-tau);

@@ -56,13 +56,25 @@ const bool WIDE = (FAST * WIDE_LOADS) != 0;
 layout(buffer_reference, std430, buffer_reference_align = 16) readonly buffer MarchParamsRef { MarchParams p; };
 layout(push_constant) uniform Push { MarchPush pc; };
 
-// A field as stored: packed halves (fp16), 64-bit loads (fp32, fast path) or
-// 32-bit loads (fp32, naive path). `packedHalf` is a specialisation constant.
-vec3 fieldRGB(uint64_t field, BasisTaps taps, uint base, bool packedHalf) {
+// A field as stored: packed halves (fp16), texel fetches or 64-bit loads (fp32,
+// fast path) or 32-bit loads (fp32, naive path). `packedHalf` is a specialisation
+// constant; `texels` (VS_TEXEL_*) names the view of the same field (at `base`),
+// a constant at every call site, so the unused branches compile away.
+vec3 fieldRGB(uint64_t field, BasisTaps taps, uint base, bool packedHalf, int texels) {
   if (packedHalf) return sampleRGB(field, taps, base, true);
+#ifdef VS_TEXEL_FIELDS
+  if (TEXELS) {
+    if (texels == VS_TEXEL_UNKNOWN0) return sampleRGBTexels(unknown0Texels, taps);
+    if (texels == VS_TEXEL_UNKNOWN1) return sampleRGBTexels(unknown1Texels, taps);
+    if (texels == VS_TEXEL_EMISSION) return sampleRGBTexels(emissionTexels, taps);
+    if (texels == VS_TEXEL_ALBEDO) return sampleRGBTexels(albedoTexels, taps);
+    return sampleRGBTexels(lscatTexels, taps);
+  }
+#endif
   if (WIDE) return sampleRGB64(U64Ref(field), taps, base);
   return sampleRGB(FloatRef(field), taps, base);
 }
+
 
 #if VS_ADJOINT
 // Scatter y (RGB) * w into the coefficients of every basis tap, at block `base`:
@@ -167,6 +179,7 @@ void main() {
   ivec3 gridDims = P.gridDims.xyz, brickDims = P.brickDims.xyz;
   FloatRef unknown = FloatRef(P.unknown);
   uint albedoBase = (MODE == VS_MODE_JOINT) ? P.slotCount * 3u : 0u;
+  const int unknownAlbedoTexels = (MODE == VS_MODE_JOINT) ? VS_TEXEL_UNKNOWN1 : VS_TEXEL_UNKNOWN0;  // the same block
 
   vec3 acc = vec3(0.0);
   float T = 1.0;
@@ -208,7 +221,7 @@ void main() {
           // sample, not the block (the occupancy promise holds per sample).
           ivec3 b = ivec3(floor(p)) >> VS_OCC_SHIFT;
           bool inGrid = all(greaterThanEqual(b, ivec3(0))) && all(lessThan(b, occDims));
-          if (inGrid && (occupancy.v[b.x + occDims.x * (b.y + occDims.y * b.z)] & occupiedBit) == 0u) continue;
+          if (inGrid && (occupancyAt(occupancy, b.x + occDims.x * (b.y + occDims.y * b.z)) & occupiedBit) == 0u) continue;
         }
       } else {
         if (!iterNext(it, t, dt)) break;
@@ -221,7 +234,7 @@ void main() {
         float tExit = intersectBox(origin, dir, lo, lo + float(VS_OCC_SIZE)).y;
         if (!(tExit > t)) tExit = t;  // grazing or degenerate: decide again at the next sample
         bool inGrid = all(greaterThanEqual(b, ivec3(0))) && all(lessThan(b, occDims));
-        if (inGrid && (occupancy.v[b.x + occDims.x * (b.y + occDims.y * b.z)] & occupiedBit) == 0u) {
+        if (inGrid && (occupancyAt(occupancy, b.x + occDims.x * (b.y + occDims.y * b.z)) & occupiedBit) == 0u) {
           // This sample and every other one inside the block add exactly nothing.
           iterSkipTo(it, t, tExit);
           continue;
@@ -239,16 +252,27 @@ void main() {
         if (fastScatter) holdOrFlush(unknown, held, cell, taps, y * ds, vec3(0.0), 0u, false);
         else scatterRGB(unknown, taps, 0u, y * ds);
 #else
-        acc += ds * fieldRGB(P.unknown, taps, 0u, HALF_UNKNOWN);
+        acc += ds * fieldRGB(P.unknown, taps, 0u, HALF_UNKNOWN, VS_TEXEL_UNKNOWN0);
 #endif
         continue;
       }
       // Fast path, sigma_t and Lscat stored fp32: both from their packed copy in
       // 64-bit loads (2 per tap instead of 4; emission needs sigma_t alone, 1 load
       // per tap as it is).
-      const bool packedSL = WIDE && !HALF_SIGMA && !HALF_LSCAT && MODE != VS_MODE_EMISSION;
+      const bool packedSL = (WIDE || TEXELS) && !HALF_SIGMA && !HALF_LSCAT && MODE != VS_MODE_EMISSION;
       float sigma;
       vec3 lsHere = vec3(0.0);
+#ifdef VS_TEXEL_FIELDS
+      if (packedSL) {
+        vec4 sl = sampleSigmaLscatTexels(taps);
+        sigma = sl.x;
+        lsHere = sl.yzw;
+      } else if (!HALF_SIGMA) {
+        sigma = sampleScalarTexels(sigmaTexels, taps);
+      } else {
+        sigma = sampleScalar(P.sigmaT, taps, HALF_SIGMA);
+      }
+#else
       if (packedSL) {
         vec4 sl = sampleSigmaLscat64(U64Ref(P.sigmaLscat), taps);
         sigma = sl.x;
@@ -256,13 +280,14 @@ void main() {
       } else {
         sigma = sampleScalar(P.sigmaT, taps, HALF_SIGMA);
       }
+#endif
       float wT = T * oneMinusExpNeg(sigma * ds);
       if (wT > 0.0) {
         if (MODE == VS_MODE_RENDER) {
 #if !VS_ADJOINT
-          vec3 le = fieldRGB(P.emission, taps, 0u, HALF_EMISSION);
-          vec3 rho = fieldRGB(P.albedo, taps, 0u, HALF_ALBEDO);
-          vec3 ls = packedSL ? lsHere : fieldRGB(P.lscat, taps, 0u, HALF_LSCAT);
+          vec3 le = fieldRGB(P.emission, taps, 0u, HALF_EMISSION, VS_TEXEL_EMISSION);
+          vec3 rho = fieldRGB(P.albedo, taps, 0u, HALF_ALBEDO, VS_TEXEL_ALBEDO);
+          vec3 ls = packedSL ? lsHere : fieldRGB(P.lscat, taps, 0u, HALF_LSCAT, VS_TEXEL_LSCAT);
           acc += wT * (le + rho * ls);
 #endif
         }
@@ -270,7 +295,7 @@ void main() {
         if (fastScatter && MODE != VS_MODE_RENDER) {
           // One held cell for both blocks of JOINT; albedo alone uses block 0.
           vec3 ls = packedSL ? lsHere
-                             : (MODE == VS_MODE_EMISSION) ? vec3(0.0) : fieldRGB(P.lscat, taps, 0u, HALF_LSCAT);
+                             : (MODE == VS_MODE_EMISSION) ? vec3(0.0) : fieldRGB(P.lscat, taps, 0u, HALF_LSCAT, VS_TEXEL_LSCAT);
           vec3 yw1 = (MODE == VS_MODE_ALBEDO) ? y * wT * ls : y * wT;
           holdOrFlush(unknown, held, cell, taps, yw1, y * wT * ls, albedoBase, useSecond);
         } else
@@ -280,15 +305,15 @@ void main() {
 #if VS_ADJOINT
             scatterRGB(unknown, taps, 0u, y * wT);
 #else
-            acc += wT * fieldRGB(P.unknown, taps, 0u, HALF_UNKNOWN);
+            acc += wT * fieldRGB(P.unknown, taps, 0u, HALF_UNKNOWN, VS_TEXEL_UNKNOWN0);
 #endif
           }
           if (MODE == VS_MODE_ALBEDO || MODE == VS_MODE_JOINT) {
-            vec3 ls = packedSL ? lsHere : fieldRGB(P.lscat, taps, 0u, HALF_LSCAT);
+            vec3 ls = packedSL ? lsHere : fieldRGB(P.lscat, taps, 0u, HALF_LSCAT, VS_TEXEL_LSCAT);
 #if VS_ADJOINT
             scatterRGB(unknown, taps, albedoBase, y * wT * ls);
 #else
-            acc += wT * ls * fieldRGB(P.unknown, taps, albedoBase, HALF_UNKNOWN);
+            acc += wT * ls * fieldRGB(P.unknown, taps, albedoBase, HALF_UNKNOWN, unknownAlbedoTexels);
 #endif
           }
         }

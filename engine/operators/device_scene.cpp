@@ -1,5 +1,7 @@
 #include "operators/device_scene.hpp"
 
+#include "operators/texel_views.hpp"
+
 #include <volstyle/gpu_layout.h>
 
 #include <fmt/format.h>
@@ -49,6 +51,16 @@ DeviceScene::DeviceScene(const vk::Context& ctx, const Medium& medium, const Env
   if (!medium.refractiveIndex.empty()) refractiveIndex = makeBuffer(ctx, medium.refractiveIndex.values, "refractive index");
   sigmaHost_ = medium.sigmaT.values;
   packSigmaLscat(std::vector<float>(grid_.slotCount() * 3, 0.0f));
+}
+
+DeviceScene::~DeviceScene() = default;
+
+TexelViews* DeviceScene::texelViews() {
+  if (!texelViewsChecked_) {
+    texelViewsChecked_ = true;
+    if (TexelViews::available(*this)) texelViews_ = std::make_unique<TexelViews>(*this);
+  }
+  return texelViews_.get();
 }
 
 void DeviceScene::packSigmaLscat(const std::vector<float>& ls) {
@@ -133,7 +145,14 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
   p.stepIndex = float(settings.shadowStepIndex());
   vk::DeviceBuffer paramBuf(ctx_, sizeof(p), "inscatter params");
   paramBuf.upload(&p, sizeof(p));
-  vk::Kernel kernel(ctx_, "inscatter", {0, int32_t(settings.basis), settings.naive ? 0 : 1, int32_t(settings.traversal), int32_t(storage_.halfMask())}, sizeof(gpu::InscatterPush));
+  // Texel loads of sigma_t, the brick table and occupancy on the fast path, as in
+  // RayOperator (texel_views.hpp); the sums are the same.
+  TexelViews* texels = settings.texelLoads && !settings.naive ? texelViews() : nullptr;
+  vk::Kernel kernel(ctx_, texels ? "inscatter_texels" : "inscatter",
+                    {0, int32_t(settings.basis), settings.naive ? 0 : 1, int32_t(settings.traversal),
+                     int32_t(storage_.halfMask())},
+                    sizeof(gpu::InscatterPush), texels ? VS_TEXEL_BINDINGS : 0);
+  const std::vector<::vk::BufferView> views = texels ? texels->forDispatch(nullptr) : std::vector<::vk::BufferView>{};
   // Chunks of lights per dispatch keep each invocation short (GPU watchdogs; and
   // lavapipe was seen to return too small sums for one dispatch with thousands of
   // lights per thread, while chunked dispatches agree with the CPU twin).
@@ -142,12 +161,12 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
     vk::Recorder r(cmd);
     if (samples.empty()) {
       gpu::InscatterPush push{paramBuf.address(), 0, 0, 0, 0};
-      r.dispatch1D(kernel, push, grid_.slotCount(), 64);
+      r.dispatch1D(kernel, push, grid_.slotCount(), 64, views);
     }
     for (uint32_t first = 0; first < samples.size(); first += kLightsPerDispatch) {
       uint32_t count = std::min<uint32_t>(kLightsPerDispatch, uint32_t(samples.size()) - first);
       gpu::InscatterPush push{paramBuf.address(), first, count, first > 0 ? 1u : 0u, 0};
-      r.dispatch1D(kernel, push, grid_.slotCount(), 64);
+      r.dispatch1D(kernel, push, grid_.slotCount(), 64, views);
     }
     if (half) packer_->record(r, accum, lscat, grid_.slotCount() * 3);
     r.finish();

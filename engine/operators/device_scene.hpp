@@ -14,11 +14,14 @@
 
 namespace volstyle {
 
+class TexelViews;
+
 class DeviceScene {
  public:
   // `storage`: which fields are stored as packed halves (its `unknown` member is
   // the RayOperator's business); default all fp32.
   DeviceScene(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env, StoragePrecision storage = {});
+  ~DeviceScene();
 
   const vk::Context& context() const { return ctx_; }
   const SparseGrid& grid() const { return grid_; }
@@ -51,6 +54,11 @@ class DeviceScene {
   // Fraction of blocks whose VS_OCC_EXTINCTION bit is clear: what the fast march may skip.
   double skippableBlockFraction() const { return skippableFraction_; }
 
+  // Texel views of these fields (and of unknown vectors) for the texel-load
+  // shaders, shared by every operator on this scene; null when the device or the
+  // scene's size does not allow them (texel_views.hpp).
+  TexelViews* texelViews();
+
   // The occupancy grid of `grid` with extinction `sigmaT` (per slot), on the host.
   static std::vector<uint32_t> occupancyGrid(const SparseGrid& grid, const std::vector<float>& sigmaT);
 
@@ -62,6 +70,8 @@ class DeviceScene {
   void packSigmaLscat(const std::vector<float>& lscatValues);
   std::vector<float> sigmaHost_;  // sigma_t per slot as last uploaded (for packSigmaLscat)
   double skippableFraction_ = 0.0;
+  std::unique_ptr<TexelViews> texelViews_;
+  bool texelViewsChecked_ = false;
   const vk::Context& ctx_;
   SparseGrid grid_;
   EnvironmentMap env_;

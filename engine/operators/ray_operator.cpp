@@ -4,6 +4,7 @@
 
 #include "linalg/device_vectors.hpp"
 #include "operators/refraction_setup.hpp"
+#include "operators/texel_views.hpp"
 
 #include <cmath>
 #include <stdexcept>
@@ -34,6 +35,7 @@ RayOperator::RayOperator(DeviceScene& scene, std::vector<Camera> views, MarchSet
     refractionParams_ = vk::DeviceBuffer(scene_.context(), sizeof(rp), "refraction params");
     refractionParams_.upload(&rp, sizeof(rp));
   }
+  if (settings_.texelLoads && !settings_.naive) texels_ = scene_.texelViews();  // null where not offered
   for (const auto& cam : views_) {
     pixelOffset_.push_back(pixelCount_);
     gpu::MarchParams p{};
@@ -81,8 +83,10 @@ const vk::Kernel& RayOperator::kernel(bool adjoint, int mode) {
                               int32_t(settings_.storage.halfMask() & (adjoint ? ~VS_HALF_UNKNOWN : ~0u)),  // VS_SC_PRECISION
                               scene_.hasRefraction() ? 1 : 0,                                              // VS_SC_REFRACT
                               settings_.wideLoads ? 1 : 0};                                                 // VS_SC_WIDE_LOADS
-    k = std::make_unique<vk::Kernel>(scene_.context(), adjoint ? "ray_march_adjoint" : "ray_march_forward", spec,
-                                     sizeof(gpu::MarchPush));
+    std::string name = adjoint ? "ray_march_adjoint" : "ray_march_forward";
+    if (texels_) name += "_texels";  // texel_views.hpp
+    k = std::make_unique<vk::Kernel>(scene_.context(), name, spec, sizeof(gpu::MarchPush),
+                                     texels_ ? VS_TEXEL_BINDINGS : 0);
   }
   return *k;
 }
@@ -100,13 +104,14 @@ vk::DeviceBuffer& RayOperator::params(Pass pass, int mode, uint64_t unknownAddr,
 }
 
 void RayOperator::recordMarch(vk::Recorder& r, Pass pass, int mode, uint64_t unknownAddr, uint64_t pixelAddr,
-                              size_t first, size_t count) {
+                              size_t first, size_t count, const vk::DeviceBuffer* unknown) {
   vk::DeviceBuffer& buf = params(pass, mode, unknownAddr, pixelAddr);
   const vk::Kernel& k = kernel(pass == Pass::Adjoint, mode);
+  const std::vector<::vk::BufferView> views = texels_ ? texels_->forDispatch(unknown) : std::vector<::vk::BufferView>{};
   const size_t end = first + std::min(count, views_.size() - std::min(first, views_.size()));
   for (size_t v = first; v < end; ++v) {
     gpu::MarchPush push{buf.address() + v * sizeof(gpu::MarchParams)};
-    r.dispatch(k, push, (views_[v].width + 7) / 8, (views_[v].height + 7) / 8, 1);
+    r.dispatch(k, push, views, (views_[v].width + 7) / 8, (views_[v].height + 7) / 8, 1);
   }
 }
 
@@ -116,7 +121,7 @@ void RayOperator::recordRender(vk::Recorder& r, vk::DeviceBuffer& pixels) {
 
 void RayOperator::recordW(vk::Recorder& r, Linearisation l, const vk::DeviceBuffer& x, vk::DeviceBuffer& y) {
   if (!packer_) {
-    recordMarch(r, Pass::Forward, int(l), x.address(), y.address());
+    recordMarch(r, Pass::Forward, int(l), x.address(), y.address(), 0, SIZE_MAX, &x);
     return;
   }
   // Sized once for the largest unknown space (Joint), so a batch that records W for

@@ -22,6 +22,7 @@
 namespace volstyle {
 
 class DeviceVectors;
+class TexelViews;
 
 class RayOperator {
  public:
@@ -34,6 +35,9 @@ class RayOperator {
   const std::vector<Camera>& views() const { return views_; }
   size_t pixelOffset(size_t view) const { return pixelOffset_[view]; }
   const MarchSettings& settings() const { return settings_; }
+  // Whether the march reads its fields through texel buffers (settings().texelLoads,
+  // the fast path, a device that offers it and fields within its texel limit).
+  bool texelLoads() const { return texels_ != nullptr; }
   DeviceScene& scene() { return scene_; }
 
   // Full single-scattering render of every view into `pixels` (residualSize floats).
@@ -58,9 +62,11 @@ class RayOperator {
   const vk::Kernel& kernel(bool adjoint, int mode);
   // Writes this pass's per-view parameter blocks and returns their buffer.
   vk::DeviceBuffer& params(Pass pass, int mode, uint64_t unknownAddr, uint64_t pixelAddr);
-  // Dispatches views [first, first + count) (all by default).
+  // Dispatches views [first, first + count) (all by default). `unknown`: the
+  // buffer at unknownAddr when the march reads it as fp32 (texel views of it).
   void recordMarch(vk::Recorder& r, Pass pass, int mode, uint64_t unknownAddr, uint64_t pixelAddr, size_t first = 0,
-                   size_t count = SIZE_MAX);
+                   size_t count = SIZE_MAX, const vk::DeviceBuffer* unknown = nullptr);
+
 
   DeviceScene& scene_;
   std::vector<Camera> views_;
@@ -73,6 +79,7 @@ class RayOperator {
   std::unique_ptr<DeviceVectors> vectors_;
   std::unique_ptr<HalfPacker> packer_;  // fp16 unknowns only
   vk::DeviceBuffer packedUnknown_;      // x as packed halves, for the forward W
+  TexelViews* texels_ = nullptr;  // the scene's, when this operator reads fields through texel buffers
   vk::DeviceBuffer refractionParams_;  // gpu::RefractionParams when the scene refracts (refraction_setup.hpp)
 };
 

@@ -5,6 +5,7 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <cstring>
 #include <stdexcept>
 
@@ -22,7 +23,8 @@ DeviceBuffer::DeviceBuffer(const Context& ctx, size_t bytes, std::string label) 
   using U = ::vk::BufferUsageFlagBits;
   buffer_ = ::vk::raii::Buffer(ctx.device(), ::vk::BufferCreateInfo({}, bytes_,
                                                                   U::eStorageBuffer | U::eShaderDeviceAddress |
-                                                                      U::eTransferSrc | U::eTransferDst));
+                                                                      U::eUniformTexelBuffer | U::eTransferSrc |
+                                                                      U::eTransferDst));
   auto req = buffer_.getMemoryRequirements();
   using M = ::vk::MemoryPropertyFlagBits;
   uint32_t type = ctx.findMemoryType(req.memoryTypeBits, M::eDeviceLocal | M::eHostVisible | M::eHostCoherent);
@@ -45,6 +47,7 @@ DeviceBuffer::DeviceBuffer(const Context& ctx, size_t bytes, std::string label) 
   buffer_.bindMemory(*memory_, 0);
   mapped_ = memory_.mapMemory(0, bytes_);
   address_ = ctx.device().getBufferAddress(::vk::BufferDeviceAddressInfo(*buffer_));
+  ctx_ = &ctx;
   size_t live = gLiveBytes += bytes_;
   size_t peak = gPeakBytes.load();
   while (live > peak && !gPeakBytes.compare_exchange_weak(peak, live)) {
@@ -62,16 +65,31 @@ DeviceBuffer& DeviceBuffer::operator=(DeviceBuffer&& o) noexcept {
     bytes_ = o.bytes_;
     address_ = o.address_;
     label_ = std::move(o.label_);
+    ctx_ = o.ctx_;
+    texelViews_ = std::move(o.texelViews_);
     o.mapped_ = nullptr;
     o.bytes_ = 0;
     o.address_ = 0;
+    o.texelViews_.clear();
   }
   return *this;
 }
 
 DeviceBuffer::~DeviceBuffer() { release(); }
 
+::vk::BufferView DeviceBuffer::texelView(::vk::Format format, size_t offset, size_t texelBytes) const {
+  for (const auto& v : texelViews_)
+    if (v.format == format && v.offset == offset) return *v.view;
+  if (!valid() || offset + texelBytes > bytes_)
+    throw std::logic_error(fmt::format("buffer '{}': no texel of {} bytes at offset {}", label_, texelBytes, offset));
+  const size_t texels = std::min<size_t>((bytes_ - offset) / texelBytes, ctx_->maxTexelBufferElements());
+  ::vk::BufferViewCreateInfo info({}, *buffer_, format, offset, texels * texelBytes);
+  texelViews_.push_back({format, offset, ::vk::raii::BufferView(ctx_->device(), info)});
+  return *texelViews_.back().view;
+}
+
 void DeviceBuffer::release() {
+  texelViews_.clear();
   if (address_ != 0) gLiveBytes -= bytes_;
   buffer_ = nullptr;
   memory_ = nullptr;  // unmaps implicitly

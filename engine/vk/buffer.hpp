@@ -14,6 +14,7 @@
 #include <cstdint>
 #include <span>
 #include <string>
+#include <vector>
 
 namespace volstyle::vk {
 
@@ -29,6 +30,11 @@ class DeviceBuffer {
   uint64_t address() const { return address_; }
   const std::string& label() const { return label_; }
   bool valid() const { return address_ != 0; }
+  // A uniform texel-buffer view of this buffer from byte `offset` as `format`
+  // (`texelBytes` per texel), whole texels up to the end (at most the device's
+  // texel limit). Made on first use and kept with the buffer, so that it lives
+  // exactly as long as the memory it views (operators/texel_views.hpp).
+  ::vk::BufferView texelView(::vk::Format format, size_t offset, size_t texelBytes) const;
 
   template <class T>
   std::span<T> view() { return {static_cast<T*>(mapped_), bytes_ / sizeof(T)}; }
@@ -53,6 +59,13 @@ class DeviceBuffer {
   size_t bytes_ = 0;
   uint64_t address_ = 0;
   std::string label_;
+  const Context* ctx_ = nullptr;
+  struct TexelView {
+    ::vk::Format format;
+    size_t offset;
+    ::vk::raii::BufferView view;
+  };
+  mutable std::vector<TexelView> texelViews_;  // released before the buffer
 };
 
 }  // namespace volstyle::vk

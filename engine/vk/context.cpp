@@ -167,6 +167,18 @@ Context::Context(const ContextOptions& options) : validation_(options.validation
   features.pNext = &v12;
   v12.pNext = &atomics;
   std::vector<const char*> extensions = {VK_EXT_SHADER_ATOMIC_FLOAT_EXTENSION_NAME};
+  // Texel-buffer field loads (optional): on lavapipe a texelFetch is one SIMD
+  // gather where a buffer load is a loop over the lanes per 64-bit word.
+  {
+    using F = ::vk::FormatFeatureFlagBits;
+    bool formats = true;
+    for (::vk::Format f : {::vk::Format::eR32Uint, ::vk::Format::eR32Sfloat, ::vk::Format::eR32G32B32Sfloat,
+                           ::vk::Format::eR32G32B32A32Sfloat})
+      formats = formats && bool(physical_.getFormatProperties(f).bufferFeatures & F::eUniformTexelBuffer);
+    texelFieldLoads_ = formats && hasExtension(physical_, VK_KHR_PUSH_DESCRIPTOR_EXTENSION_NAME);
+    maxTexelBufferElements_ = physical_.getProperties().limits.maxTexelBufferElements;
+    if (texelFieldLoads_) extensions.push_back(VK_KHR_PUSH_DESCRIPTOR_EXTENSION_NAME);
+  }
   ::vk::DeviceCreateInfo deviceInfo({}, queueInfo, {}, extensions, nullptr, &features);
   device_ = ::vk::raii::Device(physical_, deviceInfo);
   queue_ = device_.getQueue(queueFamily_, 0);

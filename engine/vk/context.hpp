@@ -77,6 +77,13 @@ class Context {
 
   uint32_t findMemoryType(uint32_t typeBits, ::vk::MemoryPropertyFlags wanted) const;
 
+  // Whether shaders can read fields through uniform texel buffers bound by push
+  // descriptors (VK_KHR_push_descriptor, and R32_UINT, R32_SFLOAT,
+  // R32G32B32_SFLOAT and R32G32B32A32_SFLOAT as uniform texel buffers), and how
+  // many texels one such buffer may hold. See MarchSettings::texelLoads.
+  bool texelFieldLoads() const { return texelFieldLoads_; }
+  uint64_t maxTexelBufferElements() const { return maxTexelBufferElements_; }
+
  private:
   static VKAPI_ATTR VkBool32 VKAPI_CALL onMessage(VkDebugUtilsMessageSeverityFlagBitsEXT severity,
                                                   VkDebugUtilsMessageTypeFlagsEXT types,
@@ -94,6 +101,8 @@ class Context {
   DeviceReport selected_;
   std::string selectionReason_;
   ::vk::PhysicalDeviceMemoryProperties memoryProperties_;
+  bool texelFieldLoads_ = false;
+  uint64_t maxTexelBufferElements_ = 0;
   mutable std::mutex messagesMutex_;
   std::vector<std::string> messages_;
 };

@@ -82,9 +82,10 @@ int main(int argc, char** argv) {
   // affect both alike.
   MarchSettings naiveMarch = march;
   naiveMarch.naive = true;
-  MarchSettings narrowMarch = march;
-  narrowMarch.wideLoads = false;  // the fast path without 64-bit loads: what that lever buys
-  RayOperator fastOp(scene, cams, march), naiveOp(scene, cams, naiveMarch), narrowOp(scene, cams, narrowMarch);
+  MarchSettings bufferMarch = march;
+  bufferMarch.texelLoads = false;  // the fast path with 64-bit buffer loads instead of texel fetches: what that lever buys
+  RayOperator fastOp(scene, cams, march), naiveOp(scene, cams, naiveMarch), bufferOp(scene, cams, bufferMarch);
+  std::cout << fmt::format("fast path field loads: {}\n", fastOp.texelLoads() ? "texel fetches" : "64-bit buffer loads (no texel support)");
   const Linearisation lin = Linearisation::Joint;
   volstyle::vk::DeviceBuffer x(ctx, fastOp.unknownSize(lin) * 4, "x"), y(ctx, fastOp.residualSize() * 4, "y");
   volstyle::vk::DeviceBuffer xt(ctx, fastOp.unknownSize(lin) * 4, "xt"), px(ctx, fastOp.residualSize() * 4, "px");
@@ -93,7 +94,7 @@ int main(int argc, char** argv) {
   double t[3][3] = {}, cpu[3][3] = {};
   for (int rep = 0; rep <= reps; ++rep)
     for (int k = 0; k < 3; ++k) {
-      RayOperator& op = k == 0 ? fastOp : k == 1 ? naiveOp : narrowOp;
+      RayOperator& op = k == 0 ? fastOp : k == 1 ? naiveOp : bufferOp;
       double c0 = 0;
       auto time = [&](auto f) {
         c0 = processCpuSeconds();
@@ -116,7 +117,7 @@ int main(int argc, char** argv) {
         cpu[k][2] += cc / reps;
       }
     }
-  const char* pathName[3] = {"fast", "naive", "fast32"};  // fast32: fast path, 32-bit loads
+  const char* pathName[3] = {"fast", "naive", "fastbuf"};  // fastbuf: fast path, 64-bit buffer loads
   for (int k = 0; k < 3; ++k)
     std::cout << fmt::format("{:<8} W {:8.4f} s   Wt {:8.4f} s   render {:8.4f} s   Wt/W {:.2f}\n", pathName[k],
                              t[k][0], t[k][1], t[k][2], t[k][1] / t[k][0]);
@@ -127,7 +128,7 @@ int main(int argc, char** argv) {
                              pathName[k], cpu[k][0], cpu[k][1], cpu[k][2], cpu[k][1] / cpu[k][0]);
   std::cout << fmt::format("fast/naive, process CPU: W {:.3f}  Wt {:.3f}  render {:.3f}\n", cpu[0][0] / cpu[1][0],
                            cpu[0][1] / cpu[1][1], cpu[0][2] / cpu[1][2]);
-  std::cout << fmt::format("fast/fast32 (64-bit loads on/off), process CPU: W {:.3f}  Wt {:.3f}  render {:.3f}\n",
+  std::cout << fmt::format("fast/fastbuf (texel fetches vs 64-bit buffer loads), process CPU: W {:.3f}  Wt {:.3f}  render {:.3f}\n",
                            cpu[0][0] / cpu[2][0], cpu[0][1] / cpu[2][1], cpu[0][2] / cpu[2][2]);
 
   if (operatorsOnly) return 0;

@@ -4,6 +4,8 @@
 //    naive march (MarchSettings::naive): W and renders bit for bit (skipped
 //    samples contribute exactly zero), Wᵀ to float rounding (the sums are
 //    ordered differently), for every linearisation and both bases;
+//  - the fast march's field loads through texel buffers against the same march
+//    with buffer loads (MarchSettings::texelLoads): W and renders bit for bit;
 //  - host-executed vector work (lavapipe) against the compute kernels.
 #include "device_fixture.hpp"
 
@@ -43,7 +45,12 @@ TEST_P(FastPathTest, FastMarchMatchesNaiveMarch) {
   std::cout << "skippable 4^3 blocks: " << scene.skippableBlockFraction() << "\n";
   EXPECT_GT(scene.skippableBlockFraction(), 0.2);
   scene.computeInscatter(sampleLightDirections(env, {}, 8, 2), fast);
-  RayOperator fastOp(scene, views, fast), naiveOp(scene, views, naive);
+  MarchSettings buffers = fast;
+  buffers.texelLoads = false;
+  RayOperator fastOp(scene, views, fast), naiveOp(scene, views, naive), bufferOp(scene, views, buffers);
+  EXPECT_EQ(fastOp.texelLoads(), context().texelFieldLoads());
+  EXPECT_FALSE(bufferOp.texelLoads());
+  EXPECT_FALSE(naiveOp.texelLoads());
 
   std::vector<float> x(fastOp.unknownSize(lin)), y(fastOp.residualSize());
   for (auto& v : x) v = u(rng);
@@ -68,10 +75,25 @@ TEST_P(FastPathTest, FastMarchMatchesNaiveMarch) {
   double wErr = relativeRms(toDouble(b), toDouble(a));
   EXPECT_LE(wErr, 1e-6);
   EXPECT_LE(wtErr, 1e-5);
+  // Texel fetches return the stored floats: the same march with buffer loads
+  // gives the same W bit for bit, and Wᵀ to the rounding of its atomics' order.
+  vk::DeviceBuffer wb(context(), y.size() * 4, "W buffer loads"), tb(context(), x.size() * 4, "Wt buffer loads");
+  bufferOp.applyW(lin, xb, wb);
+  bufferOp.applyWt(lin, yb, tb);
+  auto c = wb.view<const float>();
+  size_t differingLoads = 0;
+  for (size_t i = 0; i < a.size(); ++i) differingLoads += a[i] != c[i] ? 1 : 0;
+  EXPECT_EQ(differingLoads, 0u) << "W with texel loads vs buffer loads";
+  EXPECT_LE(relativeRms(toDouble(tb.view<const float>()), toDouble(tf.view<const float>())), 1e-6);
   if (lin != Linearisation::Extinction) {
     fastOp.render(wf);
     naiveOp.render(wn);
     EXPECT_LE(relativeRms(toDouble(wn.view<const float>()), toDouble(wf.view<const float>())), 1e-6);
+    bufferOp.render(wb);
+    auto rf = wf.view<const float>(), rb = wb.view<const float>();
+    size_t differingRender = 0;
+    for (size_t i = 0; i < rf.size(); ++i) differingRender += rf[i] != rb[i] ? 1 : 0;
+    EXPECT_EQ(differingRender, 0u) << "render with texel loads vs buffer loads";
   }
 }
 

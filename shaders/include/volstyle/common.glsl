@@ -5,17 +5,57 @@
 
 #include "gpu_layout.h"
 
+// Texel-buffer loads: the *_texels variants of ray_march.comp are compiled with
+// VS_TEXEL_FIELDS defined (shaders/CMakeLists.txt) and get these views bound by
+// RayOperator (MarchSettings::texelLoads; fast path only). On lavapipe a buffer load whose address differs per
+// lane is a loop over the SIMD lanes per 64-bit word, each turn a store and reload
+// of the vector through the stack, where a texelFetch is one unrolled gather of a
+// whole texel (RGBA32F: 17 ns as two 64-bit loads, 5-7 ns fetched, measured on
+// lavapipe). The values are the stored floats either way, bit for bit.
+#ifdef VS_TEXEL_FIELDS
+layout(set = 0, binding = VS_TEXEL_BRICKS) uniform usamplerBuffer brickTexels;
+layout(set = 0, binding = VS_TEXEL_OCCUPANCY) uniform usamplerBuffer occupancyTexels;
+layout(set = 0, binding = VS_TEXEL_SIGMA) uniform samplerBuffer sigmaTexels;
+layout(set = 0, binding = VS_TEXEL_SIGMA_LSCAT) uniform samplerBuffer sigmaLscatTexels;
+layout(set = 0, binding = VS_TEXEL_UNKNOWN0) uniform samplerBuffer unknown0Texels;
+layout(set = 0, binding = VS_TEXEL_UNKNOWN1) uniform samplerBuffer unknown1Texels;
+layout(set = 0, binding = VS_TEXEL_EMISSION) uniform samplerBuffer emissionTexels;
+layout(set = 0, binding = VS_TEXEL_ALBEDO) uniform samplerBuffer albedoTexels;
+layout(set = 0, binding = VS_TEXEL_LSCAT) uniform samplerBuffer lscatTexels;
+const bool TEXELS = true;
+#else
+const bool TEXELS = false;
+#endif
+
 layout(buffer_reference, std430, buffer_reference_align = 4) buffer FloatRef { float v[]; };
 layout(buffer_reference, std430, buffer_reference_align = 4) buffer UintRef { uint v[]; };
 layout(buffer_reference, std430, buffer_reference_align = 16) buffer Vec4Ref { vec4 v[]; };
 layout(buffer_reference, std430, buffer_reference_align = 16) buffer IVec4Ref { ivec4 v[]; };
+
+// Entry i of the brick table.
+uint brickAt(UintRef brickTable, uint i) {
+#ifdef VS_TEXEL_FIELDS
+  return texelFetch(brickTexels, int(i)).x;
+#else
+  return brickTable.v[i];
+#endif
+}
+
+// Occupancy bits of 4^3 block i (VS_OCC_*).
+uint occupancyAt(UintRef occupancy, uint i) {
+#ifdef VS_TEXEL_FIELDS
+  return texelFetch(occupancyTexels, int(i)).x;
+#else
+  return occupancy.v[i];
+#endif
+}
 
 // Storage slot of voxel v (index space relative to the grid origin), or VS_INVALID
 // when v lies outside the grid or in a brick that is not stored (value 0 there).
 uint voxelSlot(UintRef brickTable, ivec3 gridDims, ivec3 brickDims, ivec3 v) {
   if (any(lessThan(v, ivec3(0))) || any(greaterThanEqual(v, gridDims))) return VS_INVALID;
   ivec3 b = v >> VS_BRICK_SHIFT;
-  uint brick = brickTable.v[b.x + brickDims.x * (b.y + brickDims.y * b.z)];
+  uint brick = brickAt(brickTable, b.x + brickDims.x * (b.y + brickDims.y * b.z));
   if (brick == VS_INVALID) return VS_INVALID;
   ivec3 l = v & (VS_BRICK_SIZE - 1);
   return brick * VS_BRICK_VOXELS + uint(l.x + VS_BRICK_SIZE * (l.y + VS_BRICK_SIZE * l.z));
@@ -63,7 +103,7 @@ void basisTapsFast(UintRef brickTable, ivec3 gridDims, ivec3 brickDims, vec3 p, 
     return;
   }
   ivec3 b = v0 >> VS_BRICK_SHIFT;
-  uint brick = brickTable.v[b.x + brickDims.x * (b.y + brickDims.y * b.z)];
+  uint brick = brickAt(brickTable, b.x + brickDims.x * (b.y + brickDims.y * b.z));
   uint base = brick * VS_BRICK_VOXELS + uint(l.x + VS_BRICK_SIZE * (l.y + VS_BRICK_SIZE * l.z));
   vec3 f = p - fl;
   taps.count = 8;
@@ -201,6 +241,38 @@ vec4 sampleSigmaLscat64(U64Ref packed, BasisTaps taps) {
   }
   return s;
 }
+
+#ifdef VS_TEXEL_FIELDS
+// Texel twins of sampleScalar, sampleRGB64 and sampleSigmaLscat64: the same
+// products summed in the same order, so bit-identical results. Constant loop
+// bounds as in sampleRGB64.
+float sampleScalarTexels(samplerBuffer field, BasisTaps taps) {
+  float s = 0.0;
+  for (int c = 0; c < 8; ++c) {
+    uint slot = taps.slot[c];
+    if (c < taps.count && slot != VS_INVALID) s += taps.weight[c] * texelFetch(field, int(slot)).x;
+  }
+  return s;
+}
+
+vec3 sampleRGBTexels(samplerBuffer field, BasisTaps taps) {
+  vec3 s = vec3(0.0);
+  for (int c = 0; c < 8; ++c) {
+    uint slot = taps.slot[c];
+    if (c < taps.count && slot != VS_INVALID) s += taps.weight[c] * texelFetch(field, int(slot)).rgb;
+  }
+  return s;
+}
+
+vec4 sampleSigmaLscatTexels(BasisTaps taps) {
+  vec4 s = vec4(0.0);
+  for (int c = 0; c < 8; ++c) {
+    uint slot = taps.slot[c];
+    if (c < taps.count && slot != VS_INVALID) s += taps.weight[c] * texelFetch(sigmaLscatTexels, int(slot));
+  }
+  return s;
+}
+#endif
 
 // Support of the basis functions of voxels 0..dims-1 along each axis:
 // [basisLo, dims + basisHi]. Box samples then land on voxel centres for

@@ -56,6 +56,22 @@ struct ivec4 { int32_t x, y, z, w; };
 #define VS_SC_REFRACT 5  // 1: camera rays bend in the refractive-index field (refraction.glsl); 0: straight
 #define VS_SC_WIDE_LOADS 6  // fast path, fp32 fields only: 1 = 64-bit field loads (sampleRGB64, sampleSigmaLscat64); 0 = 32-bit
 
+// Texel-buffer bindings of the ray_march_*_texels shaders (set 0, push descriptors;
+// MarchSettings::texelLoads).
+// Each views one buffer of the scene or one block of the unknowns, indexed by slot
+// (the brick table and occupancy by their own index); an unused binding holds a
+// placeholder view.
+#define VS_TEXEL_BRICKS 0       // R32_UINT: brick table
+#define VS_TEXEL_OCCUPANCY 1    // R32_UINT: occupancy bits of the 4^3 blocks
+#define VS_TEXEL_SIGMA 2        // R32_SFLOAT: sigma_t
+#define VS_TEXEL_SIGMA_LSCAT 3  // R32G32B32A32_SFLOAT: (sigma_t, Lscat.rgb), the packed copy
+#define VS_TEXEL_UNKNOWN0 4     // R32G32B32_SFLOAT: x, block 0
+#define VS_TEXEL_UNKNOWN1 5     // R32G32B32_SFLOAT: x, block 1 (albedo of JOINT)
+#define VS_TEXEL_EMISSION 6     // R32G32B32_SFLOAT
+#define VS_TEXEL_ALBEDO 7       // R32G32B32_SFLOAT
+#define VS_TEXEL_LSCAT 8        // R32G32B32_SFLOAT
+#define VS_TEXEL_BINDINGS 9
+
 // Storage precision per field group (engine/operators/storage_precision.hpp): a set
 // bit means the field is stored as IEEE halves, two per 32-bit word (element i in
 // bits 16*(i&1) of word i/2), read with unpackHalf2x16; every sum stays fp32.

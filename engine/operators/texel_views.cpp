@@ -1,0 +1,34 @@
+#include "operators/texel_views.hpp"
+
+namespace volstyle {
+
+TexelViews::TexelViews(DeviceScene& scene)
+    : scene_(scene), placeholder_(scene.context(), 48, "texel placeholder") {}  // 48: whole R32, RGB32 and RGBA32 texels
+
+bool TexelViews::available(const DeviceScene& scene) {
+  const vk::Context& ctx = scene.context();
+  if (!ctx.texelFieldLoads()) return false;
+  const uint64_t limit = ctx.maxTexelBufferElements();
+  return scene.slotCount() <= limit && scene.brickTable.size() / 4 <= limit && scene.occupancy.size() / 4 <= limit;
+}
+
+std::vector<::vk::BufferView> TexelViews::forDispatch(const vk::DeviceBuffer* unknown) {
+  using F = ::vk::Format;
+  std::vector<::vk::BufferView> v(VS_TEXEL_BINDINGS);
+  v[VS_TEXEL_BRICKS] = scene_.brickTable.texelView(F::eR32Uint, 0, 4);
+  v[VS_TEXEL_OCCUPANCY] = orPlaceholder(scene_.occupancy).texelView(F::eR32Uint, 0, 4);
+  v[VS_TEXEL_SIGMA] = orPlaceholder(scene_.sigmaT).texelView(F::eR32Sfloat, 0, 4);
+  v[VS_TEXEL_SIGMA_LSCAT] = orPlaceholder(scene_.sigmaLscat).texelView(F::eR32G32B32A32Sfloat, 0, 16);
+  v[VS_TEXEL_EMISSION] = orPlaceholder(scene_.emission).texelView(F::eR32G32B32Sfloat, 0, 12);
+  v[VS_TEXEL_ALBEDO] = orPlaceholder(scene_.albedo).texelView(F::eR32G32B32Sfloat, 0, 12);
+  v[VS_TEXEL_LSCAT] = orPlaceholder(scene_.lscat).texelView(F::eR32G32B32Sfloat, 0, 12);
+  // Block 1 of the unknowns starts at slotCount * 12 bytes, a multiple of 16
+  // (slotCount is a multiple of 512): any texel offset alignment is met.
+  const size_t block = scene_.slotCount() * 12;
+  const bool twoBlocks = unknown != nullptr && unknown->size() >= 2 * block;
+  v[VS_TEXEL_UNKNOWN0] = (unknown ? *unknown : placeholder_).texelView(F::eR32G32B32Sfloat, 0, 12);
+  v[VS_TEXEL_UNKNOWN1] = (twoBlocks ? *unknown : placeholder_).texelView(F::eR32G32B32Sfloat, twoBlocks ? block : 0, 12);
+  return v;
+}
+
+}  // namespace volstyle
