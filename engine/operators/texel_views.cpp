@@ -9,7 +9,10 @@ bool TexelViews::available(const DeviceScene& scene) {
   const vk::Context& ctx = scene.context();
   if (!ctx.texelFieldLoads()) return false;
   const uint64_t limit = ctx.maxTexelBufferElements();
-  return scene.slotCount() <= limit && scene.brickTable.size() / 4 <= limit && scene.occupancy.size() / 4 <= limit;
+  // Block 1 of the unknowns is viewed from slotCount * 12 bytes (forDispatch).
+  const bool aligned = (scene.slotCount() * 12) % ctx.minTexelBufferOffsetAlignment() == 0;
+  return aligned && scene.slotCount() <= limit && scene.brickTable.size() / 4 <= limit &&
+         scene.occupancy.size() / 4 <= limit;
 }
 
 std::vector<::vk::BufferView> TexelViews::forDispatch(const vk::DeviceBuffer* unknown) {
@@ -22,8 +25,9 @@ std::vector<::vk::BufferView> TexelViews::forDispatch(const vk::DeviceBuffer* un
   v[VS_TEXEL_EMISSION] = orPlaceholder(scene_.emission).texelView(F::eR32G32B32Sfloat, 0, 12);
   v[VS_TEXEL_ALBEDO] = orPlaceholder(scene_.albedo).texelView(F::eR32G32B32Sfloat, 0, 12);
   v[VS_TEXEL_LSCAT] = orPlaceholder(scene_.lscat).texelView(F::eR32G32B32Sfloat, 0, 12);
-  // Block 1 of the unknowns starts at slotCount * 12 bytes, a multiple of 16
-  // (slotCount is a multiple of 512): any texel offset alignment is met.
+  // Block 1 of the unknowns starts at slotCount * 12 bytes, a multiple of 6144
+  // (slotCount is a multiple of 512), which available() checks against the
+  // device's texel offset alignment.
   const size_t block = scene_.slotCount() * 12;
   const bool twoBlocks = unknown != nullptr && unknown->size() >= 2 * block;
   v[VS_TEXEL_UNKNOWN0] = (unknown ? *unknown : placeholder_).texelView(F::eR32G32B32Sfloat, 0, 12);

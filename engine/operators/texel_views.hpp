@@ -21,8 +21,9 @@ class TexelViews {
  public:
   explicit TexelViews(DeviceScene& scene);
 
-  // Whether the device offers texel loads (vk::Context::texelFieldLoads) and
-  // every texel buffer of this scene fits its texel limit.
+  // Whether the device offers texel loads (vk::Context::texelFieldLoads), every
+  // texel buffer of this scene fits its texel limit, and the unknowns' block 1
+  // meets its offset alignment.
   static bool available(const DeviceScene& scene);
 
   // One view per binding, in VS_TEXEL_* order: the scene's fields, and `unknown`

@@ -83,6 +83,7 @@ class Context {
   // many texels one such buffer may hold. See MarchSettings::texelLoads.
   bool texelFieldLoads() const { return texelFieldLoads_; }
   uint64_t maxTexelBufferElements() const { return maxTexelBufferElements_; }
+  uint64_t minTexelBufferOffsetAlignment() const { return minTexelBufferOffsetAlignment_; }
 
  private:
   static VKAPI_ATTR VkBool32 VKAPI_CALL onMessage(VkDebugUtilsMessageSeverityFlagBitsEXT severity,
@@ -103,6 +104,7 @@ class Context {
   ::vk::PhysicalDeviceMemoryProperties memoryProperties_;
   bool texelFieldLoads_ = false;
   uint64_t maxTexelBufferElements_ = 0;
+  uint64_t minTexelBufferOffsetAlignment_ = 1;
   mutable std::mutex messagesMutex_;
   std::vector<std::string> messages_;
 };
