@@ -63,18 +63,16 @@ layout(push_constant) uniform Push { MarchPush pc; };
 vec3 fieldRGB(uint64_t field, BasisTaps taps, uint base, bool packedHalf, int texels) {
   if (packedHalf) return sampleRGB(field, taps, base, true);
 #ifdef VS_TEXEL_FIELDS
-  if (TEXELS) {
-    if (texels == VS_TEXEL_UNKNOWN0) return sampleRGBTexels(unknown0Texels, taps);
-    if (texels == VS_TEXEL_UNKNOWN1) return sampleRGBTexels(unknown1Texels, taps);
-    if (texels == VS_TEXEL_EMISSION) return sampleRGBTexels(emissionTexels, taps);
-    if (texels == VS_TEXEL_ALBEDO) return sampleRGBTexels(albedoTexels, taps);
-    return sampleRGBTexels(lscatTexels, taps);
-  }
-#endif
+  if (texels == VS_TEXEL_UNKNOWN0) return sampleRGBTexels(unknown0Texels, taps);
+  if (texels == VS_TEXEL_UNKNOWN1) return sampleRGBTexels(unknown1Texels, taps);
+  if (texels == VS_TEXEL_EMISSION) return sampleRGBTexels(emissionTexels, taps);
+  if (texels == VS_TEXEL_ALBEDO) return sampleRGBTexels(albedoTexels, taps);
+  return sampleRGBTexels(lscatTexels, taps);
+#else
   if (WIDE) return sampleRGB64(U64Ref(field), taps, base);
   return sampleRGB(FloatRef(field), taps, base);
+#endif
 }
-
 
 #if VS_ADJOINT
 // Scatter y (RGB) * w into the coefficients of every basis tap, at block `base`:
@@ -256,9 +254,9 @@ void main() {
 #endif
         continue;
       }
-      // Fast path, sigma_t and Lscat stored fp32: both from their packed copy in
-      // 64-bit loads (2 per tap instead of 4; emission needs sigma_t alone, 1 load
-      // per tap as it is).
+      // Fast path, sigma_t and Lscat stored fp32: both from their packed copy, one
+      // texel fetch per tap (texel variant) or two 64-bit loads instead of four
+      // 32-bit ones; emission needs sigma_t alone (one fetch or load per tap).
       const bool packedSL = (WIDE || TEXELS) && !HALF_SIGMA && !HALF_LSCAT && MODE != VS_MODE_EMISSION;
       float sigma;
       vec3 lsHere = vec3(0.0);

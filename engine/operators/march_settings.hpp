@@ -52,11 +52,11 @@ struct MarchSettings {
   // Fast path: 64-bit field loads (VS_SC_WIDE_LOADS; same values, fewer loads on
   // lavapipe). Off only to measure what the lever buys (volstyle_bench_kernels).
   bool wideLoads = true;
-  // Fast path: fp32 fields and unknowns read through uniform texel buffers
-  // (VS_SC_TEXEL_LOADS; same values; on lavapipe a texel fetch is one SIMD gather,
-  // a buffer load a loop over the lanes). Used where the device offers it
-  // (vk::Context::texelFieldLoads) and every field fits its texel limit; off only
-  // to measure what the lever buys (volstyle_bench_kernels).
+  // Fast path: fp32 fields and unknowns read through uniform texel buffers (the
+  // *_texels shader variants, operators/texel_views.hpp; same values; on lavapipe
+  // a texel fetch is one SIMD gather, a buffer load a loop over the lanes). Used
+  // where TexelViews::available says the device and the scene allow it; off only
+  // to measure what the lever buys (volstyle_bench_kernels' fastbuf path).
   bool texelLoads = true;
   // Ray-march samples per voxel of the shadow rays that build the in-scatter
   // field; 0 = the camera rays' stepsPerVoxel. The field is most of a job's

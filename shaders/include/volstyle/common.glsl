@@ -5,13 +5,14 @@
 
 #include "gpu_layout.h"
 
-// Texel-buffer loads: the *_texels variants of ray_march.comp are compiled with
-// VS_TEXEL_FIELDS defined (shaders/CMakeLists.txt) and get these views bound by
-// RayOperator (MarchSettings::texelLoads; fast path only). On lavapipe a buffer load whose address differs per
-// lane is a loop over the SIMD lanes per 64-bit word, each turn a store and reload
-// of the vector through the stack, where a texelFetch is one unrolled gather of a
-// whole texel (RGBA32F: 17 ns as two 64-bit loads, 5-7 ns fetched, measured on
-// lavapipe). The values are the stored floats either way, bit for bit.
+// Texel-buffer loads: the *_texels variants of ray_march.comp and inscatter.comp
+// are compiled with VS_TEXEL_FIELDS defined (shaders/CMakeLists.txt) and get these
+// views bound by RayOperator and DeviceScene::computeInscatter (texel_views.hpp;
+// MarchSettings::texelLoads, fast path only). On lavapipe a buffer load whose
+// address differs per lane is a loop over the SIMD lanes per 64-bit word, each
+// turn a store and reload of the vector through the stack, where a texelFetch is
+// one unrolled gather of a whole texel (README, "Round 4"). The values are the
+// stored floats either way, bit for bit.
 #ifdef VS_TEXEL_FIELDS
 layout(set = 0, binding = VS_TEXEL_BRICKS) uniform usamplerBuffer brickTexels;
 layout(set = 0, binding = VS_TEXEL_OCCUPANCY) uniform usamplerBuffer occupancyTexels;

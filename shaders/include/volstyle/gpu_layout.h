@@ -56,8 +56,8 @@ struct ivec4 { int32_t x, y, z, w; };
 #define VS_SC_REFRACT 5  // 1: camera rays bend in the refractive-index field (refraction.glsl); 0: straight
 #define VS_SC_WIDE_LOADS 6  // fast path, fp32 fields only: 1 = 64-bit field loads (sampleRGB64, sampleSigmaLscat64); 0 = 32-bit
 
-// Texel-buffer bindings of the ray_march_*_texels shaders (set 0, push descriptors;
-// MarchSettings::texelLoads).
+// Texel-buffer bindings of the ray_march_*_texels and inscatter_texels shaders
+// (set 0, push descriptors; engine/operators/texel_views.hpp).
 // Each views one buffer of the scene or one block of the unknowns, indexed by slot
 // (the brick table and occupancy by their own index); an unused binding holds a
 // placeholder view.
