@@ -66,11 +66,7 @@ void main() {
         BasisTaps taps;
         if (FAST != 0) basisTapsFast(brickTable, gridDims, brickDims, p, BASIS, taps);
         else basisTaps(brickTable, gridDims, brickDims, p, BASIS, taps);
-#ifdef VS_TEXEL_FIELDS
-        tau += (HALF_SIGMA ? sampleScalar(P.sigmaT, taps, true) : sampleScalarTexels(sigmaTexels, taps)) * ds;
-#else
-        tau += sampleScalar(P.sigmaT, taps, HALF_SIGMA) * ds;
-#endif
+        tau += sampleSigma(P.sigmaT, taps, HALF_SIGMA) * ds;
       }
     }
     L += ls.weight.rgb * exp(-tau);

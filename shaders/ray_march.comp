@@ -260,25 +260,13 @@ void main() {
       const bool packedSL = (WIDE || TEXELS) && !HALF_SIGMA && !HALF_LSCAT && MODE != VS_MODE_EMISSION;
       float sigma;
       vec3 lsHere = vec3(0.0);
-#ifdef VS_TEXEL_FIELDS
       if (packedSL) {
-        vec4 sl = sampleSigmaLscatTexels(taps);
-        sigma = sl.x;
-        lsHere = sl.yzw;
-      } else if (!HALF_SIGMA) {
-        sigma = sampleScalarTexels(sigmaTexels, taps);
-      } else {
-        sigma = sampleScalar(P.sigmaT, taps, HALF_SIGMA);
-      }
-#else
-      if (packedSL) {
-        vec4 sl = sampleSigmaLscat64(U64Ref(P.sigmaLscat), taps);
+        vec4 sl = sampleSigmaLscat(P.sigmaLscat, taps);
         sigma = sl.x;
         lsHere = sl.yzw;
       } else {
-        sigma = sampleScalar(P.sigmaT, taps, HALF_SIGMA);
+        sigma = sampleSigma(P.sigmaT, taps, HALF_SIGMA);
       }
-#endif
       float wT = T * oneMinusExpNeg(sigma * ds);
       if (wT > 0.0) {
         if (MODE == VS_MODE_RENDER) {

@@ -67,7 +67,6 @@ class RayOperator {
   void recordMarch(vk::Recorder& r, Pass pass, int mode, uint64_t unknownAddr, uint64_t pixelAddr, size_t first = 0,
                    size_t count = SIZE_MAX, const vk::DeviceBuffer* unknown = nullptr);
 
-
   DeviceScene& scene_;
   std::vector<Camera> views_;
   std::vector<size_t> pixelOffset_;

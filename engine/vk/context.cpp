@@ -176,8 +176,9 @@ Context::Context(const ContextOptions& options) : validation_(options.validation
                            ::vk::Format::eR32G32B32A32Sfloat})
       formats = formats && bool(physical_.getFormatProperties(f).bufferFeatures & F::eUniformTexelBuffer);
     texelFieldLoads_ = formats && hasExtension(physical_, VK_KHR_PUSH_DESCRIPTOR_EXTENSION_NAME);
-    maxTexelBufferElements_ = physical_.getProperties().limits.maxTexelBufferElements;
-    minTexelBufferOffsetAlignment_ = std::max<uint64_t>(1, physical_.getProperties().limits.minTexelBufferOffsetAlignment);
+    const ::vk::PhysicalDeviceLimits limits = physical_.getProperties().limits;
+    maxTexelBufferElements_ = limits.maxTexelBufferElements;
+    minTexelBufferOffsetAlignment_ = std::max<uint64_t>(1, limits.minTexelBufferOffsetAlignment);
     if (texelFieldLoads_) extensions.push_back(VK_KHR_PUSH_DESCRIPTOR_EXTENSION_NAME);
   }
   ::vk::DeviceCreateInfo deviceInfo({}, queueInfo, {}, extensions, nullptr, &features);

@@ -43,8 +43,7 @@ class Recorder {
   explicit Recorder(const ::vk::raii::CommandBuffer& cmd) : cmd_(cmd) {}
   template <class Push>
   void dispatch(const Kernel& k, const Push& push, uint32_t gx, uint32_t gy = 1, uint32_t gz = 1) {
-    static_assert(sizeof(Push) <= 128, "push constants beyond the guaranteed 128 bytes");
-    dispatchRaw(k, &push, sizeof(Push), {}, gx, gy, gz);
+    dispatch(k, push, {}, gx, gy, gz);
   }
   // The same for a kernel with texel bindings: views[i] is bound to binding i
   // (one view per binding, k.texelBindings() of them).

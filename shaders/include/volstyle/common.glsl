@@ -275,6 +275,25 @@ vec4 sampleSigmaLscatTexels(BasisTaps taps) {
 }
 #endif
 
+// sigma_t at the taps, as the shader variant reads it: packed halves, texel
+// fetches (texel variants, fp32) or buffer loads (fp32).
+float sampleSigma(uint64_t sigmaT, BasisTaps taps, bool packedHalf) {
+#ifdef VS_TEXEL_FIELDS
+  if (!packedHalf) return sampleScalarTexels(sigmaTexels, taps);
+#endif
+  return sampleScalar(sigmaT, taps, packedHalf);
+}
+
+// The packed (sigma_t, Lscat.rgb) at the taps (fp32 fields only): texel fetches
+// in the texel variants, 64-bit loads of `packed` otherwise.
+vec4 sampleSigmaLscat(uint64_t packed, BasisTaps taps) {
+#ifdef VS_TEXEL_FIELDS
+  return sampleSigmaLscatTexels(taps);
+#else
+  return sampleSigmaLscat64(U64Ref(packed), taps);
+#endif
+}
+
 // Support of the basis functions of voxels 0..dims-1 along each axis:
 // [basisLo, dims + basisHi]. Box samples then land on voxel centres for
 // axis-aligned rays instead of on the box boundaries.
