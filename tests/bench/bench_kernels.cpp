@@ -75,8 +75,15 @@ int main(int argc, char** argv) {
                            100.0 * scene.skippableBlockFraction());
   MarchSettings march{.stepsPerVoxel = bench::stepsPerVoxelForDiagonal(m, stepsDiagonal), .minTransmittance = minT};
   auto dirs = sampleLightDirections(env, {}, lights, 1);
+  // The in-scatter with buffer loads first, then with texel fetches (the field
+  // the operators below read is the last one computed; both are the same floats).
+  MarchSettings inscatterBufferLoads = march;
+  inscatterBufferLoads.texelLoads = false;
+  double tInBuffer = meanSeconds(1, [&] { scene.computeInscatter(dirs, inscatterBufferLoads); });
   double tIn = meanSeconds(1, [&] { scene.computeInscatter(dirs, march); });
   std::cout << fmt::format("{:<40}{:>10.4f} s\n", "in-scatter precompute", tIn);
+  std::cout << fmt::format("{:<40}{:>10.4f} s   (fast/fastbuf {:.3f})\n", "in-scatter precompute, buffer loads",
+                           tInBuffer, tIn / tInBuffer);
 
   // Both paths built up front and timed alternately, so machine load drifts
   // affect both alike.
