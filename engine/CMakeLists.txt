@@ -49,6 +49,7 @@ add_library(volstyle_engine STATIC
   operators/march_settings.cpp
   operators/device_scene.cpp
   operators/ray_operator.cpp
+  operators/adjoint_gather.cpp
   operators/texel_views.cpp
   operators/cpu_twin.cpp
   operators/storage_precision.cpp

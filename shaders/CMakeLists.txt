@@ -47,6 +47,11 @@ volstyle_shader(NAME ray_march_adjoint SOURCE ray_march.comp DEFINES VS_ADJOINT=
 # The fast path's field loads through texel buffers (MarchSettings::texelLoads).
 volstyle_shader(NAME ray_march_forward_texels SOURCE ray_march.comp DEFINES VS_ADJOINT=0 VS_TEXEL_FIELDS=1)
 volstyle_shader(NAME ray_march_adjoint_texels SOURCE ray_march.comp DEFINES VS_ADJOINT=1 VS_TEXEL_FIELDS=1)
+# Wᵀ as a gather (fast path, march traversal; engine/operators/adjoint_gather.hpp):
+# the per-sample weights come from the march itself, the gather reads them.
+volstyle_shader(NAME ray_march_sample_weights SOURCE ray_march.comp DEFINES VS_ADJOINT=0 VS_SAMPLE_WEIGHTS=1)
+volstyle_shader(NAME ray_march_sample_weights_texels SOURCE ray_march.comp DEFINES VS_ADJOINT=0 VS_SAMPLE_WEIGHTS=1 VS_TEXEL_FIELDS=1)
+volstyle_shader(NAME adjoint_gather    SOURCE adjoint_gather.comp DEFINES VS_TEXEL_FIELDS=1)
 volstyle_shader(NAME inscatter         SOURCE inscatter.comp)
 volstyle_shader(NAME inscatter_texels  SOURCE inscatter.comp DEFINES VS_TEXEL_FIELDS=1)
 volstyle_shader(NAME vector_ops        SOURCE vector_ops.comp)

@@ -26,6 +26,12 @@
 #if VS_ADJOINT
 #extension GL_EXT_shader_atomic_float : require
 #endif
+// VS_SAMPLE_WEIGHTS=1 (forward, fast path, march traversal): instead of W, write
+// every sample's weight T_j alpha_j for the adjoint gather (adjoint_gather.comp),
+// from these same lines, so that the gather's Wᵀ weighs each sample as W does.
+#ifndef VS_SAMPLE_WEIGHTS
+#define VS_SAMPLE_WEIGHTS 0
+#endif
 #include "volstyle/common.glsl"
 #include "volstyle/traversal.glsl"
 #include "volstyle/refraction.glsl"
@@ -54,7 +60,11 @@ layout(constant_id = VS_SC_WIDE_LOADS) const int WIDE_LOADS = 1;
 const bool WIDE = (FAST * WIDE_LOADS) != 0;
 
 layout(buffer_reference, std430, buffer_reference_align = 16) readonly buffer MarchParamsRef { MarchParams p; };
+#if VS_SAMPLE_WEIGHTS
+layout(push_constant) uniform Push { SampleWeightsPush pc; };
+#else
 layout(push_constant) uniform Push { MarchPush pc; };
+#endif
 
 // A field as stored: packed halves (fp16), texel fetches or 64-bit loads (fp32,
 // fast path) or 32-bit loads (fp32, naive path). `packedHalf` is a specialisation
@@ -163,15 +173,9 @@ void main() {
   if (all(equal(y, vec3(0.0)))) return;  // masked or exactly matched pixel: nothing to scatter
 #endif
 
-  // Ray through the pixel centre; camera looks down -Z, +Y up, row 0 at the top.
-  vec2 ndc = vec2((float(px.x) + 0.5) / float(P.width) * 2.0 - 1.0,
-                  1.0 - (float(px.y) + 0.5) / float(P.height) * 2.0);
-  vec3 dirCam = vec3(ndc.x * P.tanHalfFovY * P.aspect, ndc.y * P.tanHalfFovY, -1.0);
-  mat3x4 M = mat3x4(P.indexFromCamera[0], P.indexFromCamera[1], P.indexFromCamera[2]);
-  vec3 origin = vec3(M[0].w, M[1].w, M[2].w);
-  vec3 dir = vec3(dot(M[0].xyz, dirCam), dot(M[1].xyz, dirCam), dot(M[2].xyz, dirCam));
-  float worldPerT = length(dirCam);  // camera-to-world is rigid (checked on the host)
-  float indexPerT = length(dir);
+  CameraRay ray = cameraRay(P, px);  // common.glsl
+  vec3 dirCam = ray.dirCam, origin = ray.origin, dir = ray.dir;
+  float worldPerT = ray.worldPerT, indexPerT = ray.indexPerT;
 
   UintRef brickTable = UintRef(P.brickTable);
   ivec3 gridDims = P.gridDims.xyz, brickDims = P.brickDims.xyz;
@@ -197,6 +201,22 @@ void main() {
 #endif
   vec2 span = intersectBox(origin, dir, vec3(basisLo(BASIS)), vec3(gridDims) + basisHi(BASIS));
   span.x = max(span.x, 0.0);
+#if VS_SAMPLE_WEIGHTS
+  UintRef rays = UintRef(pc.rays);
+  if (pc.countOnly != 0u) {  // pass 1: the ray's samples (the gather's t0, dt; n for the host's prefix sum)
+    uvec3 ray = uvec3(0u);
+    if (span.y > span.x) {
+      SampleIter it = iterBegin(TRAVERSAL, BASIS, origin, dir, span.x, span.y, indexPerT, P.stepIndex);
+      ray = uvec3(floatBitsToUint(it.t0), floatBitsToUint(it.dt), uint(it.n));
+    }
+    rays.v[pixel * 4u + VS_RAY_T0] = ray.x;
+    rays.v[pixel * 4u + VS_RAY_DT] = ray.y;
+    rays.v[pixel * 4u + VS_RAY_SAMPLES] = ray.z;
+    return;
+  }
+  FloatRef sampleWeights = FloatRef(pc.weights);  // zero-filled by the host: skipped samples stay 0
+  uint firstSample = rays.v[pixel * 4u + VS_RAY_FIRST];
+#endif
   RefractRay bent;  // REFRACT: the curved ray, its exit direction for the background
   bent.done = false;
   bent.steps = 0;
@@ -268,7 +288,12 @@ void main() {
         sigma = sampleSigma(P.sigmaT, taps, HALF_SIGMA);
       }
       float wT = T * oneMinusExpNeg(sigma * ds);
+#if VS_SAMPLE_WEIGHTS
+      if (wT > 0.0) sampleWeights.v[firstSample + uint(it.j - 1)] = wT;  // iterNext has advanced j
+      if (false) {
+#else
       if (wT > 0.0) {
+#endif
         if (MODE == VS_MODE_RENDER) {
 #if !VS_ADJOINT
           vec3 le = fieldRGB(P.emission, taps, 0u, HALF_EMISSION, VS_TEXEL_EMISSION);
@@ -316,7 +341,7 @@ void main() {
   if (fastScatter) flushHeld(unknown, held, albedoBase, useSecond);
 #endif
 
-#if !VS_ADJOINT
+#if !VS_ADJOINT && !VS_SAMPLE_WEIGHTS
   if (MODE == VS_MODE_RENDER) {
     vec3 bg = P.constantBackground.rgb;
     if (P.envWidth > 0u) {

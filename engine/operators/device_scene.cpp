@@ -113,6 +113,7 @@ void DeviceScene::uploadSigmaT(const VoxelField& s) {
   uploadField(sigmaT, storage_.sigmaT, s.values);
   updateOccupancy(s.values);  // the skipping promise depends on where sigma_t is zero
   sigmaHost_ = s.values;
+  ++extinctionVersion_;
   packSigmaLscat(downloadInscatter());
 }
 

@@ -51,6 +51,11 @@ class DeviceScene {
   // march's 64-bit loads (sampleSigmaLscat64): rebuilt on uploadSigmaT and after
   // computeInscatter, from the float fields on the host.
   vk::DeviceBuffer sigmaLscat;
+  // sigma_t per slot as last uploaded, and a count of its uploads (starts at 1):
+  // what depends on the extinction (the adjoint gather's sample weights) compares
+  // the count it was built for.
+  const std::vector<float>& sigmaTHost() const { return sigmaHost_; }
+  uint64_t extinctionVersion() const { return extinctionVersion_; }
   // Fraction of blocks whose VS_OCC_EXTINCTION bit is clear: what the fast march may skip.
   double skippableBlockFraction() const { return skippableFraction_; }
 
@@ -70,6 +75,7 @@ class DeviceScene {
   void packSigmaLscat(const std::vector<float>& lscatValues);
   std::vector<float> sigmaHost_;  // sigma_t per slot as last uploaded (for packSigmaLscat)
   double skippableFraction_ = 0.0;
+  uint64_t extinctionVersion_ = 1;
   std::unique_ptr<TexelViews> texelViews_;
   bool texelViewsChecked_ = false;
   const vk::Context& ctx_;

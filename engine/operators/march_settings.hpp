@@ -58,6 +58,11 @@ struct MarchSettings {
   // where TexelViews::available says the device and the scene allow it; off only
   // to measure what the lever buys (volstyle_bench_kernels' fastbuf path).
   bool texelLoads = true;
+  // Fast path, march traversal, straight rays, emission/albedo/joint: Wᵀ as a
+  // gather over basis cells (operators/adjoint_gather.hpp; the transpose of the
+  // same W, summed in another order) instead of the march's atomic scatter. Off
+  // only to measure what it buys (volstyle_bench_kernels' fastscatter path).
+  bool gatherAdjoint = true;
   // Ray-march samples per voxel of the shadow rays that build the in-scatter
   // field; 0 = the camera rays' stepsPerVoxel. The field is most of a job's
   // samples (slots x light directions x shadow samples) and only needs each

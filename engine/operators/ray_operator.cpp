@@ -3,6 +3,7 @@
 #include <algorithm>
 
 #include "linalg/device_vectors.hpp"
+#include "operators/adjoint_gather.hpp"
 #include "operators/refraction_setup.hpp"
 #include "operators/texel_views.hpp"
 
@@ -36,6 +37,7 @@ RayOperator::RayOperator(DeviceScene& scene, std::vector<Camera> views, MarchSet
     refractionParams_.upload(&rp, sizeof(rp));
   }
   if (settings_.texelLoads && !settings_.naive) texels_ = scene_.texelViews();  // null where not offered
+  std::vector<glm::dmat4> cameraFromGrid;  // per view, for the adjoint gather's pixel footprints
   for (const auto& cam : views_) {
     pixelOffset_.push_back(pixelCount_);
     gpu::MarchParams p{};
@@ -69,8 +71,19 @@ RayOperator::RayOperator(DeviceScene& scene, std::vector<Camera> views, MarchSet
     p.envHeight = uint32_t(env.height());
     p.minTransmittance = float(settings_.minTransmittance);
     baseParams_.push_back(p);
+    cameraFromGrid.push_back(glm::inverse(gridFromCamera));
     pixelCount_ += cam.pixelCount();
   }
+  if (texels_ && AdjointGather::applies(settings_, scene_.hasRefraction(), VS_MODE_EMISSION))
+    gather_ = std::make_unique<AdjointGather>(scene_, settings_, baseParams_, std::move(cameraFromGrid), *texels_);
+}
+
+bool RayOperator::gathersAdjoint(Linearisation l) const {
+  return gather_ && AdjointGather::applies(settings_, scene_.hasRefraction(), int(l)) && !gather_->refused();
+}
+
+void RayOperator::prepareAdjoint() {
+  if (gather_) gather_->prepare();
 }
 
 RayOperator::~RayOperator() = default;
@@ -136,6 +149,10 @@ void RayOperator::recordW(vk::Recorder& r, Linearisation l, const vk::DeviceBuff
 
 void RayOperator::recordWt(vk::Recorder& r, Linearisation l, const vk::DeviceBuffer& y, vk::DeviceBuffer& x) {
   vectors_->fill(r, x, unknownSize(l), 0.0f);
+  if (gathersAdjoint(l) && gather_->current()) {
+    gather_->record(r, int(l), params(Pass::Adjoint, int(l), x.address(), y.address()), y);
+    return;
+  }
   recordMarch(r, Pass::Adjoint, int(l), x.address(), y.address());
 }
 
@@ -164,6 +181,7 @@ void RayOperator::applyW(Linearisation l, const vk::DeviceBuffer& x, vk::DeviceB
 }
 
 void RayOperator::applyWt(Linearisation l, const vk::DeviceBuffer& y, vk::DeviceBuffer& x) {
+  if (gathersAdjoint(l)) gather_->prepare();  // a no-op while the extinction is unchanged
   scene_.context().submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
     vk::Recorder r(cmd);
     recordWt(r, l, y, x);

@@ -21,6 +21,7 @@
 
 namespace volstyle {
 
+class AdjointGather;
 class DeviceVectors;
 class TexelViews;
 
@@ -39,6 +40,14 @@ class RayOperator {
   // the fast path, a device that offers it and fields within its texel limit).
   bool texelLoads() const { return texels_ != nullptr; }
   DeviceScene& scene() { return scene_; }
+  // Whether Wᵀ of `l` runs as the cell gather (adjoint_gather.hpp: fast path, march
+  // traversal, straight rays, emission/albedo/joint, settings().gatherAdjoint)
+  // rather than the march's atomic scatter.
+  bool gathersAdjoint(Linearisation l) const;
+  // Builds what the gather needs for the scene's current extinction (once per
+  // extinction field; applyWt does it itself). recordWt gathers only when it is
+  // current, and scatters otherwise.
+  void prepareAdjoint();
 
   // Full single-scattering render of every view into `pixels` (residualSize floats).
   void render(vk::DeviceBuffer& pixels);
@@ -49,7 +58,8 @@ class RayOperator {
   // y = W x. With settings().storage.unknown == Fp16, W reads x rounded to half (a
   // packed copy made on the device first); Wᵀ always writes fp32.
   void applyW(Linearisation l, const vk::DeviceBuffer& x, vk::DeviceBuffer& y);
-  // x = Wᵀ y (x is overwritten).
+  // x = Wᵀ y (x is overwritten). The gather and the scatter compute the same Wᵀ
+  // up to float rounding (summation order).
   void applyWt(Linearisation l, const vk::DeviceBuffer& y, vk::DeviceBuffer& x);
 
   // Recording variants, for callers that batch several steps in one submission.
@@ -78,6 +88,7 @@ class RayOperator {
   std::unique_ptr<DeviceVectors> vectors_;
   std::unique_ptr<HalfPacker> packer_;  // fp16 unknowns only
   vk::DeviceBuffer packedUnknown_;      // x as packed halves, for the forward W
+  std::unique_ptr<AdjointGather> gather_;  // when the settings allow the gather for some mode
   TexelViews* texels_ = nullptr;  // the scene's, when this operator reads fields through texel buffers
   vk::DeviceBuffer refractionParams_;  // gpu::RefractionParams when the scene refracts (refraction_setup.hpp)
 };

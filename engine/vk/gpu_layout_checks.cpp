@@ -12,8 +12,11 @@ static_assert(offsetof(MarchParams, gridDims) == 208);
 static_assert(offsetof(MarchParams, width) == 240);
 static_assert(offsetof(MarchParams, tanHalfFovY) == 256);
 static_assert(offsetof(MarchParams, envWidth) == 272);
-static_assert(sizeof(MarchParams) == 288, "std430 size of MarchParams (16-byte aligned)");
+static_assert(sizeof(MarchParams) == 288 && sizeof(MarchParams) == VS_MARCH_PARAMS_BYTES,
+              "std430 size of MarchParams (16-byte aligned)");
 static_assert(sizeof(MarchPush) == 8);
+static_assert(offsetof(SampleWeightsPush, countOnly) == 24 && sizeof(SampleWeightsPush) == 32);
+static_assert(offsetof(GatherPush, cellCount) == 24 && sizeof(GatherPush) == 32);
 static_assert(offsetof(RefractionParams, worldFromIndex) == 16 && offsetof(RefractionParams, maxSteps) == 160);
 static_assert(sizeof(RefractionParams) == 176);
 static_assert(offsetof(InscatterParams, gridDims) == 48);

@@ -91,17 +91,30 @@ int main(int argc, char** argv) {
   naiveMarch.naive = true;
   MarchSettings bufferMarch = march;
   bufferMarch.texelLoads = false;  // the fast path with 64-bit buffer loads instead of texel fetches: what that lever buys
+  MarchSettings scatterMarch = march;
+  scatterMarch.gatherAdjoint = false;  // the fast path with the march's atomic-scatter Wᵀ instead of the cell gather
   RayOperator fastOp(scene, cams, march), naiveOp(scene, cams, naiveMarch), bufferOp(scene, cams, bufferMarch);
+  RayOperator scatterOp(scene, cams, scatterMarch);
   std::cout << fmt::format("fast path field loads: {}\n", fastOp.texelLoads() ? "texel fetches" : "64-bit buffer loads (no texel support)");
   const Linearisation lin = Linearisation::Joint;
+  std::cout << fmt::format("fast path Wt: {}\n", fastOp.gathersAdjoint(lin) ? "cell gather" : "atomic scatter");
+  {
+    const double c0 = processCpuSeconds();
+    const auto t0 = std::chrono::steady_clock::now();
+    fastOp.prepareAdjoint();
+    const double tPrep = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    std::cout << fmt::format("{:<40}{:>10.4f} s   process CPU {:.4f} s   (once per extinction field)\n",
+                             "Wt gather set-up (sample weights, cells)", tPrep, processCpuSeconds() - c0);
+  }
   volstyle::vk::DeviceBuffer x(ctx, fastOp.unknownSize(lin) * 4, "x"), y(ctx, fastOp.residualSize() * 4, "y");
   volstyle::vk::DeviceBuffer xt(ctx, fastOp.unknownSize(lin) * 4, "xt"), px(ctx, fastOp.residualSize() * 4, "px");
   std::vector<float> xv(fastOp.unknownSize(lin), 0.5f);
   x.upload(xv.data(), xv.size() * 4);
-  double t[3][3] = {}, cpu[3][3] = {};
+  constexpr int kPaths = 4;
+  double t[kPaths][3] = {}, cpu[kPaths][3] = {};
   for (int rep = 0; rep <= reps; ++rep)
-    for (int k = 0; k < 3; ++k) {
-      RayOperator& op = k == 0 ? fastOp : k == 1 ? naiveOp : bufferOp;
+    for (int k = 0; k < kPaths; ++k) {
+      RayOperator& op = k == 0 ? fastOp : k == 1 ? naiveOp : k == 2 ? bufferOp : scatterOp;
       double c0 = 0;
       auto time = [&](auto f) {
         c0 = processCpuSeconds();
@@ -124,19 +137,22 @@ int main(int argc, char** argv) {
         cpu[k][2] += cc / reps;
       }
     }
-  const char* pathName[3] = {"fast", "naive", "fastbuf"};  // fastbuf: fast path, 64-bit buffer loads
-  for (int k = 0; k < 3; ++k)
+  // fastbuf: fast path, 64-bit buffer loads; fastsct: fast path, scatter Wᵀ
+  const char* pathName[kPaths] = {"fast", "naive", "fastbuf", "fastsct"};
+  for (int k = 0; k < kPaths; ++k)
     std::cout << fmt::format("{:<8} W {:8.4f} s   Wt {:8.4f} s   render {:8.4f} s   Wt/W {:.2f}\n", pathName[k],
                              t[k][0], t[k][1], t[k][2], t[k][1] / t[k][0]);
   std::cout << fmt::format("fast/naive: W {:.3f}  Wt {:.3f}  render {:.3f}\n", t[0][0] / t[1][0], t[0][1] / t[1][1],
                            t[0][2] / t[1][2]);
-  for (int k = 0; k < 3; ++k)
+  for (int k = 0; k < kPaths; ++k)
     std::cout << fmt::format("{:<8} process CPU s: W {:8.4f}   Wt {:8.4f}   render {:8.4f}   Wt/W {:.2f}\n",
                              pathName[k], cpu[k][0], cpu[k][1], cpu[k][2], cpu[k][1] / cpu[k][0]);
   std::cout << fmt::format("fast/naive, process CPU: W {:.3f}  Wt {:.3f}  render {:.3f}\n", cpu[0][0] / cpu[1][0],
                            cpu[0][1] / cpu[1][1], cpu[0][2] / cpu[1][2]);
   std::cout << fmt::format("fast/fastbuf (texel fetches vs 64-bit buffer loads), process CPU: W {:.3f}  Wt {:.3f}  render {:.3f}\n",
                            cpu[0][0] / cpu[2][0], cpu[0][1] / cpu[2][1], cpu[0][2] / cpu[2][2]);
+  std::cout << fmt::format("fast/fastsct (Wt cell gather vs atomic scatter), process CPU: Wt {:.3f}  (wall {:.3f})\n",
+                           cpu[0][1] / cpu[3][1], t[0][1] / t[3][1]);
 
   if (operatorsOnly) return 0;
   const size_t n = m.grid.slotCount() * 6, nr = size_t(views) * pixels * pixels * 4;

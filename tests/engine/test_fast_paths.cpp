@@ -6,6 +6,8 @@
 //    ordered differently), for every linearisation and both bases;
 //  - the fast march's field loads through texel buffers against the same march
 //    with buffer loads (MarchSettings::texelLoads): W and renders bit for bit;
+//  - the fast Wᵀ as a cell gather (MarchSettings::gatherAdjoint, emission,
+//    albedo, joint) against the fast march's scatter: to float rounding;
 //  - host-executed vector work (lavapipe) against the compute kernels.
 #include "device_fixture.hpp"
 
@@ -45,9 +47,14 @@ TEST_P(FastPathTest, FastMarchMatchesNaiveMarch) {
   std::cout << "skippable 4^3 blocks: " << scene.skippableBlockFraction() << "\n";
   EXPECT_GT(scene.skippableBlockFraction(), 0.2);
   scene.computeInscatter(sampleLightDirections(env, {}, 8, 2), fast);
-  MarchSettings buffers = fast;
+  MarchSettings buffers = fast, scatter = fast;
   buffers.texelLoads = false;
+  scatter.gatherAdjoint = false;
   RayOperator fastOp(scene, views, fast), naiveOp(scene, views, naive), bufferOp(scene, views, buffers);
+  RayOperator scatterOp(scene, views, scatter);
+  EXPECT_EQ(fastOp.gathersAdjoint(lin), lin != Linearisation::Extinction);
+  EXPECT_FALSE(scatterOp.gathersAdjoint(lin));
+  EXPECT_FALSE(naiveOp.gathersAdjoint(lin));
   EXPECT_EQ(fastOp.texelLoads(), context().texelFieldLoads());
   EXPECT_FALSE(bufferOp.texelLoads());
   EXPECT_FALSE(naiveOp.texelLoads());
@@ -85,6 +92,12 @@ TEST_P(FastPathTest, FastMarchMatchesNaiveMarch) {
   for (size_t i = 0; i < a.size(); ++i) differingLoads += a[i] != c[i] ? 1 : 0;
   EXPECT_EQ(differingLoads, 0u) << "W with texel loads vs buffer loads";
   EXPECT_LE(relativeRms(toDouble(tb.view<const float>()), toDouble(tf.view<const float>())), 1e-6);
+  // The gather sums the same products as the scatter, per cell instead of per ray.
+  vk::DeviceBuffer ts(context(), x.size() * 4, "Wt scatter");
+  scatterOp.applyWt(lin, yb, ts);
+  const double gatherErr = relativeRms(toDouble(ts.view<const float>()), toDouble(tf.view<const float>()));
+  std::cout << "Wt relative RMS gather vs scatter " << gatherErr << "\n";
+  EXPECT_LE(gatherErr, 1e-6);
   if (lin != Linearisation::Extinction) {
     fastOp.render(wf);
     naiveOp.render(wn);
@@ -110,6 +123,46 @@ INSTANTIATE_TEST_SUITE_P(AllLinearisations, FastPathTest,
                              if (c == '+') c = '_';
                            return n + (info.param.basis == Basis::Box ? "_box" : "_trilinear");
                          });
+
+// Where the gather's pixel footprints break down: cameras inside the volume (cells
+// behind the camera and cells the image plane cuts; their footprint is the whole
+// view), an odd image size (the centre column's ray lies in lattice planes of an
+// axis-aligned camera), both bases. The gather must still equal the scatter.
+TEST_F(DeviceTest, GatherAdjointEqualsScatterWithCamerasInsideTheVolume) {
+  std::mt19937_64 rng(testSeed());
+  std::uniform_real_distribution<float> u(-1.0f, 1.0f);
+  Medium m = proceduralCloud(24, 4.0, 5);
+  EnvironmentMap env = EnvironmentMap::constant({1.0f, 0.9f, 0.8f});
+  DeviceScene scene(context(), m, env);
+  auto views = ringCameras({0, 0, 0}, 0.3, 0.0, 2, {0, 1, 0}, 100.0, 21, 17, 0.0);
+  auto outside = ringCameras({0, 0, 0}, 3.0, 0.0, 1, {0, 1, 0}, 40.0, 21, 17, 90.0);  // axis-aligned, odd size
+  views.push_back(outside[0]);
+  for (Basis basis : {Basis::Trilinear, Basis::Box}) {
+    MarchSettings gather{.stepsPerVoxel = 1.3, .basis = basis}, scatter = gather;
+    scatter.gatherAdjoint = false;
+    scene.computeInscatter(sampleLightDirections(env, {}, 4, 2), gather);
+    RayOperator gatherOp(scene, views, gather), scatterOp(scene, views, scatter);
+    if (!gatherOp.gathersAdjoint(Linearisation::Joint)) GTEST_SKIP() << "no texel-buffer loads on this device: no gather";
+    std::vector<float> y(gatherOp.residualSize());
+    for (size_t i = 0; i < y.size(); ++i) y[i] = (i % 4 == 3) ? 0.0f : u(rng);
+    vk::DeviceBuffer yb(context(), y.size() * 4, "y");
+    yb.upload(y.data(), y.size() * 4);
+    for (Linearisation lin : {Linearisation::Emission, Linearisation::Albedo, Linearisation::Joint}) {
+      vk::DeviceBuffer tg(context(), gatherOp.unknownSize(lin) * 4, "Wt gather"),
+          ts(context(), gatherOp.unknownSize(lin) * 4, "Wt scatter");
+      gatherOp.applyWt(lin, yb, tg);
+      scatterOp.applyWt(lin, yb, ts);
+      const auto g = toDouble(tg.view<const float>()), sc = toDouble(ts.view<const float>());
+      double norm = 0;
+      for (double v : sc) norm += v * v;
+      const double err = relativeRms(sc, g);
+      std::cout << name(lin) << (basis == Basis::Box ? " box" : " trilinear") << ": |Wt y| " << std::sqrt(norm)
+                << ", relative RMS gather vs scatter " << err << "\n";
+      EXPECT_GT(norm, 0.0);
+      EXPECT_LE(err, 1e-6) << name(lin);
+    }
+  }
+}
 
 TEST_F(DeviceTest, HostVectorWorkMatchesKernels) {
   std::mt19937_64 rng(testSeed());

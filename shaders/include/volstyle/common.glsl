@@ -309,6 +309,31 @@ vec2 intersectBox(vec3 origin, vec3 dir, vec3 lo, vec3 hi) {
   return vec2(max(max(tmin.x, tmin.y), tmin.z), min(min(tmax.x, tmax.y), tmax.z));
 }
 
+// The camera ray through the centre of pixel px of a view, in grid index space:
+// pinhole camera looking down -Z, +Y up, row 0 at the top. ray_march.comp and
+// adjoint_gather.comp both build their rays here, so the gather's samples are the
+// march's, float for float.
+struct CameraRay {
+  vec3 dirCam;      // camera space, z = -1
+  vec3 origin;      // index space
+  vec3 dir;         // index space, |dir| = indexPerT
+  float worldPerT;  // world length per unit of t (camera-to-world is rigid, checked on the host)
+  float indexPerT;
+};
+
+CameraRay cameraRay(MarchParams P, uvec2 px) {
+  CameraRay r;
+  vec2 ndc = vec2((float(px.x) + 0.5) / float(P.width) * 2.0 - 1.0,
+                  1.0 - (float(px.y) + 0.5) / float(P.height) * 2.0);
+  r.dirCam = vec3(ndc.x * P.tanHalfFovY * P.aspect, ndc.y * P.tanHalfFovY, -1.0);
+  mat3x4 M = mat3x4(P.indexFromCamera[0], P.indexFromCamera[1], P.indexFromCamera[2]);
+  r.origin = vec3(M[0].w, M[1].w, M[2].w);
+  r.dir = vec3(dot(M[0].xyz, r.dirCam), dot(M[1].xyz, r.dirCam), dot(M[2].xyz, r.dirCam));
+  r.worldPerT = length(r.dirCam);
+  r.indexPerT = length(r.dir);
+  return r;
+}
+
 // Environment map lookup, lat-long, map frame: Z up, image centre = +X,
 // s = 0.5 - atan(y, x) / 2pi, t = acos(z) / pi; bilinear between texel centres,
 // wrapping in s and clamping in t.

@@ -71,6 +71,11 @@ struct ivec4 { int32_t x, y, z, w; };
 #define VS_TEXEL_ALBEDO 7       // R32G32B32_SFLOAT
 #define VS_TEXEL_LSCAT 8        // R32G32B32_SFLOAT
 #define VS_TEXEL_BINDINGS 9
+// adjoint_gather.comp: the VS_TEXEL_* bindings above, then these three.
+#define VS_GATHER_PIXELS 9   // R32G32B32A32_SFLOAT: y
+#define VS_GATHER_RAYS 10    // R32G32B32A32_UINT: per ray, VS_RAY_* (SampleWeightsPush)
+#define VS_GATHER_WEIGHTS 11 // R32_SFLOAT: T_j alpha_j per sample
+#define VS_GATHER_BINDINGS 12
 
 // Storage precision per field group (engine/operators/storage_precision.hpp): a set
 // bit means the field is stored as IEEE halves, two per 32-bit word (element i in
@@ -96,6 +101,7 @@ struct ivec4 { int32_t x, y, z, w; };
 
 // Parameters of one camera view for ray_march.comp (read via the address in
 // MarchPush). Matrices are 3x4 row-major, rows stored as vec4.
+#define VS_MARCH_PARAMS_BYTES 288  // sizeof(MarchParams): its array stride (adjoint_gather.comp walks the views)
 struct MarchParams {
   VS_ADDR brickTable;   // uint[]
   VS_ADDR occupancy;       // uint[] per 4^3 block: VS_OCC_* bits (fast path's empty-space skipping)
@@ -130,6 +136,33 @@ struct MarchParams {
 
 // Curved camera rays (refraction.glsl; CPU twin engine/operators/refraction.hpp):
 // the scene-wide part, read via MarchParams::refraction.
+// Wᵀ as a gather (adjoint_gather.comp, engine/operators/adjoint_gather.hpp):
+// the per-sample weights T_j alpha_j of every camera ray are marched once per
+// extinction field by the ray_march_sample_weights variant of ray_march.comp,
+// then each occupied basis cell collects the samples of the rays through it.
+// Per camera ray (uvec4 per pixel): the march's t0 and dt as float bits, its
+// sample count n, and the index of its first weight (the host's prefix sum of n).
+#define VS_RAY_T0 0
+#define VS_RAY_DT 1
+#define VS_RAY_SAMPLES 2
+#define VS_RAY_FIRST 3
+
+struct SampleWeightsPush {
+  VS_ADDR params;   // MarchParams of the view
+  VS_ADDR rays;     // uvec4[pixel] (VS_RAY_*): the count pass writes t0, dt, n; the weights pass reads the first index
+  VS_ADDR weights;  // float[sum of n]: T_j alpha_j of sample j of each ray (0 where the march skips or stops)
+  uint countOnly;   // 1: write t0, dt, n per ray; 0: write the weights
+  uint pad0;
+};
+
+struct GatherPush {
+  VS_ADDR params;   // MarchParams[viewCount], consecutive: y in pixels, Wᵀy accumulated into unknown
+  VS_ADDR cameras;  // vec4[3 * viewCount]: rows of index space -> camera space per view (pixel footprints)
+  VS_ADDR cells;    // ivec4[cellCount]: lower corner (trilinear) or voxel (box) of each cell, index space
+  uint cellCount;
+  uint viewCount;
+};
+
 struct RefractionParams {
   VS_ADDR index;            // float[gridDims.x * gridDims.y * gridDims.z]: n at every voxel of the box, x fastest
   VS_ADDR pad0;

@@ -82,11 +82,15 @@ float iterCrossing(SampleIter it, int a) {
   return it.stepDir[a] == 0 ? 3.4e38 : (float(it.bound[a]) - it.os[a]) * it.invD[a];
 }
 
+// March traversal: where sample j lies on the ray (the adjoint gather finds a
+// cell's samples by index with it).
+float iterMarchT(SampleIter it, int j) { return it.t0 + (float(j) + 0.5) * it.dt; }
+
 // The next sample, or false at the end of the ray.
 bool iterNext(inout SampleIter it, out float t, out float dt) {
   if (it.traversal == VS_TRAVERSAL_MARCH) {
     if (it.j >= it.n) return false;
-    t = it.t0 + (float(it.j) + 0.5) * it.dt;
+    t = iterMarchT(it, it.j);
     dt = it.dt;
     ++it.j;
     return true;
