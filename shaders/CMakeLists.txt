@@ -52,6 +52,9 @@ volstyle_shader(NAME ray_march_adjoint_texels SOURCE ray_march.comp DEFINES VS_A
 volstyle_shader(NAME ray_march_sample_weights SOURCE ray_march.comp DEFINES VS_ADJOINT=0 VS_SAMPLE_WEIGHTS=1)
 volstyle_shader(NAME ray_march_sample_weights_texels SOURCE ray_march.comp DEFINES VS_ADJOINT=0 VS_SAMPLE_WEIGHTS=1 VS_TEXEL_FIELDS=1)
 volstyle_shader(NAME adjoint_gather    SOURCE adjoint_gather.comp DEFINES VS_TEXEL_FIELDS=1)
+# W of a mostly-zero x from the same weights (the solver's projection corrections).
+volstyle_shader(NAME ray_march_stored_weights_texels SOURCE ray_march.comp DEFINES VS_ADJOINT=0 VS_STORED_WEIGHTS=1 VS_TEXEL_FIELDS=1)
+volstyle_shader(NAME correction_blocks SOURCE correction_blocks.comp)
 volstyle_shader(NAME inscatter         SOURCE inscatter.comp)
 volstyle_shader(NAME inscatter_texels  SOURCE inscatter.comp DEFINES VS_TEXEL_FIELDS=1)
 volstyle_shader(NAME vector_ops        SOURCE vector_ops.comp)

@@ -6,6 +6,10 @@
 // difference is at the marked places, where the forward variant READS the basis
 // coefficient and the adjoint variant ATOMICALLY ADDS y_k * weight into it. This is
 // what makes the implemented Wᵀ the exact transpose of the implemented W.
+// (The fast path's Wᵀ for emission, albedo and joint on the march traversal is
+// adjoint_gather.comp, beside this file: it gathers per basis cell the samples
+// of these rays, with the weights this march writes in its VS_SAMPLE_WEIGHTS
+// variant; the scatter below stays the Wᵀ of every other case and its reference.)
 //
 // Quadrature (the CPU twin, engine/operators/cpu_twin.cpp, does the same in double):
 // the ray's overlap with the support of the basis functions (index space, voxel
@@ -29,8 +33,16 @@
 // VS_SAMPLE_WEIGHTS=1 (forward, fast path, march traversal): instead of W, write
 // every sample's weight T_j alpha_j for the adjoint gather (adjoint_gather.comp),
 // from these same lines, so that the gather's Wᵀ weighs each sample as W does.
+// VS_STORED_WEIGHTS=1 (forward, texel fields): W reading those weights instead of
+// marching T, for an x that is zero in most blocks (the solver's projection
+// corrections): the occupancy bound to it then marks only the blocks where x is
+// non-zero, and skipping blocks with extinction is exact because T is not
+// accumulated along the ray but read (AdjointGather::recordSparseW).
 #ifndef VS_SAMPLE_WEIGHTS
 #define VS_SAMPLE_WEIGHTS 0
+#endif
+#ifndef VS_STORED_WEIGHTS
+#define VS_STORED_WEIGHTS 0
 #endif
 #include "volstyle/common.glsl"
 #include "volstyle/traversal.glsl"
@@ -60,10 +72,14 @@ layout(constant_id = VS_SC_WIDE_LOADS) const int WIDE_LOADS = 1;
 const bool WIDE = (FAST * WIDE_LOADS) != 0;
 
 layout(buffer_reference, std430, buffer_reference_align = 16) readonly buffer MarchParamsRef { MarchParams p; };
-#if VS_SAMPLE_WEIGHTS
+#if VS_SAMPLE_WEIGHTS || VS_STORED_WEIGHTS
 layout(push_constant) uniform Push { SampleWeightsPush pc; };
 #else
 layout(push_constant) uniform Push { MarchPush pc; };
+#endif
+#if VS_STORED_WEIGHTS
+layout(set = 0, binding = VS_GATHER_RAYS) uniform usamplerBuffer rayTexels;
+layout(set = 0, binding = VS_GATHER_WEIGHTS) uniform samplerBuffer weightTexels;
 #endif
 
 // A field as stored: packed halves (fp16), texel fetches or 64-bit loads (fp32,
@@ -217,6 +233,9 @@ void main() {
   FloatRef sampleWeights = FloatRef(pc.weights);  // zero-filled by the host: skipped samples stay 0
   uint firstSample = rays.v[pixel * 4u + VS_RAY_FIRST];
 #endif
+#if VS_STORED_WEIGHTS
+  int firstSample = int(texelFetch(rayTexels, int(pixel))[VS_RAY_FIRST]);
+#endif
   RefractRay bent;  // REFRACT: the curved ray, its exit direction for the background
   bent.done = false;
   bent.steps = 0;
@@ -287,7 +306,11 @@ void main() {
       } else {
         sigma = sampleSigma(P.sigmaT, taps, HALF_SIGMA);
       }
+#if VS_STORED_WEIGHTS
+      float wT = texelFetch(weightTexels, firstSample + it.j - 1).x;  // iterNext has advanced j
+#else
       float wT = T * oneMinusExpNeg(sigma * ds);
+#endif
 #if VS_SAMPLE_WEIGHTS
       if (wT > 0.0) sampleWeights.v[firstSample + uint(it.j - 1)] = wT;  // iterNext has advanced j
       if (false) {
@@ -329,12 +352,14 @@ void main() {
           }
         }
       }
+#if !VS_STORED_WEIGHTS
       float term = sigma * ds - tauCarry;
       float sum = tau + term;
       tauCarry = (sum - tau) - term;
       tau = sum;
       T = exp(-tau);
       if (T < P.minTransmittance) { T = 0.0; break; }
+#endif
     }
   }
 #if VS_ADJOINT

@@ -1,5 +1,6 @@
 #include "operators/adjoint_gather.hpp"
 
+#include "linalg/device_vectors.hpp"
 #include "operators/texel_views.hpp"
 
 #include <glm/glm.hpp>
@@ -145,6 +146,56 @@ bool AdjointGather::prepare() {
   if (!cells_.valid() || cells_.size() < cellBytes) cells_ = vk::DeviceBuffer(ctx, cellBytes, "gather cells");
   if (cellCount_ > 0) cells_.upload(c.data(), cellBytes);
   return true;
+}
+
+const vk::Kernel& AdjointGather::storedWeightsKernel(int mode) {
+  auto& k = storedWeightsKernels_[mode];
+  if (!k) {
+    std::vector<int32_t> spec{mode, int32_t(settings_.basis), 1, int32_t(settings_.traversal),
+                              int32_t(settings_.storage.halfMask() & ~VS_HALF_UNKNOWN), 0, settings_.wideLoads ? 1 : 0};
+    k = std::make_unique<vk::Kernel>(scene_.context(), "ray_march_stored_weights_texels", spec,
+                                     sizeof(gpu::SampleWeightsPush), VS_GATHER_BINDINGS);
+  }
+  return *k;
+}
+
+void AdjointGather::recordSparseW(vk::Recorder& r, const DeviceVectors& vectors, int mode,
+                                  const vk::DeviceBuffer& params, const vk::DeviceBuffer& x, int blocks) {
+  if (!current()) throw std::logic_error("AdjointGather::recordSparseW before prepare() for the current extinction");
+  const size_t occupancyWords = scene_.occupancy.size() / sizeof(uint32_t);
+  if (!sparseOccupancy_.valid())
+    sparseOccupancy_ = vk::DeviceBuffer(scene_.context(), scene_.occupancy.size(), "occupancy of a correction");
+  if (!correctionBlocksKernel_)
+    correctionBlocksKernel_ =
+        std::make_unique<vk::Kernel>(scene_.context(), "correction_blocks", std::vector<int32_t>{},
+                                     sizeof(gpu::CorrectionBlocksPush));
+  vectors.fill(r, sparseOccupancy_, occupancyWords, 0.0f);  // the bits of 0.0f are 0
+  const SparseGrid& g = scene_.grid();
+  gpu::CorrectionBlocksPush cb{};
+  cb.x = x.address();
+  cb.brickCoords = scene_.brickCoords.address();
+  cb.occupancy = scene_.occupancy.address();
+  cb.mask = sparseOccupancy_.address();
+  cb.gridDims = {g.dims().x, g.dims().y, g.dims().z, 0};
+  cb.slotCount = uint32_t(g.slotCount());
+  cb.blocks = uint32_t(blocks);
+  r.dispatch1D(*correctionBlocksKernel_, cb, g.slotCount(), 64);
+
+  using F = ::vk::Format;
+  std::vector<::vk::BufferView> views = texels_->forDispatch(&x);
+  views[VS_TEXEL_OCCUPANCY] = sparseOccupancy_.texelView(F::eR32Uint, 0, 4);
+  views.resize(VS_GATHER_BINDINGS);
+  views[VS_GATHER_RAYS] = rays_.texelView(F::eR32G32B32A32Uint, 0, 16);
+  views[VS_GATHER_WEIGHTS] = weights_.texelView(F::eR32Sfloat, 0, 4);
+  views[VS_GATHER_PIXELS] = views[VS_GATHER_WEIGHTS];  // not read by this variant
+  const vk::Kernel& k = storedWeightsKernel(mode);
+  for (size_t v = 0; v < views_.size(); ++v) {
+    gpu::SampleWeightsPush push{};
+    push.params = params.address() + v * sizeof(gpu::MarchParams);
+    push.rays = rays_.address();
+    push.weights = weights_.address();
+    r.dispatch(k, push, views, (views_[v].width + 7) / 8, (views_[v].height + 7) / 8, 1);
+  }
 }
 
 void AdjointGather::record(vk::Recorder& r, int mode, const vk::DeviceBuffer& params, const vk::DeviceBuffer& y) const {

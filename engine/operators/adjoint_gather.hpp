@@ -69,6 +69,15 @@ class AdjointGather {
   // a texel view). x must be zeroed first. Requires current().
   void record(vk::Recorder& r, int mode, const vk::DeviceBuffer& params, const vk::DeviceBuffer& y) const;
 
+  // y = W x for an fp32 x that is zero in most blocks (the solver's projection
+  // corrections), from the same sample weights: a pass marks the 4³ blocks whose
+  // samples tap a non-zero x, then the march (VS_STORED_WEIGHTS) skips every
+  // other block — exactly, because it reads T_j alpha_j instead of accumulating
+  // T. `params`: the forward pass's per-view MarchParams (x in unknown, y in
+  // pixels); `blocks`: unknown blocks of the mode. Requires current().
+  void recordSparseW(vk::Recorder& r, const DeviceVectors& vectors, int mode, const vk::DeviceBuffer& params,
+                     const vk::DeviceBuffer& x, int blocks);
+
   size_t sampleCount() const { return sampleCount_; }
   size_t cellCount() const { return cellCount_; }
   size_t bytes() const { return weights_.size() + rays_.size() + cells_.size() + cameras_.size(); }
@@ -83,6 +92,7 @@ class AdjointGather {
  private:
   const vk::Kernel& weightsKernel();
   const vk::Kernel& gatherKernel(int mode) const;
+  const vk::Kernel& storedWeightsKernel(int mode);
 
   DeviceScene& scene_;
   MarchSettings settings_;
@@ -97,6 +107,9 @@ class AdjointGather {
   vk::DeviceBuffer rays_;        // uvec4[pixel]: VS_RAY_* (gpu_layout.h)
   vk::DeviceBuffer weights_;     // float[sampleCount_]
   vk::DeviceBuffer cells_;       // ivec4[cellCount_]
+  vk::DeviceBuffer sparseOccupancy_;  // uint per 4³ block: recordSparseW's occupancy of x
+  std::unique_ptr<vk::Kernel> correctionBlocksKernel_;
+  std::unique_ptr<vk::Kernel> storedWeightsKernels_[5];  // by VS_MODE_*
   std::unique_ptr<vk::Kernel> weightsKernel_;
   mutable std::unique_ptr<vk::Kernel> gatherKernels_[5];  // by VS_MODE_*
 };

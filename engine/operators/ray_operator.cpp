@@ -180,6 +180,20 @@ void RayOperator::applyW(Linearisation l, const vk::DeviceBuffer& x, vk::DeviceB
   });
 }
 
+void RayOperator::applyWSparse(Linearisation l, const vk::DeviceBuffer& x, vk::DeviceBuffer& y) {
+  // fp16 unknowns: W reads a packed copy, which the stored-weights march does not.
+  if (packer_ || !gathersAdjoint(l) || !gather_->prepare()) {
+    applyW(l, x, y);
+    return;
+  }
+  scene_.context().submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
+    vk::Recorder r(cmd);
+    gather_->recordSparseW(r, *vectors_, int(l), params(Pass::Forward, int(l), x.address(), y.address()), x,
+                           unknownBlocks(l));
+    r.finish();
+  });
+}
+
 void RayOperator::applyWt(Linearisation l, const vk::DeviceBuffer& y, vk::DeviceBuffer& x) {
   if (gathersAdjoint(l)) gather_->prepare();  // a no-op while the extinction is unchanged
   scene_.context().submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {

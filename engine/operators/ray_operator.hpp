@@ -58,6 +58,10 @@ class RayOperator {
   // y = W x. With settings().storage.unknown == Fp16, W reads x rounded to half (a
   // packed copy made on the device first); Wᵀ always writes fp32.
   void applyW(Linearisation l, const vk::DeviceBuffer& x, vk::DeviceBuffer& y);
+  // y = W x for an x that is zero in most 4³ blocks (the solver's projection
+  // corrections): the same W, cheaper where Wᵀ gathers (AdjointGather::recordSparseW:
+  // only the blocks where x is non-zero are marched); applyW elsewhere.
+  void applyWSparse(Linearisation l, const vk::DeviceBuffer& x, vk::DeviceBuffer& y);
   // x = Wᵀ y (x is overwritten). The gather and the scatter compute the same Wᵀ
   // up to float rounding (summation order).
   void applyWt(Linearisation l, const vk::DeviceBuffer& y, vk::DeviceBuffer& x);

@@ -209,9 +209,10 @@ struct OperatorSeconds {
   double applyWt = 0.0;
   double applyLaplacian = 0.0;
   double vector = 0.0;  // elementwise ops, allocation and reductions
+  double applyWSparse = 0.0;  // part of applyW: W of projection corrections (TimedSpace::applyWSparse)
   OperatorSeconds minus(const OperatorSeconds& earlier) const {
     return {applyW - earlier.applyW, applyWt - earlier.applyWt, applyLaplacian - earlier.applyLaplacian,
-            vector - earlier.vector};
+            vector - earlier.vector, applyWSparse - earlier.applyWSparse};
   }
 };
 
@@ -221,6 +222,7 @@ struct OperatorCounts {
   int64_t applyLaplacian = 0;
   int64_t reductions = 0;  // host/device synchronisations: dots batches, maxStep, allFinite
   int64_t dots = 0;        // inner products inside the dots batches
+  int64_t applyWSparse = 0;  // part of applyW: W of projection corrections
 };
 
 // The search direction of a step.
@@ -356,6 +358,21 @@ class TimedSpace {
     space_.applyW(x, y);
     seconds_.applyW += secondsSince(start);
     ++counts_.applyW;
+  }
+  // W of a vector that is zero almost everywhere (a projection's correction):
+  // the Space's applyWSparse where it has one, else applyW. Counted as a W, and
+  // apart as applyWSparse.
+  void applyWSparse(const Vec& x, Vec& y) {
+    const auto start = Clock::now();
+    if constexpr (requires { space_.applyWSparse(x, y); })
+      space_.applyWSparse(x, y);
+    else
+      space_.applyW(x, y);
+    const double s = secondsSince(start);
+    seconds_.applyW += s;
+    seconds_.applyWSparse += s;
+    ++counts_.applyW;
+    ++counts_.applyWSparse;
   }
   void applyWt(const Vec& x, Vec& y) {
     const auto start = Clock::now();
@@ -514,6 +531,7 @@ class LeastSquaresSolver {
     if (method_ != Method::Cgls) {
       step_ = space_.unknown();
       stepImage_ = space_.residual();
+      correction_ = space_.unknown();
     }
     if (method_ == Method::Bounded) {
       weightedStepImage_ = space_.residual();
@@ -864,10 +882,21 @@ class LeastSquaresSolver {
     lastStepAlongDirection_.reset();
   }
 
-  // s = mask ⊙ (P(a + t d) − a) and W s.
+  // s = mask ⊙ (P(a + t d) − a) and W s = t W d + W e, with the projection's
+  // correction e = s − mask ⊙ ((a + t d) − a) computed by the same float steps as
+  // s, so that e is exactly 0 wherever the projection left a variable alone (W d
+  // is at hand; t W d stands for W of the unprojected step as in
+  // moveAlongDirection). W e costs a fraction of a W where the Space offers
+  // applyWSparse (the device: only the blocks where e is non-zero are marched).
   void setProjectedStep(double t) {
     setStepVector(t);
-    space_.applyW(*step_, *stepImage_);
+    space_.copy(a_, *correction_);
+    space_.axpby(t, direction_, 1.0, *correction_);
+    space_.axpby(-1.0, a_, 1.0, *correction_);
+    if (problem_.freeMask != nullptr) space_.mul(*problem_.freeMask, *correction_);
+    space_.axpby(1.0, *step_, -1.0, *correction_);
+    space_.applyWSparse(*correction_, *stepImage_);
+    space_.axpby(t, directionImage_, 1.0, *stepImage_);
   }
   void setStepVector(double t) {
     space_.copy(a_, *step_);
@@ -969,6 +998,7 @@ class LeastSquaresSolver {
   std::optional<Vec> aMinusPrior_;           // a − p
   std::optional<Vec> step_;                  // s: the last projected step
   std::optional<Vec> stepImage_;             // W s
+  std::optional<Vec> correction_;            // e = s − mask ⊙ t d: what the projection changed of the step
   std::optional<Vec> weightedStepImage_;     // D² ⊙ W s
   std::optional<Vec> laplacianOfStep_;       // L s
   std::optional<Vec> preconditionedFaceGradient_;     // z = M⁻¹ φ, with a preconditioner

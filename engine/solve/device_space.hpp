@@ -31,6 +31,8 @@ class DeviceSpace {
 
   void applyW(const Vec& x, Vec& y);
   void applyWt(const Vec& r, Vec& x);
+  // y = W x for an x that is zero almost everywhere (RayOperator::applyWSparse).
+  void applyWSparse(const Vec& x, Vec& y);
   void applyLaplacian(const Vec& x, Vec& y);
   void dots(std::span<const DotPair<Vec>> pairs, std::span<double> results);
   void axpby(double alpha, const Vec& x, double beta, Vec& y);

@@ -279,6 +279,11 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   for (const auto& t : targets) cams.push_back(t.camera);
   RayOperator op(scene, cams, settings.march);
   const size_t nRes = op.residualSize(), nUnk = op.unknownSize(lin);
+  if (op.gathersAdjoint(lin)) {  // set-up, timed apart from the solve's Wᵀ
+    t0 = std::chrono::steady_clock::now();
+    op.prepareAdjoint();
+    result.adjointSetupSeconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  }
 
   // Targets and weights in residual layout (RGB + an unused 4th component).
   std::vector<float> target(nRes, 0.0f), weight(nRes, 0.0f);

@@ -110,6 +110,9 @@ struct StylizeResult {
   bool solutionDiscarded = false;
   std::vector<std::string> warnings;
   double inscatterSeconds = 0.0;
+  // The fast Wᵀ's set-up (RayOperator::prepareAdjoint: every camera sample's
+  // weight, once per extinction field); 0 where Wᵀ scatters.
+  double adjointSetupSeconds = 0.0;
   double coverageSeconds = 0.0;  // the coverage measurement: 2 ceil(views / 3) Wᵀ (half for extinction)
 };
 

@@ -60,6 +60,8 @@ struct Case {
 struct PathResult {
   double inscatterSeconds = 0, perIteration = 0, perW = 0, perWt = 0, vectorPerIteration = 0,
          laplacianPerIteration = 0, wPerIteration = 0, wtPerIteration = 0, solveSeconds = 0;
+  double wtSetupSeconds = 0;  // the Wᵀ gather's set-up (sample weights), once per solve; 0 where Wᵀ scatters
+  double perSparseW = 0, sparseWPerIteration = 0;  // W of projection corrections (part of the W counts)
   int iterations = 0;
   std::string stop;
   double finalRelativeResidual = 0, finalTargetResidual = 0, initialTargetResidual = 0;
@@ -267,7 +269,12 @@ CaseResult runCase(const volstyle::vk::Context& ctx, const Case& c, const std::s
     r.iterations = rep.solution.iteration;
     r.stop = rep.stopMessage;
     r.inscatterSeconds = sr.inscatterSeconds;
-    r.perW = rep.seconds.applyW / std::max<double>(1, rep.counts.applyW);
+    r.wtSetupSeconds = sr.adjointSetupSeconds;
+    // W per application counts the full ones; the projection corrections' W apart.
+    r.perW = (rep.seconds.applyW - rep.seconds.applyWSparse) /
+             std::max<double>(1, double(rep.counts.applyW - rep.counts.applyWSparse));
+    r.perSparseW = rep.seconds.applyWSparse / std::max<double>(1, double(rep.counts.applyWSparse));
+    r.sparseWPerIteration = double(rep.counts.applyWSparse) / its;
     r.perWt = rep.seconds.applyWt / std::max<double>(1, rep.counts.applyWt);
     r.wPerIteration = double(rep.counts.applyW) / its;
     r.wtPerIteration = double(rep.counts.applyWt) / its;
@@ -330,9 +337,12 @@ void printCase(const CaseResult& r, bool naiveRun) {
   row("  Wt per application [s]", f.perWt, n.perWt, ".3f");
   row("  W, Wt applications per iteration", fmt::format("{:.2f}, {:.2f}", f.wPerIteration, f.wtPerIteration),
       fmt::format("{:.2f}, {:.2f}", n.wPerIteration, n.wtPerIteration), "");
+  row("  of which W of projection corrections", fmt::format("{:.2f} x {:.3f} s", f.sparseWPerIteration, f.perSparseW),
+      fmt::format("{:.2f} x {:.3f} s", n.sparseWPerIteration, n.perSparseW), "");
   row("  vector work per iteration [s]", f.vectorPerIteration, n.vectorPerIteration, ".3f");
   row("  Laplacian per iteration [s]", f.laplacianPerIteration, n.laplacianPerIteration, ".3f");
   row("in-scatter precompute [s]", f.inscatterSeconds, n.inscatterSeconds, ".2f");
+  row("Wt gather set-up (sample weights) [s]", f.wtSetupSeconds, n.wtSetupSeconds, ".2f");
   row("Wt / W time ratio", f.perWt / f.perW, n.perWt / n.perW, ".2f");
   row("W ray samples/s [M]", r.samples / f.perW / 1e6, r.samples / n.perW / 1e6, ".1f");
   row("Wt ray samples/s [M]", r.samples / f.perWt / 1e6, r.samples / n.perWt / 1e6, ".1f");
@@ -367,6 +377,8 @@ nlohmann::json toJson(const PathResult& p) {
   return {{"per_iteration_s", p.perIteration}, {"W_s", p.perW}, {"Wt_s", p.perWt}, {"W_per_iteration", p.wPerIteration},
           {"Wt_per_iteration", p.wtPerIteration}, {"vector_s_per_iteration", p.vectorPerIteration},
           {"laplacian_s_per_iteration", p.laplacianPerIteration}, {"inscatter_s", p.inscatterSeconds},
+          {"wt_setup_s", p.wtSetupSeconds}, {"sparse_W_s", p.perSparseW},
+          {"sparse_W_per_iteration", p.sparseWPerIteration},
           {"iterations", p.iterations}, {"solve_s", p.solveSeconds}, {"rel_residual_end", p.finalRelativeResidual},
           {"target_residual_start", p.initialTargetResidual}, {"target_residual_end", p.finalTargetResidual},
           {"peak_rss_mib", p.peakRssMiB}, {"peak_device_mib", p.peakDeviceMiB}, {"stop", p.stop}};

@@ -164,6 +164,55 @@ TEST_F(DeviceTest, GatherAdjointEqualsScatterWithCamerasInsideTheVolume) {
   }
 }
 
+// W of a mostly-zero x through the stored sample weights, marching only the
+// blocks where x is non-zero (RayOperator::applyWSparse, the solver's projection
+// corrections), against W: x with a few scattered voxels (blocks with extinction
+// skipped: T must come from the weights, not the march), x at one voxel on a
+// brick corner, and a dense x.
+TEST_F(DeviceTest, SparseWEqualsW) {
+  std::mt19937_64 rng(testSeed());
+  std::uniform_real_distribution<float> u(-1.0f, 1.0f);
+  Medium m = proceduralCloud(40, 4.0, 3);
+  EnvironmentMap env = EnvironmentMap::constant({1.0f, 0.9f, 0.8f});
+  DeviceScene scene(context(), m, env);
+  auto views = ringCameras({0, 0, 0}, 3.0, 25.0, 2, {0, 1, 0}, 40.0, 40, 32, 17.0);
+  for (Basis basis : {Basis::Trilinear, Basis::Box}) {
+    MarchSettings march{.stepsPerVoxel = 1.7, .basis = basis};
+    scene.computeInscatter(sampleLightDirections(env, {}, 8, 2), march);
+    RayOperator op(scene, views, march);
+    if (!op.gathersAdjoint(Linearisation::Joint)) GTEST_SKIP() << "no texel-buffer loads on this device: no stored weights";
+    for (Linearisation lin : {Linearisation::Emission, Linearisation::Albedo, Linearisation::Joint}) {
+      const size_t n = op.unknownSize(lin);
+      // A voxel with extinction at a brick's corner (local (0,0,0): its samples lie
+      // in the blocks on both sides of two brick faces).
+      size_t corner = 0;
+      for (size_t slot = 0; slot < m.grid.slotCount(); slot += VS_BRICK_VOXELS)
+        if (m.sigmaT.values[slot] > 0.0f) corner = slot;
+      ASSERT_GT(m.sigmaT.values[corner], 0.0f);
+      std::vector<std::vector<float>> xs(3, std::vector<float>(n, 0.0f));
+      std::uniform_int_distribution<size_t> pick(0, n - 1);
+      for (int k = 0; k < 25; ++k) xs[0][pick(rng)] = u(rng);
+      xs[1][corner * 3 + 1] = 2.0f;
+      for (auto& v : xs[2]) v = u(rng);
+      for (size_t c = 0; c < xs.size(); ++c) {
+        vk::DeviceBuffer xb(context(), n * 4, "x"), wb(context(), op.residualSize() * 4, "W x"),
+            sb(context(), op.residualSize() * 4, "sparse W x");
+        xb.upload(xs[c].data(), n * 4);
+        op.applyW(lin, xb, wb);
+        op.applyWSparse(lin, xb, sb);
+        const auto w = toDouble(wb.view<const float>()), sp = toDouble(sb.view<const float>());
+        double norm = 0;
+        for (double v : w) norm += v * v;
+        const double err = relativeRms(w, sp);
+        std::cout << name(lin) << (basis == Basis::Box ? " box" : " trilinear") << " x" << c << ": |W x| "
+                  << std::sqrt(norm) << ", relative RMS sparse W vs W " << err << "\n";
+        EXPECT_GT(norm, 0.0);
+        EXPECT_LE(err, 1e-6) << name(lin) << " case " << c;
+      }
+    }
+  }
+}
+
 TEST_F(DeviceTest, HostVectorWorkMatchesKernels) {
   std::mt19937_64 rng(testSeed());
   std::uniform_real_distribution<float> u(-2.0f, 2.0f);

@@ -163,6 +163,20 @@ struct GatherPush {
   uint viewCount;
 };
 
+// correction_blocks.comp: occupancy restricted to the 4^3 blocks whose samples
+// touch a non-zero entry of x (mask must be zeroed first).
+struct CorrectionBlocksPush {
+  VS_ADDR x;            // float[blocks * slotCount * 3]
+  VS_ADDR brickCoords;  // ivec4[brick]: brick origin in voxels
+  VS_ADDR occupancy;    // uint[]: the scene's VS_OCC_* bits
+  VS_ADDR mask;         // uint[]: out, occupancy's bits where a sample may see x != 0, else 0
+  ivec4 gridDims;
+  uint slotCount;
+  uint blocks;          // 2 for JOINT
+  uint pad0;
+  uint pad1;
+};
+
 struct RefractionParams {
   VS_ADDR index;            // float[gridDims.x * gridDims.y * gridDims.z]: n at every voxel of the box, x fastest
   VS_ADDR pad0;
