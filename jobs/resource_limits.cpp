@@ -28,10 +28,10 @@ constexpr u64 kPixelFloats = 4;  // RGBA per pixel in every residual / render bu
 // Vectors alive at once in the solve, counted in engine/solve/bounded_lsq.hpp
 // (BoundedLsq's members with every option on: gradient, direction, face
 // gradient, free set, face, release gradient, 3 Laplacian vectors, a - prior,
-// 2 preconditioned gradients, step, Laplacian of step = 14) and
+// 2 preconditioned gradients, step, Laplacian of step, projection correction = 15) and
 // engine/stylize/stylize.cpp + solve/device_space.cpp (a, mask, prior,
 // preconditioner, row sums, a0, lower and upper bounds = 8).
-constexpr u64 kUnknownVectors = 22;
+constexpr u64 kUnknownVectors = 23;
 // Residual-sized: the solver's residual, weighted residual, direction image,
 // weighted direction image, step image, weighted step image (6) and stylize's
 // observations, weights and the current render (3).
@@ -99,6 +99,22 @@ std::pair<u64, u64> pixelCounts(const JobSpec& spec) {
   return {viewPixels, novelPixels};
 }
 
+// Whether the solve's Wᵀ runs as the cell gather (engine/operators/adjoint_gather.hpp:
+// emission, albedo or both, march traversal, straight rays; the device must
+// offer texel loads, which is not known here: counted whenever the job allows it).
+bool gathersAdjoint(const JobSpec& spec) {
+  return spec.task == Task::Stylize && spec.solve && spec.solve->unknowns != Unknowns::Extinction &&
+         spec.render.traversal == Traversal::March && !spec.volume.refractiveIndexGrid;
+}
+
+// Camera samples of the views: every pixel's ray taken as long as the box's mean
+// chord, at the spec's steps per voxel (render.auto may pick finer steps; the
+// estimate does not foresee them).
+u64 cameraSamples(const JobSpec& spec, const VolumeFootprint& v, u64 viewPixels) {
+  const double perRay = std::ceil(double(v.meanChordVoxels) * std::max(spec.render.stepsPerVoxel, 0.0)) + 1.0;
+  return mul(viewPixels, perRay >= 1.8e19 ? UINT64_MAX : u64(perRay));
+}
+
 Terms hostTerms(const JobSpec& spec, const VolumeFootprint& v) {
   const u64 slots = mul(v.bricks, kBrickVoxels);
   const auto [viewPixels, novelPixels] = pixelCounts(spec);
@@ -125,6 +141,11 @@ Terms hostTerms(const JobSpec& spec, const VolumeFootprint& v) {
     t.add("view renders", mul(viewPixels, 2 * 4 * kFloat + 2 * 4 + 4 * 4));
     // the result VDB: density + albedo + emission + emission_sigma leaves.
     if (spec.outputs.wants(RenderKind::Volume)) t.add("result VDB", mul(slots, (1 + 3 + 3 + 3) * kFloat));
+    // AdjointGather::prepare: the ray table downloaded, the cell list (at most 9^3
+    // cells per brick) and its marks over the box, the occupancy recomputed.
+    if (gathersAdjoint(spec))
+      t.add("adjoint gather set-up", sat(sat(mul(viewPixels, 16), mul(v.bricks, 729 * 16)),
+                                         mul(v.boxBricks, kBrickVoxels + 8 * 4)));
   } else {
     t.add("view renders", mul(viewPixels, 2 * 4 * kFloat + 4));
   }
@@ -147,6 +168,11 @@ Terms deviceTerms(const JobSpec& spec, const VolumeFootprint& v) {
     const u64 unk = mul(slots, u64(unknownsPerSlot(spec)));
     t.add("solver unknown vectors", mul(unk, kUnknownVectors * kFloat));
     t.add("solver residual vectors", mul(viewPixels, kResidualVectors * kPixelFloats * kFloat));
+    // The fast Wᵀ's sample weights (4 bytes a camera sample), ray table (16 a
+    // pixel), cells (16 each, at most 9^3 per brick) and a correction's occupancy.
+    if (gathersAdjoint(spec))
+      t.add("adjoint gather", sat(sat(mul(cameraSamples(spec, v, viewPixels), kFloat), mul(viewPixels, 16)),
+                                  sat(mul(v.bricks, 729 * 16), mul(v.boxBricks, 8 * 4))));
   } else {
     t.add("render buffers", mul(viewPixels, kPixelFloats * kFloat));
   }
@@ -234,7 +260,8 @@ MemoryEstimate estimateMemory(const JobSpec& spec, const VolumeFootprint& volume
                              {"box_bricks", volume.boxBricks},
                              {"active_voxels", volume.activeVoxels},
                              {"vdb_tree_bytes", volume.vdbTreeBytes},
-                             {"environment_texels", volume.environmentTexels}}}};
+                             {"environment_texels", volume.environmentTexels},
+                             {"mean_chord_voxels", volume.meanChordVoxels}}}};
   return e;
 }
 

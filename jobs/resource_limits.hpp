@@ -44,6 +44,10 @@ struct VolumeFootprint {
   std::uint64_t activeVoxels = 0;      ///< active voxels of the density grid
   std::uint64_t vdbTreeBytes = 0;      ///< leaf buffers of the grids the job reads (density, albedo, emission) once loaded
   std::uint64_t environmentTexels = 0; ///< environment map pixels (0 if none / unknown)
+  /// Mean length of a line through the padded bounding box, 4 V / S (Cauchy's
+  /// formula), voxels, rounded up: a camera ray's samples are about this times
+  /// the steps per voxel (the fast Wᵀ stores a weight per sample).
+  std::uint64_t meanChordVoxels = 0;
 };
 
 /// What reading a job's footprint gave: the footprint; or nothing (the file

@@ -16,6 +16,7 @@
 #include <unistd.h>
 
 #include <charconv>
+#include <cmath>
 #include <cstdio>
 #include <chrono>
 #include <fstream>
@@ -85,6 +86,10 @@ void densityBricks(const GridT& grid, VolumeFootprint& fp) {
   u64 bd[3];
   for (int a = 0; a < 3; ++a) bd[a] = (u64(extent[a]) + kBrick - 1) / kBrick;
   fp.boxBricks = bd[0] * bd[1] * bd[2];
+  {
+    const double a = double(bd[0] * kBrick), b = double(bd[1] * kBrick), c = double(bd[2] * kBrick);
+    fp.meanChordVoxels = u64(std::ceil(4.0 * a * b * c / (2.0 * (a * b + b * c + c * a))));
+  }
   fp.activeVoxels = grid.activeVoxelCount();
 
   // Bricks touched by a box of index coordinates grown by one voxel.
@@ -235,8 +240,8 @@ FootprintResult readVolumeFootprint(const JobSpec& spec, std::uint64_t memoryBud
                                  file, formatBytes(budget));
   } else if (WIFEXITED(status) && WEXITSTATUS(status) == 0) {
     VolumeFootprint fp;
-    if (std::sscanf(text.c_str(), "footprint %lu %lu %lu %lu %lu", &fp.bricks, &fp.boxBricks, &fp.activeVoxels,
-                    &fp.vdbTreeBytes, &fp.environmentTexels) == 5)
+    if (std::sscanf(text.c_str(), "footprint %lu %lu %lu %lu %lu %lu", &fp.bricks, &fp.boxBricks, &fp.activeVoxels,
+                    &fp.vdbTreeBytes, &fp.environmentTexels, &fp.meanChordVoxels) == 6)
       out.footprint = fp;
   }
   return out;
@@ -253,8 +258,9 @@ int footprintProbeMain(int argc, char** argv) {
   if (*argv[6]) spec.lighting.environment = EnvironmentSpec{argv[6]};
   try {
     if (auto fp = readVolumeFootprintInProcess(spec, /*fullRead=*/true)) {
-      std::printf("footprint %lu %lu %lu %lu %lu\n", (unsigned long)fp->bricks, (unsigned long)fp->boxBricks,
-                  (unsigned long)fp->activeVoxels, (unsigned long)fp->vdbTreeBytes, (unsigned long)fp->environmentTexels);
+      std::printf("footprint %lu %lu %lu %lu %lu %lu\n", (unsigned long)fp->bricks, (unsigned long)fp->boxBricks,
+                  (unsigned long)fp->activeVoxels, (unsigned long)fp->vdbTreeBytes, (unsigned long)fp->environmentTexels,
+                  (unsigned long)fp->meanChordVoxels);
     } else {
       std::printf("none\n");
     }

@@ -337,8 +337,8 @@ void printCase(const CaseResult& r, bool naiveRun) {
   row("  Wt per application [s]", f.perWt, n.perWt, ".3f");
   row("  W, Wt applications per iteration", fmt::format("{:.2f}, {:.2f}", f.wPerIteration, f.wtPerIteration),
       fmt::format("{:.2f}, {:.2f}", n.wPerIteration, n.wtPerIteration), "");
-  row("  of which W of projection corrections", fmt::format("{:.2f} x {:.3f} s", f.sparseWPerIteration, f.perSparseW),
-      fmt::format("{:.2f} x {:.3f} s", n.sparseWPerIteration, n.perSparseW), "");
+  row("  of which corrections' W [n, s each]", fmt::format("{:.2f}, {:.3f}", f.sparseWPerIteration, f.perSparseW),
+      fmt::format("{:.2f}, {:.3f}", n.sparseWPerIteration, n.perSparseW), "");
   row("  vector work per iteration [s]", f.vectorPerIteration, n.vectorPerIteration, ".3f");
   row("  Laplacian per iteration [s]", f.laplacianPerIteration, n.laplacianPerIteration, ".3f");
   row("in-scatter precompute [s]", f.inscatterSeconds, n.inscatterSeconds, ".2f");
