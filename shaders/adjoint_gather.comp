@@ -7,11 +7,11 @@
 // ray_march.comp's Wᵀ walks each ray and adds y_k w_kj basis_i(x_kj) into every
 // tap i of every sample j, one atomic per tap and channel per cell the ray
 // leaves: on lavapipe those atomics were ~60 % of Wᵀ. Here one invocation owns
-// one basis cell (the 8 voxels around it; box: one voxel) of one view: it walks
+// one basis cell (the 8 voxels around it; box: one voxel): in every view it walks
 // the pixels whose rays can cross the cell, finds the samples of each ray inside
-// the cell by index, sums their contributions for the cell's corners in
-// registers, and adds them with one atomic per corner and channel per cell and
-// view.
+// the cell by index (t0, dt and the first weight from the ray table the march
+// wrote), sums their contributions for the cell's corners in registers, and adds
+// them with one atomic per corner and channel per cell, all views together.
 //
 // It is the transpose of the implemented W by construction, not by a second
 // copy of the march: the rays come from cameraRay (common.glsl) and the sample

@@ -7,18 +7,26 @@
 // channel when the ray leaves a cell — on lavapipe ~60 % of Wᵀ, and every way of
 // running fewer of them per ray or per subgroup cost more than it saved (README,
 // rounds 3 and 4). Rays through one cell are many (a cell covers several pixels
-// in each view), so gathering per cell runs ~48 atomics per cell and view
-// instead of ~48 per sample.
+// in each view), so gathering per cell runs ~48 atomics per cell (all views
+// summed first) instead of ~48 per sample.
 //
 // What it needs, built by prepare() once per extinction field (the weights do not
 // depend on the unknowns, the residual or Lscat):
 //  - the weight T_j alpha_j of every sample of every camera ray, written by the
-//    march itself (ray_march.comp's sample-weights variant: a count pass, a
-//    prefix sum of the counts on the host, a weights pass), 4 bytes per sample
-//    (what the naive path marches: 74 MB for the flagship's 2 views of 512²);
+//    march itself (ray_march.comp's sample-weights variant: a pass writing each
+//    ray's t0, dt and sample count, a prefix sum of the counts on the host, a
+//    weights pass), 4 bytes per sample (what the naive path marches: 74 MB for
+//    the flagship's 2 views of 512²) and 16 per ray;
 //  - the cells to gather: every basis cell with a stored corner whose 4³ block
 //    the march does not skip, in raster order (neighbouring lanes see
 //    neighbouring footprints), 16 bytes a cell.
+// The same weights give W of a mostly-zero x cheaply (recordSparseW), which the
+// solver's projected search uses for the correction of a projected step.
+//
+// Where it pays (README, round 5): the gather costs per sample and per cell and
+// view visited, the scatter per sample; at ~1 pixel per voxel (a 256 grid in
+// 512² views) both cost the same, coarser footprints favour the gather. The
+// operator does not choose between them by that count yet.
 #pragma once
 
 #include "operators/device_scene.hpp"
@@ -30,7 +38,6 @@
 
 #include <glm/glm.hpp>
 
-#include <array>
 #include <cstdint>
 #include <memory>
 #include <vector>
@@ -77,10 +84,6 @@ class AdjointGather {
   // pixels); `blocks`: unknown blocks of the mode. Requires current().
   void recordSparseW(vk::Recorder& r, const DeviceVectors& vectors, int mode, const vk::DeviceBuffer& params,
                      const vk::DeviceBuffer& x, int blocks);
-
-  size_t sampleCount() const { return sampleCount_; }
-  size_t cellCount() const { return cellCount_; }
-  size_t bytes() const { return weights_.size() + rays_.size() + cells_.size() + cameras_.size(); }
 
   // The cells adjoint_gather.comp visits for `grid` with extinction `sigmaT`
   // (per slot), (x, y, z, 0) in grid index space: trilinear, the lower corners of
