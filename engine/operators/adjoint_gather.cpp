@@ -68,11 +68,10 @@ std::vector<gpu::ivec4> AdjointGather::cells(const SparseGrid& grid, const std::
 
 const vk::Kernel& AdjointGather::weightsKernel() {
   if (!weightsKernel_) {
-    // The forward march's constants (RayOperator::kernel), emission mode: the
-    // weights T_j alpha_j do not depend on the mode (sigma_t is the same stored
-    // value through either of its copies).
-    std::vector<int32_t> spec{VS_MODE_EMISSION, int32_t(settings_.basis), 1, int32_t(settings_.traversal),
-                              int32_t(settings_.storage.halfMask() & ~VS_HALF_UNKNOWN), 0, settings_.wideLoads ? 1 : 0};
+    // The forward march's constants, emission mode: the weights T_j alpha_j do
+    // not depend on the mode (sigma_t is the same stored value through either of
+    // its copies). No refraction: the gather is built only for straight rays.
+    const std::vector<int32_t> spec = marchSpecConstants(settings_, VS_MODE_EMISSION, false, false);
     weightsKernel_ = std::make_unique<vk::Kernel>(scene_.context(),
                                                   texels_ ? "ray_march_sample_weights_texels" : "ray_march_sample_weights",
                                                   spec, sizeof(gpu::SampleWeightsPush), texels_ ? VS_TEXEL_BINDINGS : 0);
@@ -83,11 +82,8 @@ const vk::Kernel& AdjointGather::weightsKernel() {
 const vk::Kernel& AdjointGather::gatherKernel(int mode) const {
   auto& k = gatherKernels_[mode];
   if (!k) {
-    // constant_id order (gpu_layout.h VS_SC_*); the gather reads MODE, BASIS and PRECISION.
-    std::vector<int32_t> spec{mode, int32_t(settings_.basis), 1, int32_t(settings_.traversal),
-                              int32_t(settings_.storage.halfMask() & ~VS_HALF_UNKNOWN)};
-    k = std::make_unique<vk::Kernel>(scene_.context(), "adjoint_gather", spec, sizeof(gpu::GatherPush),
-                                     VS_GATHER_BINDINGS);
+    k = std::make_unique<vk::Kernel>(scene_.context(), "adjoint_gather", marchSpecConstants(settings_, mode, false, false),
+                                     sizeof(gpu::GatherPush), VS_GATHER_BINDINGS);
   }
   return *k;
 }
@@ -151,9 +147,9 @@ bool AdjointGather::prepare() {
 const vk::Kernel& AdjointGather::storedWeightsKernel(int mode) {
   auto& k = storedWeightsKernels_[mode];
   if (!k) {
-    std::vector<int32_t> spec{mode, int32_t(settings_.basis), 1, int32_t(settings_.traversal),
-                              int32_t(settings_.storage.halfMask() & ~VS_HALF_UNKNOWN), 0, settings_.wideLoads ? 1 : 0};
-    k = std::make_unique<vk::Kernel>(scene_.context(), "ray_march_stored_weights_texels", spec,
+    // fp32 unknowns only (RayOperator::applyWSparse keeps fp16 unknowns on applyW).
+    k = std::make_unique<vk::Kernel>(scene_.context(), "ray_march_stored_weights_texels",
+                                     marchSpecConstants(settings_, mode, false, false),
                                      sizeof(gpu::SampleWeightsPush), VS_GATHER_BINDINGS);
   }
   return *k;

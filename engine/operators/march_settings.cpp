@@ -22,6 +22,16 @@ Linearisation parseLinearisation(const std::string& s) {
   throw SettingError("unknowns must be emission, albedo, emission+albedo or extinction, got \"" + s + "\"");
 }
 
+std::vector<int32_t> marchSpecConstants(const MarchSettings& s, int mode, bool readsHalfUnknown, bool refracts) {
+  return {mode,                                                                               // VS_SC_MODE
+          int32_t(s.basis),                                                                   // VS_SC_BASIS
+          s.naive ? 0 : 1,                                                                    // VS_SC_FAST
+          int32_t(s.traversal),                                                               // VS_SC_TRAVERSAL
+          int32_t(s.storage.halfMask() & (readsHalfUnknown ? ~0u : ~uint32_t(VS_HALF_UNKNOWN))),  // VS_SC_PRECISION
+          refracts ? 1 : 0,                                                                   // VS_SC_REFRACT
+          s.wideLoads ? 1 : 0};                                                               // VS_SC_WIDE_LOADS
+}
+
 Basis parseBasis(const std::string& s) {
   if (s == "trilinear") return Basis::Trilinear;
   if (s == "box") return Basis::Box;

@@ -7,7 +7,9 @@
 
 #include <algorithm>
 #include <cstddef>
+#include <cstdint>
 #include <string>
+#include <vector>
 
 namespace volstyle {
 
@@ -61,7 +63,7 @@ struct MarchSettings {
   // Fast path, march traversal, straight rays, emission/albedo/joint: Wᵀ as a
   // gather over basis cells (operators/adjoint_gather.hpp; the transpose of the
   // same W, summed in another order) instead of the march's atomic scatter. Off
-  // only to measure what it buys (volstyle_bench_kernels' fastscatter path).
+  // only to measure what it buys (volstyle_bench_kernels' fastsct path).
   bool gatherAdjoint = true;
   // Ray-march samples per voxel of the shadow rays that build the in-scatter
   // field; 0 = the camera rays' stepsPerVoxel. The field is most of a job's
@@ -78,6 +80,13 @@ struct MarchSettings {
     return shadowStepsPerVoxel > 0 ? 1.0 / shadowStepsPerVoxel : stepIndex();
   }
 };
+
+// Specialisation constants of the ray-march shaders (ray_march.comp's variants and
+// adjoint_gather.comp, which reads MODE, BASIS and PRECISION) in constant_id order
+// (gpu_layout.h VS_SC_*). `mode`: VS_MODE_*; `readsHalfUnknown`: whether the
+// shader reads fp16 unknowns (the forward W only: Wᵀ writes fp32 and the
+// sample-weight passes read fp32 or nothing); `refracts`: curved camera rays.
+std::vector<int32_t> marchSpecConstants(const MarchSettings& settings, int mode, bool readsHalfUnknown, bool refracts);
 
 // Residual (pixel) vectors hold 4 floats per pixel: RGB and, for full renders,
 // the transmittance; views are concatenated in order.

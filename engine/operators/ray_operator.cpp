@@ -91,11 +91,7 @@ RayOperator::~RayOperator() = default;
 const vk::Kernel& RayOperator::kernel(bool adjoint, int mode) {
   auto& k = kernels_[{adjoint, mode}];
   if (!k) {
-    // Specialisation constants in constant_id order (gpu_layout.h VS_SC_*).
-    std::vector<int32_t> spec{mode, int32_t(settings_.basis), settings_.naive ? 0 : 1, int32_t(settings_.traversal),
-                              int32_t(settings_.storage.halfMask() & (adjoint ? ~VS_HALF_UNKNOWN : ~0u)),  // VS_SC_PRECISION
-                              scene_.hasRefraction() ? 1 : 0,                                              // VS_SC_REFRACT
-                              settings_.wideLoads ? 1 : 0};                                                 // VS_SC_WIDE_LOADS
+    const std::vector<int32_t> spec = marchSpecConstants(settings_, mode, /*readsHalfUnknown=*/!adjoint, scene_.hasRefraction());
     std::string name = adjoint ? "ray_march_adjoint" : "ray_march_forward";
     if (texels_) name += "_texels";  // texel_views.hpp
     k = std::make_unique<vk::Kernel>(scene_.context(), name, spec, sizeof(gpu::MarchPush),
