@@ -29,7 +29,7 @@ AdjointGather::AdjointGather(DeviceScene& scene, const MarchSettings& settings, 
 
 AdjointGather::~AdjointGather() = default;
 
-std::vector<gpu::ivec4> AdjointGather::cells(const SparseGrid& grid, const std::vector<float>& sigmaT, Basis basis) {
+std::vector<gpu::ivec4> AdjointGather::cells(const SparseGrid& grid, const std::vector<uint32_t>& occ, Basis basis) {
   const glm::ivec3 d = grid.dims();
   std::vector<gpu::ivec4> out;
   if (basis == Basis::Box) {  // a box cell is its voxel
@@ -51,7 +51,6 @@ std::vector<gpu::ivec4> AdjointGather::cells(const SparseGrid& grid, const std::
         for (int x = o.x - 1; x < o.x + VS_BRICK_SIZE; ++x) at(x, y, z) = 1;
   // The march skips the samples of 4^3 blocks without extinction (their weights
   // are 0 either way); cells outside the block grid (a coordinate -1) it never skips.
-  const std::vector<uint32_t> occ = DeviceScene::occupancyGrid(grid, sigmaT);
   const glm::ivec3 od = d / VS_OCC_SIZE;
   for (int z = -1; z < d.z; ++z)
     for (int y = -1; y < d.y; ++y)
@@ -136,7 +135,7 @@ bool AdjointGather::prepare() {
   // Pass 2: the weights.
   recordPass(false);
 
-  const std::vector<gpu::ivec4> c = cells(scene_.grid(), scene_.sigmaTHost(), settings_.basis);
+  const std::vector<gpu::ivec4> c = cells(scene_.grid(), scene_.occupancyHost(), settings_.basis);
   cellCount_ = c.size();
   const size_t cellBytes = std::max<size_t>(cellCount_, 1) * sizeof(gpu::ivec4);
   if (!cells_.valid() || cells_.size() < cellBytes) cells_ = vk::DeviceBuffer(ctx, cellBytes, "gather cells");

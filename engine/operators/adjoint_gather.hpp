@@ -85,12 +85,12 @@ class AdjointGather {
   void recordSparseW(vk::Recorder& r, const DeviceVectors& vectors, int mode, const vk::DeviceBuffer& params,
                      const vk::DeviceBuffer& x, int blocks);
 
-  // The cells adjoint_gather.comp visits for `grid` with extinction `sigmaT`
-  // (per slot), (x, y, z, 0) in grid index space: trilinear, the lower corners of
-  // cells with a stored corner voxel, minus those in 4³ blocks without
-  // extinction (the march skips their samples, or they weigh 0); box, the stored
-  // voxels. Raster order, x fastest.
-  static std::vector<gpu::ivec4> cells(const SparseGrid& grid, const std::vector<float>& sigmaT, Basis basis);
+  // The cells adjoint_gather.comp visits for `grid` with occupancy grid
+  // `occupancy` (DeviceScene::occupancyGrid), (x, y, z, 0) in grid index space:
+  // trilinear, the lower corners of cells with a stored corner voxel, minus those
+  // in 4³ blocks without extinction (the march skips their samples, or they weigh
+  // 0); box, the stored voxels. Raster order, x fastest.
+  static std::vector<gpu::ivec4> cells(const SparseGrid& grid, const std::vector<uint32_t>& occupancy, Basis basis);
 
  private:
   const vk::Kernel& weightsKernel();

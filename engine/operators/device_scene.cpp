@@ -90,7 +90,8 @@ std::vector<uint32_t> DeviceScene::occupancyGrid(const SparseGrid& grid, const s
 }
 
 void DeviceScene::updateOccupancy(const std::vector<float>& sigma) {
-  std::vector<uint32_t> occ = occupancyGrid(grid_, sigma);
+  occupancyHost_ = occupancyGrid(grid_, sigma);
+  const std::vector<uint32_t>& occ = occupancyHost_;
   size_t clear = 0;
   for (uint32_t o : occ) clear += (o & VS_OCC_EXTINCTION) ? 0 : 1;
   skippableFraction_ = occ.empty() ? 0.0 : double(clear) / double(occ.size());

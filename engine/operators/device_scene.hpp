@@ -51,10 +51,10 @@ class DeviceScene {
   // march's 64-bit loads (sampleSigmaLscat64): rebuilt on uploadSigmaT and after
   // computeInscatter, from the float fields on the host.
   vk::DeviceBuffer sigmaLscat;
-  // sigma_t per slot as last uploaded, and a count of its uploads (starts at 1):
-  // what depends on the extinction (the adjoint gather's sample weights) compares
-  // the count it was built for.
-  const std::vector<float>& sigmaTHost() const { return sigmaHost_; }
+  // The occupancy grid as last uploaded (host copy), and a count of sigma_t's
+  // uploads (starts at 1): what depends on the extinction (the adjoint gather's
+  // sample weights and cells) compares the count it was built for.
+  const std::vector<uint32_t>& occupancyHost() const { return occupancyHost_; }
   uint64_t extinctionVersion() const { return extinctionVersion_; }
   // Fraction of blocks whose VS_OCC_EXTINCTION bit is clear: what the fast march may skip.
   double skippableBlockFraction() const { return skippableFraction_; }
@@ -74,6 +74,7 @@ class DeviceScene {
   std::unique_ptr<HalfPacker> packer_;  // fp16 in-scatter only
   void packSigmaLscat(const std::vector<float>& lscatValues);
   std::vector<float> sigmaHost_;  // sigma_t per slot as last uploaded (for packSigmaLscat)
+  std::vector<uint32_t> occupancyHost_;  // what `occupancy` holds
   double skippableFraction_ = 0.0;
   uint64_t extinctionVersion_ = 1;
   std::unique_ptr<TexelViews> texelViews_;
