@@ -176,9 +176,11 @@ void RayOperator::applyW(Linearisation l, const vk::DeviceBuffer& x, vk::DeviceB
   });
 }
 
+// fp16 unknowns: W reads a packed copy, which the stored-weights march does not.
+bool RayOperator::sparseWPays(Linearisation l) const { return !packer_ && gathersAdjoint(l); }
+
 void RayOperator::applyWSparse(Linearisation l, const vk::DeviceBuffer& x, vk::DeviceBuffer& y) {
-  // fp16 unknowns: W reads a packed copy, which the stored-weights march does not.
-  if (packer_ || !gathersAdjoint(l) || !gather_->prepare()) {
+  if (!sparseWPays(l) || !gather_->prepare()) {
     applyW(l, x, y);
     return;
   }

@@ -62,6 +62,9 @@ class RayOperator {
   // corrections): the same W, cheaper where Wᵀ gathers (AdjointGather::recordSparseW:
   // only the blocks where x is non-zero are marched); applyW elsewhere.
   void applyWSparse(Linearisation l, const vk::DeviceBuffer& x, vk::DeviceBuffer& y);
+  // Whether applyWSparse of `l` costs less than applyW (the gather's stored
+  // weights, fp32 unknowns); where it does not, it is applyW.
+  bool sparseWPays(Linearisation l) const;
   // x = Wᵀ y (x is overwritten). The gather and the scatter compute the same Wᵀ
   // up to float rounding (summation order).
   void applyWt(Linearisation l, const vk::DeviceBuffer& y, vk::DeviceBuffer& x);

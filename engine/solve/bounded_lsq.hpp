@@ -359,6 +359,14 @@ class TimedSpace {
     seconds_.applyW += secondsSince(start);
     ++counts_.applyW;
   }
+  // Whether the Space's W of a vector that is zero almost everywhere costs less
+  // than a W (the Space says so with sparseWPays(); without it, it has none).
+  bool sparseWPays() const {
+    if constexpr (requires { { space_.sparseWPays() } -> std::convertible_to<bool>; })
+      return space_.sparseWPays();
+    else
+      return false;
+  }
   // W of a vector that is zero almost everywhere (a projection's correction):
   // the Space's applyWSparse where it has one, else applyW. Counted as a W, and
   // apart as applyWSparse.
@@ -531,7 +539,6 @@ class LeastSquaresSolver {
     if (method_ != Method::Cgls) {
       step_ = space_.unknown();
       stepImage_ = space_.residual();
-      correction_ = space_.unknown();
     }
     if (method_ == Method::Bounded) {
       weightedStepImage_ = space_.residual();
@@ -886,10 +893,16 @@ class LeastSquaresSolver {
   // correction e = s − mask ⊙ ((a + t d) − a) computed by the same float steps as
   // s, so that e is exactly 0 wherever the projection left a variable alone (W d
   // is at hand; t W d stands for W of the unprojected step as in
-  // moveAlongDirection). W e costs a fraction of a W where the Space offers
-  // applyWSparse (the device: only the blocks where e is non-zero are marched).
+  // moveAlongDirection). W e costs a fraction of a W where the Space's sparse W
+  // pays (the device's gather path: only the blocks where e is non-zero are
+  // marched); elsewhere W s is applied directly, without the correction's vector work.
   void setProjectedStep(double t) {
     setStepVector(t);
+    if (!space_.sparseWPays()) {
+      space_.applyW(*step_, *stepImage_);
+      return;
+    }
+    if (!correction_) correction_ = space_.unknown();
     space_.copy(a_, *correction_);
     space_.axpby(t, direction_, 1.0, *correction_);
     space_.axpby(-1.0, a_, 1.0, *correction_);
@@ -998,7 +1011,7 @@ class LeastSquaresSolver {
   std::optional<Vec> aMinusPrior_;           // a − p
   std::optional<Vec> step_;                  // s: the last projected step
   std::optional<Vec> stepImage_;             // W s
-  std::optional<Vec> correction_;            // e = s − mask ⊙ t d: what the projection changed of the step
+  std::optional<Vec> correction_;            // e = s − mask ⊙ t d: what the projection changed of the step (where sparse W pays)
   std::optional<Vec> weightedStepImage_;     // D² ⊙ W s
   std::optional<Vec> laplacianOfStep_;       // L s
   std::optional<Vec> preconditionedFaceGradient_;     // z = M⁻¹ φ, with a preconditioner

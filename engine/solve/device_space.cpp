@@ -54,6 +54,7 @@ std::vector<float> DeviceSpace::download(const Vec& v) const {
 void DeviceSpace::applyW(const Vec& x, Vec& y) { op_.applyW(lin_, x.buffer, y.buffer); }
 void DeviceSpace::applyWt(const Vec& r, Vec& x) { op_.applyWt(lin_, r.buffer, x.buffer); }
 void DeviceSpace::applyWSparse(const Vec& x, Vec& y) { op_.applyWSparse(lin_, x.buffer, y.buffer); }
+bool DeviceSpace::sparseWPays() const { return op_.sparseWPays(lin_); }
 
 void DeviceSpace::applyLaplacian(const Vec& x, Vec& y) {
   const auto& scene = op_.scene();

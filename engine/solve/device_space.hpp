@@ -31,8 +31,10 @@ class DeviceSpace {
 
   void applyW(const Vec& x, Vec& y);
   void applyWt(const Vec& r, Vec& x);
-  // y = W x for an x that is zero almost everywhere (RayOperator::applyWSparse).
+  // y = W x for an x that is zero almost everywhere (RayOperator::applyWSparse),
+  // and whether that costs less than a W for this system (RayOperator::sparseWPays).
   void applyWSparse(const Vec& x, Vec& y);
+  bool sparseWPays() const;
   void applyLaplacian(const Vec& x, Vec& y);
   void dots(std::span<const DotPair<Vec>> pairs, std::span<double> results);
   void axpby(double alpha, const Vec& x, double beta, Vec& y);
