@@ -19,11 +19,30 @@
 
 #include <cmath>
 #include <random>
+#include <string>
 
 namespace volstyle::test {
 namespace {
 
 std::vector<double> toDouble(std::span<const float> v) { return {v.begin(), v.end()}; }
+
+// A candidate result against its reference (float buffers of equal length): the
+// reference's norm and the relative RMS of the difference, printed as
+// "<label>: <normName> <norm>, relative RMS <comparison> <err>".
+struct Agreement {
+  double norm = 0, relRms = 0;
+};
+Agreement compare(const vk::DeviceBuffer& reference, const vk::DeviceBuffer& candidate, const std::string& label,
+                  const char* normName, const char* comparison) {
+  const auto ref = toDouble(reference.view<const float>()), cand = toDouble(candidate.view<const float>());
+  Agreement a;
+  for (double v : ref) a.norm += v * v;
+  a.norm = std::sqrt(a.norm);
+  a.relRms = relativeRms(ref, cand);
+  std::cout << label << ": " << normName << " " << a.norm << ", relative RMS " << comparison << " " << a.relRms
+            << "\n";
+  return a;
+}
 
 struct PathCase {
   Linearisation lin;
@@ -152,14 +171,10 @@ TEST_F(DeviceTest, GatherAdjointEqualsScatterWithCamerasInsideTheVolume) {
           ts(context(), gatherOp.unknownSize(lin) * 4, "Wt scatter");
       gatherOp.applyWt(lin, yb, tg);
       scatterOp.applyWt(lin, yb, ts);
-      const auto g = toDouble(tg.view<const float>()), sc = toDouble(ts.view<const float>());
-      double norm = 0;
-      for (double v : sc) norm += v * v;
-      const double err = relativeRms(sc, g);
-      std::cout << name(lin) << (basis == Basis::Box ? " box" : " trilinear") << ": |Wt y| " << std::sqrt(norm)
-                << ", relative RMS gather vs scatter " << err << "\n";
-      EXPECT_GT(norm, 0.0);
-      EXPECT_LE(err, 1e-6) << name(lin);
+      const Agreement a = compare(ts, tg, std::string(name(lin)) + (basis == Basis::Box ? " box" : " trilinear"),
+                                  "|Wt y|", "gather vs scatter");
+      EXPECT_GT(a.norm, 0.0);
+      EXPECT_LE(a.relRms, 1e-6) << name(lin);
     }
   }
 }
@@ -200,14 +215,11 @@ TEST_F(DeviceTest, SparseWEqualsW) {
         xb.upload(xs[c].data(), n * 4);
         op.applyW(lin, xb, wb);
         op.applyWSparse(lin, xb, sb);
-        const auto w = toDouble(wb.view<const float>()), sp = toDouble(sb.view<const float>());
-        double norm = 0;
-        for (double v : w) norm += v * v;
-        const double err = relativeRms(w, sp);
-        std::cout << name(lin) << (basis == Basis::Box ? " box" : " trilinear") << " x" << c << ": |W x| "
-                  << std::sqrt(norm) << ", relative RMS sparse W vs W " << err << "\n";
-        EXPECT_GT(norm, 0.0);
-        EXPECT_LE(err, 1e-6) << name(lin) << " case " << c;
+        const std::string label =
+            std::string(name(lin)) + (basis == Basis::Box ? " box" : " trilinear") + " x" + std::to_string(c);
+        const Agreement a = compare(wb, sb, label, "|W x|", "sparse W vs W");
+        EXPECT_GT(a.norm, 0.0);
+        EXPECT_LE(a.relRms, 1e-6) << name(lin) << " case " << c;
       }
     }
   }
