@@ -160,7 +160,9 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
         "validate",
         "Check a job spec without running it: JSON syntax, the schema (job.schema.json; unknown fields are "
         "errors), and semantic checks (views, cameras, colour spaces, input files exist, image sizes). Every "
-        "problem is printed at once on stdout, one per line, as FILE: /json/pointer: message.");
+        "problem is printed at once on stdout, one per line, as FILE: /json/pointer: message. Input files are "
+        "checked for existence, image headers (size) and the volume's bounds, not every pixel and voxel: a file "
+        "whose data is corrupt can pass validate and fail run with exit 3.");
     cmd->add_option("JOB.json", a->job, "The job spec")->required();
     addBaseOption(cmd, a->base);
     cmd->add_flag("--json", a->json, "Print the report as JSON ({ok, exit_code, diagnostics[]})");
@@ -288,7 +290,7 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
   {
     struct Args {
       std::string spool, base, progress = "log", logLevel = "info";
-      double lease = 60.0, poll = 1.0;
+      double lease = 60.0, poll = 1.0, retryBackoff = 10.0;
       int maxAttempts = 3, maxJobs = 0;
       bool once = false;
       DeviceFlags device;
@@ -310,6 +312,12 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
         ->capture_default_str();
     cmd->add_option("--max-attempts", a->maxAttempts, "Attempts before a ticket goes to failed/")
         ->check(CLI::Range(1, 1000))
+        ->capture_default_str();
+    cmd->add_option("--retry-backoff", a->retryBackoff,
+                    "Seconds a requeued ticket waits before its next attempt, doubled per attempt (at most 10 "
+                    "minutes): a transient cause (a read-only or full output, a busy device) gets time to clear. "
+                    "0 = retry at once")
+        ->check(CLI::NonNegativeNumber)
         ->capture_default_str();
     cmd->add_flag("--once", a->once,
                   "Exit when the spool is idle: nothing queued and nothing claimed by any worker (batch / CI use)");
@@ -341,6 +349,7 @@ void addJobCommands(CLI::App& app, JobExecutor executor, JobCommandOptions optio
       wo.lease = std::chrono::milliseconds(static_cast<long long>(a->lease * 1000.0));
       wo.pollInterval = std::chrono::milliseconds(static_cast<long long>(a->poll * 1000.0));
       wo.maxAttempts = a->maxAttempts;
+      wo.retryBackoff = std::chrono::milliseconds(static_cast<long long>(a->retryBackoff * 1000.0));
       wo.once = a->once;
       wo.maxJobs = a->maxJobs;
       wo.hooks = shared->options.hooks;

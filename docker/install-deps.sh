@@ -16,7 +16,7 @@ PACKAGES=(
   # reports: text on the contact sheet and plots (FreeType + DejaVu Sans)
   libfreetype-dev fonts-dejavu-core
   # helpers
-  libglm-dev nlohmann-json3-dev libvalijson-dev libcli11-dev libspdlog-dev libfmt-dev
+  libglm-dev nlohmann-json3-dev libvalijson-dev libre2-dev libcli11-dev libspdlog-dev libfmt-dev
   # tests and benchmarks
   libeigen3-dev libgtest-dev libgmock-dev libbenchmark-dev
   # farm integration test: real Slurm daemons on localhost (slurmctld, slurmd, munged)

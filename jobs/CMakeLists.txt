@@ -25,6 +25,7 @@ endforeach()
 
 add_library(volstyle_jobs STATIC
   child_output.cpp
+  crash_note.cpp
   durable_fs.cpp
   frame_jobs.cpp
   frames.cpp
@@ -52,7 +53,7 @@ if(PROJECT_VERSION)
 endif()
 target_link_libraries(volstyle_jobs
   PUBLIC nlohmann_json::nlohmann_json spdlog::spdlog fmt::fmt Threads::Threads
-  PRIVATE valijson)
+  PRIVATE valijson PkgConfig::RE2)
 
 # The engine-backed executor (jobs/runner.cpp): the only part of jobs/ that
 # links the engine, so everything above stays testable without a device.

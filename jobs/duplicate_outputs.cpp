@@ -9,7 +9,19 @@ namespace volstyle::jobs {
 
 namespace fs = std::filesystem;
 
-std::string ticketInFlightWithOutput(const Spool& spool, const Claim& claim, const fs::path& outputDir) {
+namespace {
+// `inner` is `outer` or lies below it (both resolved, normal forms).
+bool within(const fs::path& inner, const fs::path& outer) {
+  auto i = inner.begin();
+  for (auto o = outer.begin(); o != outer.end(); ++o, ++i) {
+    if (o->empty()) continue;  // a trailing separator
+    if (i == inner.end() || *i != *o) return false;
+  }
+  return true;
+}
+}  // namespace
+
+OutputInFlight ticketInFlightNear(const Spool& spool, const Claim& claim, const fs::path& outputDir) {
   const fs::path mine = resolvePath(outputDir);
   std::error_code ec;
   for (auto it = fs::directory_iterator(spool.dir("cur"), ec); !ec && it != fs::directory_iterator(); it.increment(ec)) {
@@ -21,7 +33,10 @@ std::string ticketInFlightWithOutput(const Spool& spool, const Claim& claim, con
     if (!spec.is_object() || !spec.contains("outputs") || !spec["outputs"].is_object()) continue;
     const auto dir = spec["outputs"].find("directory");
     if (dir == spec["outputs"].end() || !dir->is_string()) continue;
-    if (resolvePath(fs::path(dir->get<std::string>())) == mine) return entry->ticket;
+    const fs::path theirs = resolvePath(fs::path(dir->get<std::string>()));
+    if (theirs == mine) return {entry->ticket, theirs, OutputInFlight::Relation::Same};
+    if (within(mine, theirs)) return {entry->ticket, theirs, OutputInFlight::Relation::Inside};
+    if (within(theirs, mine)) return {entry->ticket, theirs, OutputInFlight::Relation::Contains};
   }
   return {};
 }
@@ -35,11 +50,24 @@ std::string guardTicket(const Spool& spool, const Claim& claim, JobSpec& spec, c
     return out;
   }
   spec = std::move(*confined.spec);
-  if (const std::string other = ticketInFlightWithOutput(spool, claim, spec.outputs.directory); !other.empty())
-    return fmt::format("{}: /outputs/directory: ticket {} is running with the same output directory {}; two tickets "
-                       "in flight never share one (duplicate job_id?). Give the job a distinct job_id or "
-                       "outputs.directory, or resubmit once the other finished",
-                       display, other, spec.outputs.directory.string());
+  const OutputInFlight other = ticketInFlightNear(spool, claim, spec.outputs.directory);
+  switch (other.relation) {
+    case OutputInFlight::Relation::None: break;
+    case OutputInFlight::Relation::Same:
+      return fmt::format("{}: /outputs/directory: ticket {} is running with the same output directory {}; two "
+                         "tickets in flight never share one (duplicate job_id?). Give the job a distinct job_id or "
+                         "outputs.directory, or resubmit once the other finished",
+                         display, other.ticket, spec.outputs.directory.string());
+    case OutputInFlight::Relation::Inside:
+    case OutputInFlight::Relation::Contains:
+      return fmt::format("{}: /outputs/directory: {} {} the output directory {} of ticket {}, which is running; "
+                         "each output is published and replaced whole, so one would delete the other. Choose an "
+                         "output directory beside it, not {} it",
+                         display, spec.outputs.directory.string(),
+                         other.relation == OutputInFlight::Relation::Inside ? "lies inside" : "contains",
+                         other.directory.string(), other.ticket,
+                         other.relation == OutputInFlight::Relation::Inside ? "inside" : "around");
+  }
   return {};
 }
 

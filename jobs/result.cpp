@@ -90,6 +90,44 @@ bool isReplaceableOutput(const fs::path& dir) {
   return fs::is_regular_file(dir / std::string(kResultManifestName), ec);
 }
 
+namespace {
+bool isPublishedOutput(const fs::path& dir) {
+  std::error_code ec;
+  return fs::is_directory(fs::symlink_status(dir, ec)) && fs::is_regular_file(dir / std::string(kResultManifestName), ec);
+}
+}  // namespace
+
+std::string nestedOutputConflict(const fs::path& dir) {
+  std::error_code ec;
+  const fs::path full = fs::absolute(dir, ec).lexically_normal();
+  if (ec) return {};
+  // Inside another output: one stat per ancestor.
+  for (fs::path up = full.parent_path(); !up.empty(); up = up.parent_path()) {
+    if (isPublishedOutput(up))
+      return fmt::format("{} lies inside the published output directory {} of another job; publishing that job "
+                         "again would replace it whole and delete this one: choose a directory outside it",
+                         full.string(), up.string());
+    if (up == up.root_path()) break;
+  }
+  // Holding another output: walk what is there (a volstyle output holds a few
+  // hundred files; a bounded walk refuses anything far bigger).
+  if (!isPublishedOutput(full)) return {};
+  constexpr std::size_t kMaxEntries = 100000;
+  std::size_t entries = 0;
+  for (auto it = fs::recursive_directory_iterator(full, fs::directory_options::skip_permission_denied, ec);
+       !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
+    if (++entries > kMaxEntries)
+      return fmt::format("{} holds more than {} entries, far more than a volstyle output; it is not replaced",
+                         full.string(), kMaxEntries);
+    if (it->is_symlink(ec)) continue;
+    if (it->is_directory(ec) && isPublishedOutput(it->path()))
+      return fmt::format("{} holds the published output directory {} of another job; replacing it would delete "
+                         "that one: move that output elsewhere or choose another directory",
+                         full.string(), it->path().string());
+  }
+  return {};
+}
+
 fs::path stagingDirFor(const fs::path& finalDir, std::string_view tag) {
   const fs::path clean = finalDir.lexically_normal();
   fs::path name = clean.filename();
@@ -105,6 +143,8 @@ PublishResult publishStagedDirectory(const fs::path& staging, const fs::path& fi
   durable::writeFileAtomic(staging / std::string(kResultManifestName), manifest.dump(2) + "\n");
   durable::syncTree(staging);
 
+  if (const std::string conflict = nestedOutputConflict(finalDir); !conflict.empty())
+    throw std::runtime_error("refusing to publish: " + conflict);
   const fs::path parent = finalDir.parent_path();
   std::vector<fs::path> asides;
   for (int tries = 0;; ++tries) {

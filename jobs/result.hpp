@@ -70,6 +70,15 @@ std::vector<OutputFile> listOutputs(const std::filesystem::path& dir);
 /// volstyle output directory (has result.json): only those are replaced.
 bool isReplaceableOutput(const std::filesystem::path& dir);
 
+/// "" when publishing `dir` as a whole replaces no other job's output, else
+/// the reason, naming the other directory: `dir` lies inside a published
+/// volstyle output directory (replacing that one later would delete this
+/// one), or `dir` is one and holds another published output below its top
+/// level (replacing `dir` would delete that). Symlinks are not followed.
+/// The spec check (validate, submit, run, adoption) and the publication
+/// itself both ask, so no entry path can nest two outputs.
+std::string nestedOutputConflict(const std::filesystem::path& dir);
+
 /// "<parent>/.<name>.partial~<tag>" for final directory "<parent>/<name>".
 std::filesystem::path stagingDirFor(const std::filesystem::path& finalDir, std::string_view tag);
 

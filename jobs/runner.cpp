@@ -145,6 +145,9 @@ StylizeSettings stylizeSettingsFor(const JobSpec& spec) {
   ss.tolerance = sv.tolerance;
   ss.targetNoise = sv.targetNoise;
   ss.regularisation = {sv.regularization.laplacian, sv.regularization.magnitude, sv.regularization.prior};
+  ss.regularisationScale = sv.regularization.scale == RegularizationScale::Data
+                               ? StylizeSettings::RegularisationScale::Data
+                               : StylizeSettings::RegularisationScale::Absolute;
   ss.priorIsOriginal = !sv.regularization.priorValue.has_value();
   ss.priorValue = float(sv.regularization.priorValue.value_or(1.0));
   ss.qo = glm::vec3(sv.qo[0], sv.qo[1], sv.qo[2]);
@@ -188,6 +191,7 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
   vk::Context ctx({.deviceSelector = spec.device == "auto" ? "" : spec.device,
                    .allowCpu = spec.allowCpuFallback,
                    .validation = vk::validationRequestedByEnvironment()});
+  ctx.setStopFlag(&stop);  // long device phases stop between their submissions (core/errors.hpp Interrupted)
   const std::string device = fmt::format("{} ({}, {})", ctx.selected().name, ctx.selected().type, ctx.selected().uuid);
   spdlog::info("job {}: device {} — {}", spec.jobId, device, ctx.selectionReason());
   if (ctx.selected().type == "cpu" && spec.device == "auto") spdlog::info("job {}: running on the CPU (lavapipe)", spec.jobId);
@@ -354,6 +358,26 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
                {"total_unknowns", res.totalUnknowns},
                {"masked_pixels", res.maskedPixels},
                {"qo_variation", res.qoVariation},
+               // The weights as given, how they were read, and what the solve used (DESIGN: scale-free weights).
+               {"regularization",
+                {{"scale", toString(sv.regularization.scale)},
+                 {"given", {{"laplacian", sv.regularization.laplacian},
+                            {"magnitude", sv.regularization.magnitude},
+                            {"prior", sv.regularization.prior}}},
+                 {"data_curvature", res.dataCurvature},
+                 {"effective", {{"laplacian", res.effectiveRegularisation.laplacian},
+                                {"magnitude", res.effectiveRegularisation.magnitude},
+                                {"prior", res.effectiveRegularisation.prior}}}}},
+               // Shares of the final squared residual that the unknowns' bounds make unreachable, by cause.
+               {"unreachable",
+                res.reach.measured
+                    ? nlohmann::json{{"darker_than_reachable", res.reach.share(res.reach.darkerThanReachable)},
+                                     {"brighter_without_density", res.reach.share(res.reach.brighterWithoutDensity)},
+                                     {"brighter_than_albedo_1", res.reach.share(res.reach.brighterThanAlbedoOne)},
+                                     {"channels", {{"darker", res.reach.darkerChannels},
+                                                   {"without_density", res.reach.emptyChannels},
+                                                   {"albedo_1", res.reach.albedoChannels}}}}
+                    : nlohmann::json(nullptr)},
                {"seconds_inscatter", res.inscatterSeconds},
                {"seconds_W", res.report.seconds.applyW},
                {"seconds_Wt", res.report.seconds.applyWt},
@@ -419,6 +443,8 @@ JobExecutor makeEngineExecutor() {
       return execute(spec, outDir, progress, stop);
     } catch (const StopRequested&) {
       return JobOutcome::retry(ExitCode::Failure, "stopped at a phase or solver-iteration boundary on request; retry later");
+    } catch (const Interrupted&) {
+      return JobOutcome::retry(ExitCode::Failure, "stopped between device submissions on request; retry later");
     } catch (const InputError& e) {
       return JobOutcome::retry(ExitCode::MissingInput, e.what());
     } catch (const OutputError& e) {

@@ -7,7 +7,10 @@
 #include <stdexcept>
 
 #include <fmt/format.h>
+#include <re2/re2.h>
 #include <valijson/adapters/nlohmann_json_adapter.hpp>
+#include <valijson/constraint_builder.hpp>
+#include <valijson/constraints/concrete_constraints.hpp>
 #include <valijson/schema.hpp>
 #include <valijson/schema_parser.hpp>
 #include <valijson/validation_results.hpp>
@@ -117,6 +120,75 @@ std::string pointerTokenCompareKey(const std::string& t) {
   if (!t.empty() && std::all_of(t.begin(), t.end(), [](char c) { return c >= '0' && c <= '9'; }))
     return fmt::format("{:0>12}", t);
   return t;
+}
+
+// ----- "pattern" in linear time ------------------------------------------------------
+//
+// valijson 1.0 matches "pattern" with std::regex, whose libstdc++ executor
+// recurses once per character: a 50 000-character job_id overflowed the stack
+// (SIGSEGV in validate, run, submit, and in every serve worker that claimed
+// the ticket). Spec text is untrusted, so no matching here may recurse in
+// proportion to its length: the schema handed to valijson carries each
+// "pattern" under kLinearPattern instead, checked by RE2 (linear time, bounded
+// stack). The original schema (Impl::root) keeps "pattern" for the messages.
+// valijson's other std::regex users ("format", "patternProperties") are
+// refused in our schemas for the same reason.
+
+constexpr const char* kLinearPattern = "x-volstyle-linear-pattern";
+
+class LinearPatternConstraint : public valijson::constraints::PolyConstraint {
+ public:
+  explicit LinearPatternConstraint(std::shared_ptr<const re2::RE2> re) : re_(std::move(re)) {}
+
+  bool validate(const valijson::adapters::Adapter& target, const std::vector<std::string>& context,
+                valijson::ValidationResults* results) const override {
+    if (!target.isString()) return true;  // strict types, as valijson's own pattern check
+    if (re2::RE2::PartialMatch(target.asString(), *re_)) return true;  // JSON Schema patterns are unanchored
+    // valijson's wording, so that the message mapping below treats it as before.
+    if (results) results->pushError(context, "Failed to match regex specified by 'pattern' constraint.");
+    return false;
+  }
+
+ private:
+  Constraint* cloneInto(void* memory) const override { return new (memory) LinearPatternConstraint(*this); }
+  size_t sizeOf() const override { return sizeof(LinearPatternConstraint); }
+
+  std::shared_ptr<const re2::RE2> re_;
+};
+
+class LinearPatternBuilder : public valijson::ConstraintBuilder {
+ public:
+  valijson::constraints::Constraint* make(const valijson::adapters::Adapter& value) const override {
+    const std::string pattern = value.asString();
+    auto re = std::make_shared<const re2::RE2>(pattern, re2::RE2::Quiet);
+    if (!re->ok()) throw std::logic_error(fmt::format("schema pattern \"{}\" is not valid RE2: {}", pattern, re->error()));
+    return new LinearPatternConstraint(std::move(re));
+  }
+};
+
+// A copy of `node` with every schema "pattern" moved to kLinearPattern.
+// Values that are data, not schemas (enum, const, default, examples), are kept.
+json withLinearPatterns(const json& node) {
+  if (node.is_array()) {
+    json out = json::array();
+    for (const auto& v : node) out.push_back(withLinearPatterns(v));
+    return out;
+  }
+  if (!node.is_object()) return node;
+  json out = json::object();
+  for (auto it = node.begin(); it != node.end(); ++it) {
+    const std::string& k = it.key();
+    if (k == "enum" || k == "const" || k == "default" || k == "examples") {
+      out[k] = it.value();
+    } else if (k == "pattern" && it->is_string()) {
+      out[kLinearPattern] = it.value();
+    } else if ((k == "format" && it->is_string()) || (k == "patternProperties" && it->is_object())) {
+      throw std::logic_error("schema uses \"" + k + "\", which valijson matches with std::regex (unsafe on untrusted input)");
+    } else {
+      out[k] = withLinearPatterns(it.value());
+    }
+  }
+  return out;
 }
 
 }  // namespace
@@ -464,7 +536,7 @@ struct SchemaValidator::Impl {
       at.push_back(name);
       const json* owner = deref(schemaAt(e.tokens, instance));
       const json* field = schemaAt(at, instance);
-      full.push_back(name);
+      full.push_back(truncate(name));  // a 64 KB key stays out of the message and result.json
       issue.pointer = pointerOf(full);
       issue.expected = describe(field);
       issue.found = "nothing";
@@ -490,15 +562,18 @@ struct SchemaValidator::Impl {
           for (auto it = p->begin(); it != p->end(); ++it) allowed.push_back(it.key());
         if (auto t = owner->find("title"); t != owner->end() && t->is_string()) title = t->get<std::string>();
       }
-      full.push_back(name);
+      full.push_back(truncate(name));  // a 64 KB key stays out of the message and result.json
       issue.pointer = pointerOf(full);
       issue.expected = allowed.empty() ? "no fields" : "one of the fields " + joinStrings(allowed, ", ");
-      issue.found = "\"" + name + "\"";
-      issue.message = "unknown field \"" + name + "\"";
+      issue.found = "\"" + truncate(name) + "\"";
+      issue.message = "unknown field \"" + truncate(name) + "\"";
       if (!title.empty()) issue.message += " for a " + title;
       std::string best;
       std::size_t bestD = std::max<std::size_t>(2, name.size() / 3) + 1;
       for (const auto& a : allowed) {
+        // The distance is at least the length difference: skip the O(n m) table when it cannot win.
+        const std::size_t lengthGap = name.size() > a.size() ? name.size() - a.size() : a.size() - name.size();
+        if (lengthGap >= bestD) continue;
         const std::size_t dist = editDistance(name, a);
         if (dist < bestD) {
           bestD = dist;
@@ -522,6 +597,12 @@ struct SchemaValidator::Impl {
     }
     const json* node = schemaAt(e.tokens, instance);
     issue.expected = node ? describe(node) : d;
+    if (startsWith(d, "String should be no more than") && value && value->is_string()) {
+      // Say the limit and the length: the value itself is quoted only in part.
+      const std::string limit = d.substr(std::string_view("String should be no more than ").size());
+      issue.expected = "a string of at most " + limit.substr(0, limit.find(" in length"));
+      issue.found = fmt::format("a string of {} bytes", value->get_ref<const std::string&>().size());
+    }
     issue.message = "expected " + issue.expected + ", found " + issue.found;
     return issue;
   }
@@ -620,8 +701,10 @@ struct SchemaValidator::Impl {
 
 SchemaValidator::SchemaValidator(json schema) : impl_(std::make_unique<Impl>()) {
   impl_->root = std::move(schema);
+  const json linear = withLinearPatterns(impl_->root);
   valijson::SchemaParser parser(valijson::SchemaParser::kDraft7);
-  valijson::adapters::NlohmannJsonAdapter adapter(impl_->root);
+  parser.addConstraintBuilder(kLinearPattern, new LinearPatternBuilder);  // the parser owns it
+  valijson::adapters::NlohmannJsonAdapter adapter(linear);
   parser.populateSchema(adapter, impl_->schema);
 }
 

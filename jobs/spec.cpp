@@ -10,11 +10,11 @@
 #include <limits>
 #include <numbers>
 #include <map>
-#include <regex>
 #include <set>
 #include <sstream>
 
 #include <fmt/format.h>
+#include <re2/re2.h>
 
 #include "jobs/frame_jobs.hpp"
 #include "jobs/frames.hpp"
@@ -31,6 +31,7 @@ using nlohmann::json;
 // ----- enums ---------------------------------------------------------------------
 
 std::string_view toString(Task t) { return t == Task::Stylize ? "stylize" : "render"; }
+std::string_view toString(RegularizationScale s) { return s == RegularizationScale::Data ? "data" : "absolute"; }
 std::string_view toString(UpAxis a) { return a == UpAxis::Y ? "y" : "z"; }
 std::string_view toString(Unknowns u) {
   switch (u) {
@@ -81,6 +82,7 @@ constexpr std::array<Basis, 2> kBases{Basis::Trilinear, Basis::Box};
 constexpr std::array<Precision, 2> kPrecisions{Precision::Fp32, Precision::Fp16};
 constexpr std::array<Traversal, 2> kTraversals{Traversal::March, Traversal::Exact};
 constexpr std::array<RenderKind, 3> kRenderKinds{RenderKind::Targets, RenderKind::Novel, RenderKind::Volume};
+constexpr std::array<RegularizationScale, 2> kRegularizationScales{RegularizationScale::Data, RegularizationScale::Absolute};
 
 // ----- small vector maths ----------------------------------------------------------
 
@@ -230,6 +232,7 @@ class Checker {
       error(issue.pointer, issue.message, issue.expected, issue.found);
       schemaBad_.push_back(issue.pointer);
     }
+    checkMagnitudes(doc_, "");
     if (doc_.is_object()) {
       extract();
       semantic();
@@ -259,6 +262,7 @@ class Checker {
   }
 
  private:
+  int docMinor_ = kSchemaMinor;  ///< the spec's own schema_version minor (checkVersion)
   const json& doc_;
   std::string name_;
   const ParseOptions& opt_;
@@ -294,15 +298,36 @@ class Checker {
     return true;
   }
 
+  // Every number within kMaxSpecMagnitude, named where it is (after the
+  // schema, which reports its own tighter bounds first). Depth is bounded by
+  // jsonBeyondLimits before parsing.
+  void checkMagnitudes(const json& node, const std::string& p) {
+    if (node.is_number()) {
+      const double x = node.get<double>();
+      if (!(std::abs(x) <= kMaxSpecMagnitude) && clean(p))
+        error(p,
+              fmt::format("number {} is beyond volstyle's range: every number in a spec is at most {:g} in "
+                          "magnitude, so that the products and squared sums of the render stay finite",
+                          node.dump(), kMaxSpecMagnitude),
+              fmt::format("a number in [-{:g}, {:g}]", kMaxSpecMagnitude, kMaxSpecMagnitude), "number " + node.dump());
+    } else if (node.is_array()) {
+      for (std::size_t i = 0; i < node.size(); ++i) checkMagnitudes(node[i], ptr(p, i));
+    } else if (node.is_object()) {
+      for (auto it = node.begin(); it != node.end(); ++it) checkMagnitudes(it.value(), ptr(p, it.key()));
+    }
+  }
+
   // ----- layer 2: version -----
   bool checkVersion() {
     if (!doc_.is_object()) return true;  // the schema reports "expected object"
     auto it = doc_.find("schema_version");
     if (it == doc_.end() || !it->is_string()) return true;  // the schema reports it
-    static const std::regex re(R"(^([0-9]+)\.([0-9]+)$)");
+    // RE2, not std::regex: libstdc++'s matcher recurses per character and a
+    // long schema_version overflowed the stack (jobs/schema_validation.cpp).
+    static const re2::RE2 re(R"(([0-9]+)\.([0-9]+))");
     const std::string v = it->get<std::string>();
-    std::smatch m;
-    if (!std::regex_match(v, m, re)) return true;  // pattern error from the schema
+    std::string majorDigits, minorDigits;
+    if (!re2::RE2::FullMatch(v, re, &majorDigits, &minorDigits)) return true;  // pattern error from the schema
     // Digits only (the regex); a part too long for an int is as unsupported as
     // any other number (std::stoi would throw out_of_range: a fuzz finding).
     const auto versionPart = [](const std::string& digits) {
@@ -310,8 +335,9 @@ class Checker {
       const auto r = std::from_chars(digits.data(), digits.data() + digits.size(), value);
       return r.ec == std::errc() ? value : std::numeric_limits<int>::max();
     };
-    const int major = versionPart(m[1].str());
-    const int minor = versionPart(m[2].str());
+    const int major = versionPart(majorDigits);
+    const int minor = versionPart(minorDigits);
+    docMinor_ = minor;
     if (major != kSchemaMajor) {
       error("/schema_version",
             fmt::format("unsupported schema_version \"{}\": this volstyle reads schema_version {}.x", v, kSchemaMajor),
@@ -779,6 +805,18 @@ class Checker {
       readNumber(*r, "laplacian", solve.regularization.laplacian);
       readNumber(*r, "magnitude", solve.regularization.magnitude);
       readNumber(*r, "prior", solve.regularization.prior);
+      readEnum(*r, "scale", solve.regularization.scale, kRegularizationScales);
+      // Schema 1.0 had absolute weights only: a 1.0 spec that gives weights
+      // keeps that reading unless it names a scale (1.1 added data-relative
+      // weights and made them the default).
+      const bool weightsGiven = r->contains("laplacian") || r->contains("magnitude") || r->contains("prior");
+      if (docMinor_ < 1 && weightsGiven && !r->contains("scale")) {
+        solve.regularization.scale = RegularizationScale::Absolute;
+        warning("/solve/regularization",
+                "schema_version 1.0 weights are absolute (factors of the sums of squares, which mean something else "
+                "on every scene): read so here. Set \"scale\": \"data\" (schema 1.1) for weights relative to the "
+                "data term, which mean the same on any scene");
+      }
       if (auto pv = member(*r, "prior_value"); pv && pv->is_number()) solve.regularization.priorValue = pv->get<double>();
     }
     const bool extinction = solve.unknowns == Unknowns::Extinction;
@@ -835,13 +873,27 @@ class Checker {
     hookChecks();
   }
 
+  // "." and ".." match the name pattern but are not names: as a job id the
+  // default output directory out/. is the shared output root itself (serve
+  // published onto it), out/.. its parent; as a view name a hidden file.
+  static bool onlyDots(const std::string& name) {
+    return !name.empty() && name.find_first_not_of('.') == std::string::npos;
+  }
+
   void semanticCommon() {
+    if (onlyDots(spec_.jobId) && clean("/job_id"))
+      error("/job_id", fmt::format("job_id \"{}\" is reserved: it names a directory, not a job (give it a letter or digit)",
+                                   spec_.jobId),
+            "a name with a letter, digit, '_' or '-'", "\"" + spec_.jobId + "\"");
     std::map<std::string, std::size_t> names;
     if (auto views = member(doc_, "views"); views && views->is_array()) {
       for (std::size_t i = 0; i < spec_.views.size() && i < views->size(); ++i) {
         const std::string p = ptr("/views", i);
         const ViewSpec& v = spec_.views[i];
         if (!(*views)[i].is_object()) continue;
+        if (onlyDots(v.name) && clean(ptr(p, "name")))
+          error(ptr(p, "name"), fmt::format("view name \"{}\" is reserved (it names a directory, not a view)", v.name),
+                "a name with a letter, digit, '_' or '-'", "\"" + v.name + "\"");
         if (!v.name.empty() && clean(ptr(p, "name"))) {
           auto [it, inserted] = names.emplace(v.name, i);
           if (!inserted)
@@ -874,6 +926,9 @@ class Checker {
                   " exists and is not a volstyle output directory (no result.json); volstyle replaces its output "
                   "directory as a whole, so choose a new or empty one",
               "a new, empty or earlier volstyle output directory", "a directory with other files");
+      else if (const std::string conflict = nestedOutputConflict(out); !conflict.empty())
+        error(where, "the output directory " + conflict, "a directory outside every other published output",
+              "nested outputs");
       }
     }
   }
@@ -959,22 +1014,6 @@ class Checker {
   }
 };
 
-// ----- JSON text with duplicate-key detection ---------------------------------------
-
-struct DupFrame {
-  bool isArray = false;
-  std::size_t index = 0;
-  std::string key;
-  std::set<std::string> keys;
-};
-
-std::string framePointer(const std::vector<DupFrame>& stack, std::size_t upto) {
-  std::string out;
-  for (std::size_t i = 0; i < upto; ++i)
-    out += "/" + (stack[i].isArray ? std::to_string(stack[i].index) : detail::jsonPointerEscape(stack[i].key));
-  return out;
-}
-
 }  // namespace
 
 ParseResult parseJobJson(const json& document, const std::string& displayName, const ParseOptions& options) {
@@ -983,45 +1022,22 @@ ParseResult parseJobJson(const json& document, const std::string& displayName, c
 }
 
 ParseResult parseJobText(std::string_view text, const std::string& displayName, const ParseOptions& options) {
-  std::vector<DupFrame> stack;
   std::vector<std::string> duplicates;
-  auto afterValue = [&] {
-    if (!stack.empty() && stack.back().isArray) ++stack.back().index;
-  };
-  json::parser_callback_t cb = [&](int, json::parse_event_t ev, json& parsed) {
-    switch (ev) {
-      case json::parse_event_t::object_start: stack.push_back(DupFrame{false, 0, {}, {}}); break;
-      case json::parse_event_t::array_start: stack.push_back(DupFrame{true, 0, {}, {}}); break;
-      case json::parse_event_t::key: {
-        auto& f = stack.back();
-        f.key = parsed.get<std::string>();
-        if (!f.keys.insert(f.key).second) duplicates.push_back(framePointer(stack, stack.size()));
-        break;
-      }
-      case json::parse_event_t::value: afterValue(); break;
-      case json::parse_event_t::object_end:
-      case json::parse_event_t::array_end:
-        stack.pop_back();
-        afterValue();
-        break;
-    }
-    return true;
-  };
-
-  // Deep nesting would overflow the stack in dump / schema validation (jobs/json_limits.hpp).
-  if (auto deep = excessiveJsonNesting(text)) {
+  // Deep nesting would overflow the stack in dump / schema validation, and
+  // very long strings cost every check that reads them (jobs/json_limits.hpp).
+  if (auto beyond = jsonBeyondLimits(text)) {
     ParseResult r;
     Diagnostic d;
     d.file = displayName;
-    d.message = "invalid JSON: " + *deep;
-    d.expected = fmt::format("at most {} nested arrays/objects", kMaxJsonDepth);
-    d.found = "deeper nesting";
+    d.message = "invalid JSON: " + *beyond;
+    d.expected = jsonLimitsText();
+    d.found = beyond->rfind("nesting", 0) == 0 ? "deeper nesting" : "a longer string";
     r.report.diagnostics.push_back(d);
     return r;
   }
   json doc;
   try {
-    doc = json::parse(text.begin(), text.end(), cb, /*allow_exceptions=*/true, /*ignore_comments=*/false);
+    doc = parseJsonNotingDuplicates(text, duplicates);
   } catch (const json::exception& e) {  // parse_error, and out_of_range (406) for numbers like 1e400
     std::string what = e.what();
     // "[json.exception.parse_error.101] parse error at line 3, column 5: ..." -> "parse error at line 3, ..."
@@ -1158,7 +1174,8 @@ json toJson(const JobSpec& s) {
     const SolveSpec& sv = *s.solve;
     json reg{{"laplacian", sv.regularization.laplacian},
              {"magnitude", sv.regularization.magnitude},
-             {"prior", sv.regularization.prior}};
+             {"prior", sv.regularization.prior},
+             {"scale", toString(sv.regularization.scale)}};
     reg["prior_value"] = sv.regularization.priorValue ? json(*sv.regularization.priorValue) : json("original");
     json masks = json::array();
     for (const auto& m : sv.masks) masks.push_back({{"camera", cameraJson(m.camera)}, {"file", m.file.string()}});

@@ -43,8 +43,16 @@ using Rgb = std::array<double, 3>;
 using Mat4 = std::array<double, 16>;  ///< row-major 4x4
 
 inline constexpr int kSchemaMajor = 1;
-inline constexpr int kSchemaMinor = 0;
-inline constexpr std::string_view kSchemaVersion = "1.0";
+inline constexpr int kSchemaMinor = 1;
+inline constexpr std::string_view kSchemaVersion = "1.1";
+
+/// Largest magnitude of any number in a spec. Radiances, scales, positions and
+/// weights are multiplied together and squared over every pixel (in fp32 on
+/// the device, in double on the host): 1e308 in an irradiance validated, ran
+/// the whole job and failed at the end with a NaN tolerance. Each factor at
+/// most 1e12 keeps radiance squared times any pixel count below fp32's
+/// 3.4e38; physical units stay inside (the sun is ~1.6e9 cd/m^2).
+inline constexpr double kMaxSpecMagnitude = 1e12;
 
 enum class Task { Stylize, Render };
 enum class UpAxis { Y, Z };
@@ -175,11 +183,23 @@ struct ViewSpec {
 enum class Unknowns { Emission, Albedo, EmissionAlbedo, Extinction };
 enum class SolveMethod { Bounded, Cgls, CglsClamp };
 
+/// How regularisation weights are read (engine/stylize/stylize.hpp
+/// StylizeSettings::RegularisationScale): relative to the data term's
+/// curvature ("data", the default from schema 1.1 on) or as absolute factors
+/// of the sums of squares ("absolute", what schema 1.0 meant).
+enum class RegularizationScale { Data, Absolute };
+
+/// Defaults (data scale) from volstyle_bench_regularization on consistent
+/// recovery problems, clean and with 2 % noise (docs/ACCURACY.md): of the
+/// weights swept, the Laplacian at 2^-6 had the smallest worst-case ratio to
+/// the best weight of each problem (held-out views within 1.2x on all ten);
+/// any prior toward the start only pulled the answer back.
 struct RegularizationSpec {
-  double laplacian = 0.001953125;  ///< 2^-9
+  double laplacian = 0.015625;     ///< 2^-6 of the data term's curvature
   double magnitude = 0.0;
-  double prior = 0.001953125;      ///< 2^-9
+  double prior = 0.0;
   std::optional<double> priorValue;  ///< nullopt = "original" (the input volume's values)
+  RegularizationScale scale = RegularizationScale::Data;
 
   bool operator==(const RegularizationSpec&) const = default;
 };
@@ -383,5 +403,6 @@ std::string_view toString(Basis);
 std::string_view toString(Precision);
 std::string_view toString(Traversal);
 std::string_view toString(RenderKind);
+std::string_view toString(RegularizationScale);
 
 }  // namespace volstyle::jobs

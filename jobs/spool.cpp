@@ -15,6 +15,7 @@
 
 #include "jobs/durable_fs.hpp"
 #include "jobs/exit_codes.hpp"
+#include "jobs/crash_note.hpp"
 #include "jobs/json_limits.hpp"
 #include "jobs/utf8_text.hpp"
 #include "jobs/result.hpp"
@@ -83,7 +84,10 @@ std::vector<std::string> listNames(const fs::path& dir) {
 
 std::optional<json> readJson(const fs::path& p) {
   auto text = durable::readFile(p);
-  if (!text || excessiveJsonNesting(*text)) return std::nullopt;  // too deep to handle safely
+  // Too deep to handle safely. Strings are not capped here: this reads the
+  // spool's own files too (result.json messages may be long); spec text is
+  // checked in full where it enters (claims, adoption, parseJobText).
+  if (!text || jsonBeyondLimits(*text, kMaxJsonDepth, std::string::npos)) return std::nullopt;
   json j = json::parse(*text, nullptr, /*allow_exceptions=*/false);
   if (j.is_discarded()) return std::nullopt;
   return j;
@@ -293,8 +297,14 @@ Claim::Result Claim::publishDone(const json& manifestIn) {
   return Result::Ok;
 }
 
-Claim::Result Claim::finishFailed(const json& manifest) {
+void Claim::removeStagingAndCreatedParents() {
   if (!stagingDir_.empty()) durable::removeAllQuiet(stagingDir_);
+  std::error_code ec;
+  for (auto it = createdParents_.rbegin(); it != createdParents_.rend(); ++it) fs::remove(*it, ec);  // only if empty
+}
+
+Claim::Result Claim::finishFailed(const json& manifest) {
+  removeStagingAndCreatedParents();
   return finishInto(root_, path(), entry_.ticket, "failed", withClaim(manifest, entry_));
 }
 
@@ -309,7 +319,7 @@ Claim::RequeueResult Claim::requeue(bool countAttempt, int maxAttempts, const js
   const int made = countAttempt ? entry_.attempts : std::max(0, entry_.attempts - 1);
   if (countAttempt && made >= maxAttempts)
     return finishFailed(failureManifest) == Result::Ok ? RequeueResult::Failed : RequeueResult::LostClaim;
-  if (!stagingDir_.empty()) durable::removeAllQuiet(stagingDir_);
+  removeStagingAndCreatedParents();
   const fs::path dest = root_ / "new" / EntryName{entry_.ticket, made, std::nullopt, std::nullopt}.str();
   const int err = durable::renameConfirmed(path(), dest);
   if (err == ENOENT) return RequeueResult::LostClaim;
@@ -392,13 +402,19 @@ fs::file_time_type Spool::fileSystemNow(const WorkerId& me) const {
   return fs::file_time_type::clock::now();
 }
 
-std::optional<Claim> Spool::claimNext(const WorkerId& me) {
+std::optional<Claim> Spool::claimNext(const WorkerId& me, milliseconds retryBackoff) {
   std::vector<EntryName> queued;
+  const auto now = retryBackoff.count() > 0 ? fileSystemNow(me) : fs::file_time_type{};
   for (const auto& n : listNames(dir("new"))) {
     auto e = EntryName::parse(n);
     if (!e || e->owner) continue;
     std::error_code ec;
     if (!fs::is_directory(dir("new") / n, ec)) continue;
+    if (retryBackoff.count() > 0 && e->attempts > 0) {
+      const milliseconds wait =
+          std::min<milliseconds>(retryBackoff * (1LL << std::min(e->attempts - 1, 20)), std::chrono::minutes(10));
+      if (const auto mt = durable::mtime(dir("new") / n); mt && now - *mt < wait) continue;
+    }
     queued.push_back(*e);
   }
   std::sort(queued.begin(), queued.end(),
@@ -416,23 +432,23 @@ std::optional<Claim> Spool::claimNext(const WorkerId& me) {
       if (!fs::exists(src, ec)) continue;  // taken by another worker meanwhile
       c.specError_ = "cannot read spec.json of the ticket";
       c.spec_ = nullptr;
-    } else if (auto deep = excessiveJsonNesting(*text)) {
+    } else if (auto deep = jsonBeyondLimits(*text)) {
       c.spec_ = nullptr;
       c.specError_ = "invalid JSON: " + *deep;
     } else {
-      c.spec_ = json::parse(*text, nullptr, false);
-      if (c.spec_.is_discarded()) {
-        c.spec_ = nullptr;
-        try {
-          const json strict = json::parse(*text);
-          (void)strict;
-        } catch (const json::exception& e) {  // parse_error, and out_of_range for 1e400
-          std::string what = e.what();
-          if (auto pos = what.find("] "); pos != std::string::npos) what = what.substr(pos + 2);
-          // The message quotes raw bytes; the result manifest must stay valid UTF-8.
-          c.specError_ = "invalid JSON: " + validUtf8(what);
+      std::vector<std::string> duplicates;
+      try {
+        c.spec_ = parseJsonNotingDuplicates(*text, duplicates);
+        if (!duplicates.empty()) {
+          c.specError_ = duplicateKeysText(duplicates);
+          c.spec_ = nullptr;
         }
-        if (c.specError_.empty()) c.specError_ = "invalid JSON";
+      } catch (const json::exception& e) {  // parse_error, and out_of_range for 1e400
+        c.spec_ = nullptr;
+        std::string what = e.what();
+        if (auto pos = what.find("] "); pos != std::string::npos) what = what.substr(pos + 2);
+        // The message quotes raw bytes; the result manifest must stay valid UTF-8.
+        c.specError_ = "invalid JSON: " + validUtf8(what);
       }
     }
 
@@ -445,6 +461,10 @@ std::optional<Claim> Spool::claimNext(const WorkerId& me) {
     } else if (!c.outputDir_.empty()) {
       const fs::path staging = stagingDirFor(c.outputDir_, c.entry_.claimName());
       std::error_code ec;
+      for (fs::path p = c.outputDir_.parent_path(); !p.empty() && !fs::exists(p, ec); p = p.parent_path()) {
+        c.createdParents_.insert(c.createdParents_.begin(), p);
+        if (p == p.root_path()) break;
+      }
       fs::create_directories(c.outputDir_.parent_path(), ec);
       if (!ec) fs::create_directory(staging, ec);
       if (ec)
@@ -490,10 +510,19 @@ bool completeAdoption(const fs::path& root, const fs::path& adoptDir, const std:
   auto text = durable::readFile(adoptDir / kDroppedFile);
   if (!text) return false;
   // Too deep to handle safely (jobs/json_limits.hpp): kept as text like invalid JSON.
-  json raw = excessiveJsonNesting(*text) ? json(json::value_t::discarded) : json::parse(*text, nullptr, false);
   std::string specText = *text;  // invalid JSON stays as is: the worker reports it
   std::string jobId = ticket.substr(0, ticket.find('+'));
-  if (!raw.is_discarded()) {
+  json raw(json::value_t::discarded);
+  std::vector<std::string> duplicates;
+  if (!jsonBeyondLimits(*text)) {
+    try {
+      raw = parseJsonNotingDuplicates(*text, duplicates);
+    } catch (const json::exception&) {
+    }
+  }
+  // Duplicate keys: the text stays as dropped (resolving would keep one of
+  // them silently); the claim refuses it, as validate and submit do.
+  if (!raw.is_discarded() && duplicates.empty()) {
     json resolved = raw;
     try {
       if (resolve) resolved = resolve(raw);
@@ -620,19 +649,26 @@ std::optional<SpoolEvent> Spool::recoverEntry(const WorkerId& me, const EntryNam
     }
   }
 
-  // 3. Not published: the attempt is lost. Requeue or give up.
+  // 3. Not published: the attempt is lost. Requeue or give up; at once when
+  //    the ticket killed its worker (its crash note, jobs/crash_note.hpp): the
+  //    next attempt would kill the next worker.
   std::error_code ec;
   fs::remove(ticketDir / std::string(kResultManifestName), ec);
-  const std::string reason = fmt::format("lease expired on attempt {}: worker {} stopped heartbeating",
-                                         grabbed.attempts, grabbed.owner->str());
+  const auto crash = readCrashNote(ticketDir / kCrashNoteFile);
+  const std::string reason =
+      crash ? fmt::format("the ticket killed its worker {} on attempt {} ({}); not retried, since it would kill the "
+                          "next worker too: check the spec and inputs, or run it with `volstyle run` to reproduce",
+                          grabbed.owner->str(), grabbed.attempts, *crash)
+            : fmt::format("lease expired on attempt {}: worker {} stopped heartbeating", grabbed.attempts,
+                          grabbed.owner->str());
   appendHistory(ticketDir, json{{"attempt", grabbed.attempts},
                                 {"owner", grabbed.owner->str()},
-                                {"outcome", "lease_expired"},
+                                {"outcome", crash ? "worker_crashed" : "lease_expired"},
                                 {"exit_code", 1},
                                 {"message", reason},
                                 {"recovered_by", me.str()},
                                 {"at", durable::isoTimeUtc(std::chrono::system_clock::now())}});
-  if (grabbed.attempts >= options.maxAttempts) {
+  if (crash || grabbed.attempts >= options.maxAttempts) {
     ManifestInfo info;
     info.jobId = grabbed.jobId();
     info.ticket = grabbed.ticket;
@@ -640,7 +676,7 @@ std::optional<SpoolEvent> Spool::recoverEntry(const WorkerId& me, const EntryNam
     info.attempt = grabbed.attempts;
     info.done = false;
     info.exitCode = 1;
-    info.message = fmt::format("gave up after {} attempts; last: {}", grabbed.attempts, reason);
+    info.message = crash ? reason : fmt::format("gave up after {} attempts; last: {}", grabbed.attempts, reason);
     info.startedAt = info.finishedAt = std::chrono::system_clock::now();
     info.submittedAt = ticketTime(grabbed.ticket);
     info.spec = spec.is_object() ? spec : json::object();

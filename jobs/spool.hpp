@@ -124,6 +124,11 @@ class Claim {
   nlohmann::json spec_;
   std::string specError_;
   std::filesystem::path outputDir_, stagingDir_;
+  // Parents of the output directory this claim created for its staging
+  // directory (outermost first): a ticket that fails removes them again when
+  // empty, so a refused ticket leaves nothing in the output tree.
+  std::vector<std::filesystem::path> createdParents_;
+  void removeStagingAndCreatedParents();
   std::string stagingError_;
   std::optional<std::chrono::system_clock::time_point> submittedAt_;
   bool bookkeepingPending_ = false;
@@ -176,7 +181,11 @@ class Spool {
 
   /// Claim the oldest queued ticket: create its staging directory, then
   /// rename new/<entry> to cur/<entry~owner>. std::nullopt if the queue is empty.
-  std::optional<Claim> claimNext(const WorkerId& me);
+  /// A ticket requeued after k counted attempts is passed over until
+  /// `retryBackoff` x 2^(k-1) (at most 10 minutes) has gone by since its
+  /// requeue (the ticket directory's mtime, set when its history was
+  /// appended), on the spool's file-system clock. Zero: at once.
+  std::optional<Claim> claimNext(const WorkerId& me, std::chrono::milliseconds retryBackoff = {});
   /// Output directories claimNext may create a staging directory for; others
   /// get a stagingError and nothing is created (path confinement,
   /// jobs/confinement.hpp). Unset: every absolute directory.

@@ -19,6 +19,7 @@
 #include <cmath>
 #include <cstdio>
 #include <chrono>
+#include <cstdlib>
 #include <fstream>
 #include <mutex>
 #include <unordered_set>
@@ -198,8 +199,9 @@ FootprintResult readVolumeFootprint(const JobSpec& spec, std::uint64_t memoryBud
     const std::string f = spec.volume.file.string(), g = spec.volume.densityGrid,
                       a = spec.volume.albedoGrid.value_or(""), e = spec.volume.emissionGrid.value_or(""),
                       env = spec.lighting.environment ? spec.lighting.environment->file.string() : "";
+    const std::string budgetText = std::to_string(budget);
     ::execl("/proc/self/exe", "volstyle", std::string(kFootprintProbeCommand).c_str(), f.c_str(), g.c_str(), a.c_str(),
-            e.c_str(), env.c_str(), (char*)nullptr);
+            e.c_str(), env.c_str(), budgetText.c_str(), (char*)nullptr);
     ::_exit(5);
   }
   ::close(fds[1]);
@@ -248,8 +250,17 @@ FootprintResult readVolumeFootprint(const JobSpec& spec, std::uint64_t memoryBud
 }
 
 int footprintProbeMain(int argc, char** argv) {
-  // volstyle __volume-footprint FILE DENSITY_GRID ALBEDO_GRID EMISSION_GRID ENV_FILE
-  if (argc != 7) return 2;
+  // volstyle __volume-footprint FILE DENSITY_GRID ALBEDO_GRID EMISSION_GRID ENV_FILE BUDGET_BYTES
+  if (argc != 8) return 2;
+  // The cap counts from this fresh image, not from the parent's mappings (the
+  // parent's address space, GBs with a device open, made a 2 GB budget a
+  // 2.2 GB RSS).
+  const u64 budget = std::strtoull(argv[7], nullptr, 10);
+  if (budget > 0) {
+    const u64 cap = currentVirtualBytes() + budget;
+    struct rlimit rl {rlim_t(cap), rlim_t(cap)};
+    ::setrlimit(RLIMIT_AS, &rl);
+  }
   JobSpec spec;
   spec.volume.file = argv[2];
   spec.volume.densityGrid = argv[3];
@@ -257,6 +268,20 @@ int footprintProbeMain(int argc, char** argv) {
   if (*argv[5]) spec.volume.emissionGrid = argv[5];
   if (*argv[6]) spec.lighting.environment = EnvironmentSpec{argv[6]};
   try {
+    // The topology first (leaf buffers stay on disk): when the trees' values
+    // alone exceed the budget, the full read would only die of it (a valid
+    // 221 MB file of 1.4 M one-voxel leaves, reported as corrupt). The
+    // topology's footprint then goes back, and the job's estimate refuses it
+    // over the memory limit (exit 2), naming the file.
+    if (budget > 0)
+      if (auto topology = readVolumeFootprintInProcess(spec, /*fullRead=*/false);
+          topology && topology->vdbTreeBytes / 2 > budget) {
+        std::printf("footprint %lu %lu %lu %lu %lu %lu\n", (unsigned long)topology->bricks,
+                    (unsigned long)topology->boxBricks, (unsigned long)topology->activeVoxels,
+                    (unsigned long)topology->vdbTreeBytes, (unsigned long)topology->environmentTexels,
+                    (unsigned long)topology->meanChordVoxels);
+        return std::fflush(stdout) == 0 ? 0 : 4;
+      }
     if (auto fp = readVolumeFootprintInProcess(spec, /*fullRead=*/true)) {
       std::printf("footprint %lu %lu %lu %lu %lu %lu\n", (unsigned long)fp->bricks, (unsigned long)fp->boxBricks,
                   (unsigned long)fp->activeVoxels, (unsigned long)fp->vdbTreeBytes, (unsigned long)fp->environmentTexels,

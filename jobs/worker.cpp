@@ -10,6 +10,7 @@
 #include <spdlog/spdlog.h>
 
 #include "jobs/durable_fs.hpp"
+#include "jobs/crash_note.hpp"
 #include "jobs/duplicate_outputs.hpp"
 #include "jobs/frame_jobs.hpp"
 #include "jobs/result.hpp"
@@ -52,12 +53,18 @@ JobOutcome runExecutor(const JobExecutor& executor, const JobSpec& spec, const f
 }
 
 std::string oneLine(const ValidationReport& report) {
+  // The first errors in full, then a count: a spec with 100 000 bad views
+  // must not make a result.json message of megabytes.
+  constexpr std::size_t kShown = 20;
   std::string out;
+  std::size_t errors = 0;
   for (const auto& d : report.diagnostics) {
     if (d.severity != Diagnostic::Severity::Error) continue;
+    if (++errors > kShown) continue;
     if (!out.empty()) out += "; ";
     out += d.format();
   }
+  if (errors > kShown) out += fmt::format("; and {} more error(s) (volstyle validate lists them all)", errors - kShown);
   return out;
 }
 
@@ -256,6 +263,7 @@ class Worker {
   WorkerStats run() {
     const milliseconds interval =
         opt_.heartbeatInterval.count() > 0 ? opt_.heartbeatInterval : std::max<milliseconds>(opt_.lease / 4, milliseconds(10));
+    installCrashNoteHandlers();
     spool_.registerWorker(me_, opt_.lease);
     // Nothing is created outside the output roots, not even a staging directory.
     if (opt_.paths.enabled) {
@@ -314,7 +322,7 @@ class Worker {
           ++stats_.recovered;
           spdlog::warn("recovered stale claim of {}: {} ({})", ev.ticket, toString(ev.kind), ev.detail);
         }
-        claim = spool_.claimNext(me_);
+        claim = spool_.claimNext(me_, opt_.retryBackoff);
       } catch (const std::exception& e) {
         spdlog::error("spool error: {}", e.what());
         sleepUnless(opt_.pollInterval, stop_);
@@ -329,6 +337,9 @@ class Worker {
         continue;
       }
       ++stats_.claimed;
+      // A fatal signal while this ticket runs leaves a note in its claim, so
+      // that the worker recovering it fails it instead of dying too (jobs/crash_note.hpp).
+      armCrashNote(claim->path() / kCrashNoteFile);
       try {
         process(*claim);
       } catch (const std::exception& e) {
@@ -343,6 +354,7 @@ class Worker {
           stuck_ = true;
         }
       }
+      disarmCrashNote();
       hb_->unwatch();
       if (stuck_) {
         spdlog::error("exiting so that another worker recovers the claim this one could not finish");

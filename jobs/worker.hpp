@@ -42,6 +42,7 @@ struct WorkerOptions {
   std::chrono::milliseconds pollInterval{1000};       ///< idle wait between scans of new/
   std::chrono::milliseconds dropMinAge{2000};         ///< dropped files younger than this are left alone
   int maxAttempts = 3;                                ///< counted attempts before a ticket goes to failed/
+  std::chrono::milliseconds retryBackoff{0};          ///< see Spool::claimNext (serve's default: 10 s)
   bool once = false;     ///< exit when the spool is idle (nothing queued, nothing claimed by anyone)
   int maxJobs = 0;       ///< exit after this many claimed jobs (0 = no limit)
   bool sameHostLiveness = true;  ///< see Spool::RecoveryOptions

@@ -23,7 +23,7 @@ layout(push_constant) uniform Push { InscatterPush pc; };
 
 void main() {
   InscatterParams P = InscatterParamsRef(pc.params).p;
-  uint slot = linearInvocation();
+  uint slot = pc.firstSlot + linearInvocation();
   if (slot >= P.slotCount) return;
   uint brick = slot / VS_BRICK_VOXELS;
   uint local = slot % VS_BRICK_VOXELS;

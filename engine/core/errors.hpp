@@ -2,6 +2,8 @@
 // kind to a farm exit code (jobs/exit_codes.hpp).
 #pragma once
 
+#include <cerrno>
+#include <cstring>
 #include <filesystem>
 #include <stdexcept>
 #include <string>
@@ -35,6 +37,24 @@ class OutputError : public std::runtime_error {
  private:
   std::filesystem::path file_;
 };
+
+// A stop was requested (SIGTERM, the wall-clock limit) and the device work
+// in progress was cut at a submission boundary (vk::Context::setStopFlag).
+// The job runner treats it as its own stop points: nothing is published.
+class Interrupted : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// The system's reason for a failed write, when errno holds one that a farm
+// admin acts on (OIIO's and OpenVDB's messages often lack it: "cannot write
+// EXR ()" on a full disk): " (No space left on device)"; "" otherwise.
+inline std::string writeErrnoText() {
+  const int e = errno;
+  if (e == ENOSPC || e == EDQUOT || e == EFBIG || e == EACCES || e == EROFS || e == EIO || e == ENOENT)
+    return std::string(" (") + std::strerror(e) + ")";
+  return {};
+}
 
 // A setting that cannot work (bad camera, zero resolution, ...). what() names the setting.
 class SettingError : public std::runtime_error {

@@ -119,7 +119,7 @@ void writeExr(const fs::path& file, const ImageRGBA& img, const ImageMetadata& m
   }
   writeAtomically(file, [&](const fs::path& tmp) {
     auto out = OIIO::ImageOutput::create(tmp.string());
-    if (!out) throw OutputError(file, "cannot create image writer (" + OIIO::geterror() + ")");
+    if (!out) throw OutputError(file, "cannot create image writer (" + OIIO::geterror() + ")" + writeErrnoText());
     OIIO::ImageSpec spec(img.width, img.height, 4, OIIO::TypeDesc::FLOAT);
     spec.channelnames = {"R", "G", "B", "A"};
     spec.alpha_channel = 3;
@@ -136,7 +136,7 @@ void writeExr(const fs::path& file, const ImageRGBA& img, const ImageMetadata& m
     if (chroma) spec.attribute("chromaticities", OIIO::TypeDesc(OIIO::TypeDesc::FLOAT, 8), chroma->data());
     for (const auto& [k, m] : metadata.matrices) spec.attribute(k, OIIO::TypeMatrix44, &m[0][0]);
     if (!out->open(tmp.string(), spec) || !out->write_image(OIIO::TypeDesc::FLOAT, pixels->data()) || !out->close())
-      throw OutputError(file, "cannot write EXR (" + out->geterror() + ")");
+      throw OutputError(file, "cannot write EXR (" + out->geterror() + ")" + writeErrnoText());
   });
 }
 
@@ -185,8 +185,10 @@ ImageRGBA readImage(const fs::path& file) {
     throw InputError(file, "cannot read pixels (" + in->geterror() + ")");
 
   // Which file channel feeds R, G, B, A: named R, G, B; else a named Y (grey);
-  // else the non-alpha channels by position (three or more: the first three as
-  // RGB, fewer: the first as grey).
+  // else one unnamed channel as grey. Several colour channels without the
+  // names R, G, B are refused: their order says nothing (EXR stores channels
+  // sorted by name, so "A, channel1, channel2, channel3" from an oiiotool edit
+  // of an RGBA painting holds B, G, R, and was read shuffled without a word).
   int src[4] = {channelNamed(spec, "R"), channelNamed(spec, "G"), channelNamed(spec, "B"), spec.alpha_channel};
   if (src[0] < 0 || src[1] < 0 || src[2] < 0) {
     std::vector<int> colour;
@@ -194,9 +196,15 @@ ImageRGBA readImage(const fs::path& file) {
       if (c != spec.alpha_channel) colour.push_back(c);
     const int grey = channelNamed(spec, "Y");
     if (grey >= 0) src[0] = src[1] = src[2] = grey;
-    else if (colour.size() >= 3) src[0] = colour[0], src[1] = colour[1], src[2] = colour[2];
-    else if (!colour.empty()) src[0] = src[1] = src[2] = colour[0];
-    else throw InputError(file, "has no colour channel (only alpha)");
+    else if (colour.size() == 1) src[0] = src[1] = src[2] = colour[0];
+    else if (colour.empty()) throw InputError(file, "has no colour channel (only alpha)");
+    else {
+      std::string names;
+      for (int c = 0; c < n; ++c) names += (c ? ", " : "") + spec.channelnames[c];
+      throw InputError(file, fmt::format("has {} colour channels named {}, not R, G, B: which is which is unknown "
+                                         "(rename them, e.g. oiiotool in.exr --chnames R,G,B,A -o out.exr)",
+                                         colour.size(), names));
+    }
   }
   // Each output channel converted from its file channel (channels may differ
   // in format: an EXR with half colour and float alpha), with the file pixel's
@@ -237,12 +245,12 @@ void writePng(const fs::path& file, const ImageRGBA& img, int bitsPerSample) {
     }
   writeAtomically(file, [&](const fs::path& tmp) {
     auto out = OIIO::ImageOutput::create(tmp.string());
-    if (!out) throw OutputError(file, "cannot create PNG writer");
+    if (!out) throw OutputError(file, "cannot create PNG writer" + writeErrnoText());
     const auto type = bitsPerSample == 8 ? OIIO::TypeDesc::UINT8 : OIIO::TypeDesc::UINT16;
     OIIO::ImageSpec spec(img.width, img.height, 3, type);
     const void* data = bitsPerSample == 8 ? static_cast<const void*>(px8.data()) : px16.data();
     if (!out->open(tmp.string(), spec) || !out->write_image(type, data) || !out->close())
-      throw OutputError(file, "cannot write PNG (" + out->geterror() + ")");
+      throw OutputError(file, "cannot write PNG (" + out->geterror() + ")" + writeErrnoText());
   });
 }
 

@@ -158,21 +158,44 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
   // Chunks of lights per dispatch keep each invocation short (GPU watchdogs; and
   // lavapipe was seen to return too small sums for one dispatch with thousands of
   // lights per thread, while chunked dispatches agree with the CPU twin).
+  // Submissions hold at most kPairsPerSubmission (voxel, light) pairs, the
+  // light chunk's voxels split into slot ranges: the context's stop flag is
+  // checked between them, so a stop lands within one (65 536 light
+  // directions on 1 M voxels were one submission of minutes that ignored
+  // SIGTERM; tests/hostile/test_entry_paths.cpp prints how soon a run exits
+  // after SIGTERM in such an in-scatter). At least one submission per light
+  // chunk, more for grids over kPairsPerSubmission / 128 slots.
   constexpr uint32_t kLightsPerDispatch = 128;
-  ctx_.submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
-    vk::Recorder r(cmd);
-    if (samples.empty()) {
+  constexpr uint64_t kPairsPerSubmission = uint64_t(1) << 24;
+  const uint64_t slots = grid_.slotCount();
+  if (samples.empty()) {
+    ctx_.submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
+      vk::Recorder r(cmd);
       gpu::InscatterPush push{paramBuf.address(), 0, 0, 0, 0};
-      r.dispatch1D(kernel, push, grid_.slotCount(), 64, views);
+      r.dispatch1D(kernel, push, slots, 64, views);
+      r.finish();
+    });
+  }
+  for (uint32_t first = 0; first < samples.size(); first += kLightsPerDispatch) {
+    const uint32_t count = std::min<uint32_t>(kLightsPerDispatch, uint32_t(samples.size()) - first);
+    const uint64_t slotsPerSubmission = std::max<uint64_t>(64, (kPairsPerSubmission / count) / 64 * 64);
+    for (uint64_t slot0 = 0; slot0 < slots;) {
+      const uint64_t n = std::min<uint64_t>(slotsPerSubmission, slots - slot0);
+      ctx_.submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
+        vk::Recorder r(cmd);
+        gpu::InscatterPush push{paramBuf.address(), first, count, first > 0 ? 1u : 0u, uint32_t(slot0)};
+        r.dispatch1D(kernel, push, n, 64, views);
+        r.finish();
+      });
+      slot0 += n;
     }
-    for (uint32_t first = 0; first < samples.size(); first += kLightsPerDispatch) {
-      uint32_t count = std::min<uint32_t>(kLightsPerDispatch, uint32_t(samples.size()) - first);
-      gpu::InscatterPush push{paramBuf.address(), first, count, first > 0 ? 1u : 0u, 0};
-      r.dispatch1D(kernel, push, grid_.slotCount(), 64, views);
-    }
-    if (half) packer_->record(r, accum, lscat, grid_.slotCount() * 3);
-    r.finish();
-  });
+  }
+  if (half)
+    ctx_.submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
+      vk::Recorder r(cmd);
+      packer_->record(r, accum, lscat, slots * 3);
+      r.finish();
+    });
   packSigmaLscat(downloadInscatter());
 }
 

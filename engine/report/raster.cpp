@@ -198,7 +198,7 @@ void writePng(const std::filesystem::path& file, const Canvas& canvas) {
   OIIO::ImageSpec spec(canvas.width(), canvas.height(), 3, OIIO::TypeDesc::UINT8);
   std::vector<uint8_t> px = canvas.toRgb8();
   if (!out->open(file.string(), spec) || !out->write_image(OIIO::TypeDesc::UINT8, px.data()) || !out->close())
-    throw OutputError(file, "cannot write the image: " + out->geterror());
+    throw OutputError(file, "cannot write the image: " + out->geterror() + writeErrnoText());
 }
 
 // ---------------------------------------------------------------- text

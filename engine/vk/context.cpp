@@ -1,4 +1,5 @@
 #include "vk/context.hpp"
+#include "core/errors.hpp"
 #include "vk/device_selection.hpp"
 
 #include "vk/device_faults.hpp"
@@ -191,6 +192,7 @@ Context::Context(const ContextOptions& options) : validation_(options.validation
 Context::~Context() = default;
 
 void Context::submitAndWait(const std::function<void(const ::vk::raii::CommandBuffer&)>& record) const {
+  if (stop_ && stop_->load()) throw Interrupted("stop requested: device work cut at a submission boundary");
   ::vk::raii::CommandBuffers buffers(device_, {*commandPool_, ::vk::CommandBufferLevel::ePrimary, 1});
   const auto& cmd = buffers[0];
   cmd.begin({::vk::CommandBufferUsageFlagBits::eOneTimeSubmit});

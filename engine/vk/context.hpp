@@ -5,6 +5,7 @@
 #include <vulkan/vulkan_raii.hpp>
 
 #include <cstdint>
+#include <atomic>
 #include <functional>
 #include <mutex>
 #include <optional>
@@ -69,7 +70,13 @@ class Context {
 
   // Record with `record`, submit, and wait. Commands recorded here run in order
   // of the barriers the recorder inserts (see Recorder in kernel.hpp).
+  // Throws volstyle::Interrupted instead of submitting once the stop flag is set.
   void submitAndWait(const std::function<void(const ::vk::raii::CommandBuffer&)>& record) const;
+
+  // A flag (SIGTERM, the wall-clock limit) checked before every submission, so
+  // that work split into short submissions (DeviceScene::computeInscatter)
+  // stops within one of them. Null: never interrupted. Not owned.
+  void setStopFlag(const std::atomic<bool>* stop) { stop_ = stop; }
 
   // Validation messages (warnings and errors) seen so far; empty without validation.
   std::vector<std::string> validationMessages() const;
@@ -91,6 +98,7 @@ class Context {
                                                   const VkDebugUtilsMessengerCallbackDataEXT* data, void* self);
 
   bool validation_ = false;
+  const std::atomic<bool>* stop_ = nullptr;
   ::vk::raii::Context loader_;
   ::vk::raii::Instance instance_{nullptr};
   ::vk::raii::DebugUtilsMessengerEXT messenger_{nullptr};

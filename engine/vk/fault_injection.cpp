@@ -6,8 +6,12 @@
 #include <spdlog/spdlog.h>
 #include <vulkan/vulkan.hpp>
 
+#include <algorithm>
 #include <atomic>
 #include <charconv>
+#include <csignal>
+#include <initializer_list>
+#include <optional>
 #include <cstdlib>
 #include <mutex>
 
@@ -49,18 +53,18 @@ State& loadedState() {
   return s;
 }
 
-// Counts one event of `kind` and reports whether a fault planned for it is due now.
-bool due(Kind kind, uint64_t State::*counter) {
+// Counts one event and returns the kind of the fault (one of `kinds`) planned for it, if one is due now.
+std::optional<Kind> due(std::initializer_list<Kind> kinds, uint64_t State::*counter) {
   State& s = loadedState();
-  if (!s.active.load(std::memory_order_relaxed)) return false;
+  if (!s.active.load(std::memory_order_relaxed)) return std::nullopt;
   std::lock_guard lock(s.mutex);
   const uint64_t n = ++(s.*counter);
   for (size_t i = 0; i < s.plan.size(); ++i)
-    if (s.plan[i].kind == kind && !s.fired[i] && s.plan[i].at == n) {
+    if (std::find(kinds.begin(), kinds.end(), s.plan[i].kind) != kinds.end() && !s.fired[i] && s.plan[i].at == n) {
       s.fired[i] = true;
-      return true;
+      return s.plan[i].kind;
     }
-  return false;
+  return std::nullopt;
 }
 
 }  // namespace
@@ -69,7 +73,7 @@ std::vector<Fault> parse(std::string_view text) {
   std::vector<Fault> out;
   auto bad = [&](std::string_view item, std::string_view why) {
     return SettingError(fmt::format("{}: {} in '{}' (expected a comma-separated list of device_lost@N, "
-                                    "out_of_device_memory@N, no_float_atomics; N >= 1)",
+                                    "out_of_device_memory@N, crash@N, no_float_atomics; N >= 1)",
                                     kEnvironmentVariable, why, item));
   };
   while (!text.empty()) {
@@ -83,6 +87,7 @@ std::vector<Fault> parse(std::string_view text) {
     if (name == "device_lost") f.kind = Kind::DeviceLost;
     else if (name == "out_of_device_memory") f.kind = Kind::OutOfDeviceMemory;
     else if (name == "no_float_atomics") f.kind = Kind::NoFloatAtomics;
+    else if (name == "crash") f.kind = Kind::Crash;
     else throw bad(item, fmt::format("unknown fault '{}'", name));
     if (f.kind == Kind::NoFloatAtomics) {
       if (at != std::string_view::npos) throw bad(item, "no_float_atomics takes no @N");
@@ -98,12 +103,14 @@ std::vector<Fault> parse(std::string_view text) {
 }
 
 void beforeSubmit() {
-  if (due(Kind::DeviceLost, &State::submissions))
+  const auto kind = due({Kind::DeviceLost, Kind::Crash}, &State::submissions);
+  if (kind == Kind::Crash) std::raise(SIGSEGV);  // what a driver or parser crash does to the process
+  if (kind == Kind::DeviceLost)
     throw ::vk::DeviceLostError(fmt::format("{}: injected device loss", kEnvironmentVariable));
 }
 
 void beforeAllocate() {
-  if (due(Kind::OutOfDeviceMemory, &State::allocations))
+  if (due({Kind::OutOfDeviceMemory}, &State::allocations))
     throw ::vk::OutOfDeviceMemoryError(fmt::format("{}: injected out-of-device-memory", kEnvironmentVariable));
 }
 

@@ -5,6 +5,9 @@
 //                            fails with VK_ERROR_DEVICE_LOST
 //   out_of_device_memory@N   the N-th device-memory allocation of this process
 //                            fails with VK_ERROR_OUT_OF_DEVICE_MEMORY
+//   crash@N                  the N-th queue submission raises SIGSEGV: the
+//                            process dies as of a driver or parser crash
+//                            (for the worker's crash notes, jobs/crash_note.hpp)
 //   no_float_atomics         every device reports shaderBufferFloat32AtomicAdd
 //                            as unsupported (so none is usable)
 // Each @N fault fires once: a long-lived worker hits it in one job and the jobs
@@ -23,7 +26,7 @@ namespace volstyle::vk::faults {
 
 inline constexpr const char* kEnvironmentVariable = "VOLSTYLE_INJECT_FAULT";
 
-enum class Kind { DeviceLost, OutOfDeviceMemory, NoFloatAtomics };
+enum class Kind { DeviceLost, OutOfDeviceMemory, Crash, NoFloatAtomics };
 
 struct Fault {
   Kind kind;
@@ -35,7 +38,7 @@ struct Fault {
 std::vector<Fault> parse(std::string_view text);
 
 // Called before every queue submission; throws ::vk::DeviceLostError when a
-// device_lost fault is due.
+// device_lost fault is due, raises SIGSEGV when a crash fault is.
 void beforeSubmit();
 // Called before every device-memory allocation; throws
 // ::vk::OutOfDeviceMemoryError when an out_of_device_memory fault is due.

@@ -662,7 +662,7 @@ void writeVdb(const fs::path& file, const Medium& medium, const VdbWriteOptions&
   } catch (const std::exception& e) {
     std::error_code ec;
     fs::remove(tmp, ec);
-    throw OutputError(file, fmt::format("cannot write OpenVDB file ({})", e.what()));
+    throw OutputError(file, fmt::format("cannot write OpenVDB file ({}){}", e.what(), writeErrnoText()));
   }
 }
 

@@ -261,6 +261,39 @@ TEST(ImageIO, ChannelsOfDifferentFormatsAndOrderConvertEachFromItsOwn) {
   }
 }
 
+TEST(ImageIO, ColourChannelsWithoutTheNamesRGBAreRefusedNamingThem) {
+  // oiiotool edits can leave "A, channel1, channel2, channel3": EXR sorts
+  // channels by name, so by position they would be B, G, R, read shuffled.
+  const auto dir = test::freshTempDir();
+  const fs::path file = dir / "unnamed.exr";
+  OIIO::ImageSpec spec(4, 2, 4, OIIO::TypeDesc::FLOAT);
+  spec.channelnames = {"A", "channel1", "channel2", "channel3"};
+  spec.alpha_channel = 0;
+  std::vector<float> px(4 * 2 * 4, 0.5f);
+  auto out = OIIO::ImageOutput::create(file.string());
+  ASSERT_TRUE(out);
+  ASSERT_TRUE(out->open(file.string(), spec) && out->write_image(OIIO::TypeDesc::FLOAT, px.data()) && out->close());
+  try {
+    readImage(file);
+    ADD_FAILURE() << "read without R, G, B names";
+  } catch (const InputError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("unnamed.exr"), std::string::npos) << what;
+    EXPECT_NE(what.find("channel1"), std::string::npos) << what;
+    EXPECT_NE(what.find("not R, G, B"), std::string::npos) << what;
+  }
+  // One unnamed channel stays a grey image; a named Y too.
+  OIIO::ImageSpec grey(4, 2, 1, OIIO::TypeDesc::FLOAT);
+  grey.channelnames = {"mask"};
+  std::vector<float> g(8, 0.25f);
+  auto out2 = OIIO::ImageOutput::create((dir / "grey.exr").string());
+  ASSERT_TRUE(out2->open((dir / "grey.exr").string(), grey) && out2->write_image(OIIO::TypeDesc::FLOAT, g.data()) &&
+              out2->close());
+  const ImageRGBA img = readImage(dir / "grey.exr");
+  EXPECT_EQ(img.rgba[0], 0.25f);
+  EXPECT_EQ(img.rgba[2], 0.25f);
+}
+
 TEST(ImageIO, TiledExrWithPartialEdgeTilesReadsEveryPixel) {
   // Tiled files read through one tile buffer (counted against the limit);
   // 7 x 5 in 4 x 4 tiles leaves partial tiles on two edges.

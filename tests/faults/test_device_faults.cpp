@@ -42,12 +42,23 @@ std::vector<fs::path> ticketsIn(const fs::path& dir) {
   return out;
 }
 
+// Submits a tiny render job per id to `spool`, in order; false if one was refused.
+bool submitTinyJobs(const ScratchDir& dir, const fs::path& spool, std::initializer_list<const char*> ids) {
+  for (const char* id : ids) {
+    const fs::path f = writeJobFile(dir / (std::string(id) + ".json"), tinyRenderJob(id, dir.path()));
+    if (runShell(kCli + " submit --spool " + spool.string() + " " + f.string() + " >/dev/null 2>&1") != 0) return false;
+  }
+  return true;
+}
+
 }  // namespace
 
 TEST(FaultInjection, ParsesTheDocumentedForms) {
   using namespace volstyle::vk::faults;
-  const auto f = parse("device_lost@3,out_of_device_memory@1,no_float_atomics");
-  ASSERT_EQ(f.size(), 3u);
+  const auto f = parse("device_lost@3,out_of_device_memory@1,no_float_atomics,crash@2");
+  ASSERT_EQ(f.size(), 4u);
+  EXPECT_EQ(f[3].kind, Kind::Crash);
+  EXPECT_EQ(f[3].at, 2u);
   EXPECT_EQ(f[0].kind, Kind::DeviceLost);
   EXPECT_EQ(f[0].at, 3u);
   EXPECT_EQ(f[1].kind, Kind::OutOfDeviceMemory);
@@ -55,7 +66,7 @@ TEST(FaultInjection, ParsesTheDocumentedForms) {
   EXPECT_EQ(f[2].kind, Kind::NoFloatAtomics);
   EXPECT_TRUE(parse("").empty());
   for (const char* bad : {"device_lost", "device_lost@0", "device_lost@x", "device_lost@3x", "gpu_on_fire@1",
-                          "no_float_atomics@2"}) {
+                          "no_float_atomics@2", "crash", "crash@0"}) {
     try {
       parse(bad);
       ADD_FAILURE() << bad << " was accepted";
@@ -125,13 +136,10 @@ TEST(DeviceFaults, MalformedInjectionIsASettingError) {
 TEST(DeviceFaults, ServeSurvivesDeviceLossAndRetries) {
   ScratchDir dir("faults_serve_lost");
   const fs::path spool = dir / "spool";
-  for (const char* id : {"first", "second"}) {
-    const fs::path f = writeJobFile(dir / (std::string(id) + ".json"), tinyRenderJob(id, dir.path()));
-    ASSERT_EQ(runShell(kCli + " submit --spool " + spool.string() + " " + f.string() + " >/dev/null 2>&1"), 0);
-  }
+  ASSERT_TRUE(submitTinyJobs(dir, spool, {"first", "second"}));
   const fs::path log = dir / "serve.log";
   const int rc = runShell("env VOLSTYLE_INJECT_FAULT=device_lost@1 " + kCli + " serve --spool " + spool.string() +
-                          " --once --poll 0.1 --max-attempts 3 >" + log.string() + " 2>&1");
+                          " --once --poll 0.1 --max-attempts 3 --retry-backoff 0.2 >" + log.string() + " 2>&1");
   const std::string text = readFile(log);
   EXPECT_EQ(rc, 0) << text;
   EXPECT_TRUE(ticketsIn(spool / "failed").empty()) << text;
@@ -157,15 +165,12 @@ TEST(DeviceFaults, ServeSurvivesDeviceLossAndRetries) {
 TEST(DeviceFaults, ServeFailsATicketThatRunsOutOfMemoryOnEveryAttempt) {
   ScratchDir dir("faults_serve_oom");
   const fs::path spool = dir / "spool";
-  for (const char* id : {"hungry", "modest"}) {
-    const fs::path f = writeJobFile(dir / (std::string(id) + ".json"), tinyRenderJob(id, dir.path()));
-    ASSERT_EQ(runShell(kCli + " submit --spool " + spool.string() + " " + f.string() + " >/dev/null 2>&1"), 0);
-  }
+  ASSERT_TRUE(submitTinyJobs(dir, spool, {"hungry", "modest"}));
   // The first allocation of the worker fails; with --max-attempts 1 the ticket
   // claimed first fails at once (exit 4 recorded) and the other one runs.
   const fs::path log = dir / "serve.log";
   const int rc = runShell("env VOLSTYLE_INJECT_FAULT=out_of_device_memory@1 " + kCli + " serve --spool " +
-                          spool.string() + " --once --poll 0.1 --max-attempts 1 >" + log.string() + " 2>&1");
+                          spool.string() + " --once --poll 0.1 --max-attempts 1 --retry-backoff 0 >" + log.string() + " 2>&1");
   const std::string text = readFile(log);
   EXPECT_EQ(rc, 0) << text;
   const auto failed = ticketsIn(spool / "failed");
@@ -176,4 +181,38 @@ TEST(DeviceFaults, ServeFailsATicketThatRunsOutOfMemoryOnEveryAttempt) {
   EXPECT_EQ(m["status"], "failed");
   EXPECT_EQ(m["exit_code"], 4);
   EXPECT_NE(m.value("message", "").find("out of device memory"), std::string::npos) << m.dump(2);
+}
+
+// A ticket that kills its worker (SIGSEGV mid-job, as a driver or parser crash
+// would) fails after that one death, naming the signal; the next worker does
+// not run it again and goes on to the next ticket.
+TEST(DeviceFaults, ATicketThatKillsItsWorkerFailsNamingTheSignalAndIsNotRetried) {
+  ScratchDir dir("faults_serve_crash");
+  const fs::path spool = dir / "spool";
+  ASSERT_TRUE(submitTinyJobs(dir, spool, {"poison", "healthy"}));
+  // The first worker dies on its first queue submission (the ticket claimed first).
+  const fs::path log1 = dir / "serve1.log";
+  const int rc1 = runShell("env VOLSTYLE_INJECT_FAULT=crash@1 " + kCli + " serve --spool " + spool.string() +
+                           " --once --poll 0.1 --max-attempts 3 --retry-backoff 0.2 >" + log1.string() + " 2>&1");
+  EXPECT_NE(rc1, 0) << "the injected crash must kill the first worker\n" << readFile(log1);
+  ASSERT_EQ(ticketsIn(spool / "cur").size(), 1u) << "the crashed claim stays claimed\n" << readFile(log1);
+  EXPECT_TRUE(fs::exists(ticketsIn(spool / "cur")[0] / "crashed")) << "the dying worker leaves its crash note";
+  // A healthy worker on the same host recovers it at once (the owner's pid is gone).
+  const fs::path log2 = dir / "serve2.log";
+  const int rc2 = runShell(kCli + " serve --spool " + spool.string() + " --once --poll 0.1 --max-attempts 3 --retry-backoff 0.2 >" +
+                           log2.string() + " 2>&1");
+  const std::string text = readFile(log2);
+  EXPECT_EQ(rc2, 0) << text;
+  const auto failed = ticketsIn(spool / "failed");
+  const auto done = ticketsIn(spool / "done");
+  ASSERT_EQ(failed.size(), 1u) << text;
+  ASSERT_EQ(done.size(), 1u) << text;
+  const json m = json::parse(readFile(failed[0] / "result.json"));
+  EXPECT_EQ(m["status"], "failed");
+  EXPECT_EQ(m["exit_code"], 1);
+  const std::string message = m.value("message", "");
+  EXPECT_NE(message.find("killed its worker"), std::string::npos) << message;
+  EXPECT_NE(message.find("signal 11 (SIGSEGV)"), std::string::npos) << message;
+  EXPECT_NE(message.find("not retried"), std::string::npos) << message;
+  EXPECT_EQ(m["attempt"], 1) << "one death, no second attempt: " << m.dump(2);
 }

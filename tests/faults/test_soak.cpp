@@ -74,7 +74,7 @@ TEST(Soak, ThreeWorkersHundredsOfJobsRandomKills) {
   auto startWorker = [&](int slot) {
     const fs::path log = dir / "logs" / ("worker" + std::to_string(slot) + ".log");
     slots[slot].pid = spawnShell(kCli + " serve --spool " + spool.string() +
-                                 " --lease 2 --poll 0.1 --max-attempts 6 --log-level warn >>" + log.string() + " 2>&1");
+                                 " --lease 2 --poll 0.1 --max-attempts 6 --retry-backoff 0 --log-level warn >>" + log.string() + " 2>&1");
     ++slots[slot].generation;
   };
   fs::create_directories(spool);

@@ -4,6 +4,7 @@
 add_executable(test_hostile
   hostile_fixture.cpp
   test_confinement.cpp
+  test_entry_paths.cpp
   test_hostile_serve.cpp
   test_resource_limits.cpp)
 target_link_libraries(test_hostile PRIVATE volstyle_runner GTest::gtest_main)

@@ -1,4 +1,5 @@
 #include "hostile_fixture.hpp"
+#include <sys/resource.h>
 
 #include "io/image_io.hpp"
 #include "volume/generate.hpp"
@@ -21,18 +22,7 @@ namespace volstyle::hostile {
 
 namespace {
 
-void writeBytes(const fs::path& f, const std::string& bytes) {
-  std::ofstream out(f, std::ios::binary);
-  out << bytes;
-  if (!out) throw std::runtime_error("cannot write " + f.string());
-}
 
-std::string readBytes(const fs::path& f) {
-  std::ifstream in(f, std::ios::binary);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
 
 ImageRGBA flatImage(int w, int h, float value) {
   ImageRGBA img;
@@ -78,6 +68,7 @@ std::string sanitizedJobId(const std::string& id) {
     if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '.' || c == '_' || c == '-')) c = '_';
   if (!s.empty() && s.front() == '.') s.front() = '_';
   if (s.empty()) s = "job";
+  if (s.size() > 128) s.resize(128);
   return s;
 }
 
@@ -94,6 +85,42 @@ std::string tinyRenderJob(const std::string& jobId, int pixels, const std::strin
          " \"views\": [{\"name\": \"front\", \"camera\": {\"position\": [0, 0, 3], \"look_at\": [0, 0, 0], \"fov_y_deg\": 40,"
          " \"resolution\": [" +
          std::to_string(pixels) + ", " + std::to_string(pixels) + "]}}]" + extra + "}";
+}
+
+void writeText(const fs::path& f, const std::string& text) {
+  fs::create_directories(f.parent_path());
+  std::ofstream out(f, std::ios::binary);
+  out << text;
+  if (!out) throw std::runtime_error("cannot write " + f.string());
+}
+
+std::string readText(const fs::path& f) {
+  std::ifstream in(f, std::ios::binary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+std::pair<int, long> runShellPeakRss(const std::string& command) {
+  int fds[2];
+  if (::pipe(fds) != 0) return {-1, 0};
+  const pid_t pid = ::fork();
+  if (pid == 0) {
+    ::close(fds[0]);
+    const int rc = runShell(command);
+    struct rusage ru {};
+    ::getrusage(RUSAGE_CHILDREN, &ru);  // the largest descendant, grandchildren included
+    const long kb = ru.ru_maxrss;
+    [[maybe_unused]] const ssize_t n = ::write(fds[1], &kb, sizeof kb);
+    ::_exit(rc);
+  }
+  ::close(fds[1]);
+  long kb = 0;
+  [[maybe_unused]] const ssize_t n = ::read(fds[0], &kb, sizeof kb);
+  ::close(fds[0]);
+  int status = 0;
+  ::waitpid(pid, &status, 0);
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, kb * 1024};
 }
 
 std::vector<std::string> HostileWorld::listTree(const fs::path& dir) {
@@ -137,17 +164,17 @@ HostileWorld HostileWorld::create(const std::string& name) {
   if (::mkfifo((w.data / "fifo.vdb").c_str(), 0644) != 0) throw std::runtime_error("mkfifo failed");
 
   // Broken VDBs.
-  const std::string cloud = readBytes(w.data / "cloud.vdb");
-  const std::string real = readBytes(realOr("usd_smoke_000002.vdb", w.data / "cloud.vdb"));
-  writeBytes(w.data / "truncated_real.vdb", real.substr(0, real.size() / 2));
-  writeBytes(w.data / "truncated_header.vdb", cloud.substr(0, 40));
+  const std::string cloud = readText(w.data / "cloud.vdb");
+  const std::string real = readText(realOr("usd_smoke_000002.vdb", w.data / "cloud.vdb"));
+  writeText(w.data / "truncated_real.vdb", real.substr(0, real.size() / 2));
+  writeText(w.data / "truncated_header.vdb", cloud.substr(0, 40));
   {
     std::string c = cloud;
     for (size_t i = c.size() / 3; i < c.size() * 2 / 3; ++i) c[i] = char(0xA5 ^ (i & 0xFF));
-    writeBytes(w.data / "corrupt.vdb", c);
+    writeText(w.data / "corrupt.vdb", c);
   }
-  writeBytes(w.data / "text.vdb", "this is not a VDB file\n");
-  writeBytes(w.data / "empty.vdb", "");
+  writeText(w.data / "text.vdb", "this is not a VDB file\n");
+  writeText(w.data / "empty.vdb", "");
   {
     auto v = openvdb::Vec3SGrid::create(openvdb::Vec3s(0));
     v->setName("density");
@@ -185,16 +212,16 @@ HostileWorld HostileWorld::create(const std::string& name) {
   }
 
   // Broken images.
-  const std::string exr = readBytes(w.data / "target.exr");
-  writeBytes(w.data / "truncated.exr", exr.substr(0, exr.size() * 6 / 10));
-  writeBytes(w.data / "garbage.exr", std::string("v/1\x01", 4) + std::string(2000, '\x7f'));
+  const std::string exr = readText(w.data / "target.exr");
+  writeText(w.data / "truncated.exr", exr.substr(0, exr.size() * 6 / 10));
+  writeText(w.data / "garbage.exr", std::string("v/1\x01", 4) + std::string(2000, '\x7f'));
   {
     const fs::path hdrSource = realOr("rooftop_small.hdr", w.data / "env.exr");
-    const std::string hdr = readBytes(hdrSource);
-    writeBytes(w.data / "truncated.hdr", hdr.substr(0, hdr.size() / 3));
+    const std::string hdr = readText(hdrSource);
+    writeText(w.data / "truncated.hdr", hdr.substr(0, hdr.size() / 3));
   }
   // A Radiance header that claims a gigantic image (an allocation bomb) with almost no pixels.
-  writeBytes(w.data / "garbage.hdr", "#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y 999999999 +X 999999999\n\x02\x02\x00\x10garbage");
+  writeText(w.data / "garbage.hdr", "#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y 999999999 +X 999999999\n\x02\x02\x00\x10garbage");
   {
     ImageRGBA t = flatImage(32, 32, 0.4f);
     t.rgba[0] = std::numeric_limits<float>::quiet_NaN();

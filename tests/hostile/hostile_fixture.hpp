@@ -9,6 +9,7 @@
 //   spool/    the spool
 #include <filesystem>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace volstyle::hostile {
@@ -27,8 +28,17 @@ struct HostileWorld {
 /// A render job (JSON text) on data/cloud.vdb with one view of `pixels`^2.
 std::string tinyRenderJob(const std::string& jobId, int pixels = 32, const std::string& extra = "");
 
+/// Writes `text` to `f` (binary), creating its parent directories; throws when it cannot.
+void writeText(const fs::path& f, const std::string& text);
+/// The whole of `f` ("" when it cannot be read).
+std::string readText(const fs::path& f);
+
 /// Runs `command` through /bin/sh; returns its exit status (128+N when killed by signal N).
 int runShell(const std::string& command);
+
+/// runShell in a fresh child; also returns the peak RSS in bytes of the
+/// largest process the command started (children and grandchildren included).
+std::pair<int, long> runShellPeakRss(const std::string& command);
 
 /// The ticket job-id rule of the spool (jobs/spool.cpp sanitizeJobId).
 std::string sanitizedJobId(const std::string& id);

@@ -154,6 +154,39 @@ job("dup_first", job_id="dup_job", place="done", exit=0)
 job("dup_second", job_id="dup_job", place="done", exit=0)
 job("dup_inflight", patch=set_(["outputs", "directory"], "out/busy"), contains=["/outputs/directory", "same output directory", "busy"])
 
+# --- long strings, reserved ids, overflowing numbers (each killed or misled a worker) ---
+# std::regex recursed once per character: 50 000 characters were a SIGSEGV in
+# validate, run, submit and every serve worker that claimed the ticket.
+LONG = "a" * 50000
+job("long_job_id", job_id=LONG, contains=["/job_id", "at most 128"])
+job("long_view_name", patch=set_(["views", 0, "name"], LONG), contains=["/views/0/name"])
+job("long_schema_version", patch=set_(["schema_version"], "1." + "0" * 50000), contains=["/schema_version"])
+job("long_density_grid", patch=set_(["volume", "density_grid"], LONG), contains=["/volume/density_grid"])
+job("long_unknown_key", patch=lambda d: d.__setitem__("k" * 50000, 1), contains=["unknown field"])
+job("long_string_beyond_cap", patch=set_(["volume", "file"], "d" * 70000), contains=["spec.json", "a string longer than 65536 bytes"])
+job("job_id_dot", job_id=".", patch=lambda d: d.pop("outputs") and d.__setitem__("outputs", {"renders": ["targets"]}),
+    contains=["/job_id", "reserved"])
+job("job_id_dotdot", job_id="..", patch=lambda d: d.pop("outputs") and d.__setitem__("outputs", {"renders": ["targets"]}),
+    contains=["/job_id", "reserved"])
+job("number_overflow_irradiance", patch=set_(["lighting", "directional"], [{"direction": [0, 0, 1], "irradiance": [1e308, 1, 1]}]),
+    contains=["/lighting/directional/0/irradiance/0", "beyond volstyle's range"])
+job("number_overflow_density_scale", patch=set_(["volume", "density_scale"], 1e308), contains=["/volume/density_scale", "beyond volstyle's range"])
+job("number_overflow_constant_radiance", patch=set_(["lighting", "constant_radiance"], [1e308, 1e308, 1e308]),
+    contains=["/lighting/constant_radiance/0", "beyond volstyle's range"])
+job("duplicate_key_nested", text='{"schema_version": "1.0", "job_id": "duplicate_key_nested", "task": "render", "volume": {"file": "data/cloud.vdb", "file": "data/other.vdb"}, '
+    '"lighting": {"light_directions": 16}, "views": [{"name": "front", "camera": {"position": [0, 0, 3], "look_at": [0, 0, 0], "fov_y_deg": 40, "resolution": [32, 32]}}], '
+    '"outputs": {"renders": ["targets"]}}', contains=["duplicate field", "/volume/file"])
+
+# --- nested outputs: publishing replaces a directory whole ---------------------------
+# The test publishes out/published/ and out/around/ + out/around/inner/ by hand
+# before serving (tickets are claimed in no fixed order among themselves).
+job("nest_inside_published", patch=set_(["outputs", "directory"], "out/published/keepme"),
+    contains=["/outputs/directory", "lies inside the published output directory", "out/published"])
+job("nest_around_published", patch=set_(["outputs", "directory"], "out/around"),
+    contains=["/outputs/directory", "holds the published output directory", "out/around/inner"])
+job("nest_beside_published", place="done", exit=0, patch=set_(["outputs", "directory"], "out/published_too"))
+job("dup_inflight_nested", patch=set_(["outputs", "directory"], "out/busy/inner"), contains=["/outputs/directory", "lies inside", "busy"])
+
 # The sentinel: valid, queued last; the worker must still be serving.
 job("zz_valid_after_all", place="done", exit=0)
 

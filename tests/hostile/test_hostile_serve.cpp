@@ -44,11 +44,6 @@ json readJson(const fs::path& f) {
   return json::parse(in);
 }
 
-void writeText(const fs::path& f, const std::string& text) {
-  std::ofstream out(f, std::ios::binary);
-  out << text;
-}
-
 // Drop a spec file into new/ as a TD would (mv), aged so that the worker adopts it at once.
 void dropAged(const fs::path& spool, const std::string& fileName, const std::string& text, int ageSeconds) {
   const fs::path tmp = spool / "tmp" / (".drop-" + std::to_string(std::hash<std::string>{}(fileName)));
@@ -124,6 +119,12 @@ TEST(HostileServe, EveryCaseEndsWithAClearErrorAndTheWorkerKeepsServing) {
   fs::create_directories(busyClaim);
   writeText(busyClaim / "spec.json", json{{"job_id", "busy_job"}, {"outputs", {{"directory", (w.out / "busy").string()}}}}.dump());
 
+  // Published outputs (as a finished job leaves them): the corpus's nest_*
+  // cases ask for directories inside and around them.
+  for (const fs::path& published : {w.out / "published", w.out / "around", w.out / "around" / "inner"}) {
+    fs::create_directories(published);
+    writeText(published / "result.json", "{}\n");
+  }
   const auto outsideBefore = HostileWorld::listTree(w.outside);
   const size_t tickets = texts.size() + 1;
   const fs::path log = w.root / "serve.log";
@@ -134,7 +135,7 @@ TEST(HostileServe, EveryCaseEndsWithAClearErrorAndTheWorkerKeepsServing) {
     dropAged(w.spool, sentinel + ".json", sentinelText, 0);
   });
   const auto t0 = std::chrono::steady_clock::now();
-  const int rc = runShell("cd " + w.root.string() + " && timeout 900 " + kCli + " serve --spool " + w.spool.string() +
+  const auto [rc, peakRss] = runShellPeakRss("cd " + w.root.string() + " && timeout 900 " + kCli + " serve --spool " + w.spool.string() +
                           " --base " + w.root.string() + " --input-root " + w.data.string() + " --output-root " +
                           w.out.string() + " --max-host-memory 4G --max-attempts 1 --poll 0.05 --lease 30 --max-jobs " +
                           std::to_string(tickets) + " > " + log.string() + " 2>&1");
@@ -177,7 +178,9 @@ TEST(HostileServe, EveryCaseEndsWithAClearErrorAndTheWorkerKeepsServing) {
   std::printf("hostile corpus: %zu committed + %zu generated cases + 1 valid sentinel; %d as expected; exit codes:",
               committed - 1, expect.size() - committed, matched);
   for (const auto& [code, n] : byExit) std::printf(" %d x%d", code, n);
-  std::printf("; serve ran %.1f s\n", seconds);
+  std::printf("; serve ran %.1f s, peak RSS of any process %.0f MiB (--max-host-memory 4G)\n", seconds,
+              peakRss / 1048576.0);
+  EXPECT_LT(peakRss, 4L << 30) << "a reader or the worker went over the memory limit";
 
   // The worker kept serving: the sentinel, queued last, is done.
   EXPECT_TRUE(fs::exists(w.out / sentinel / "result.json"));
@@ -192,6 +195,10 @@ TEST(HostileServe, EveryCaseEndsWithAClearErrorAndTheWorkerKeepsServing) {
                            ? dups[0] : dups[1];
     EXPECT_EQ(published["ticket"], last["ticket"]);
   }
+  // Nothing lost: the outputs published before serve are all still there.
+  for (const fs::path& published : {w.out / "published", w.out / "around", w.out / "around" / "inner"})
+    EXPECT_TRUE(fs::exists(published / "result.json")) << published;
+  EXPECT_FALSE(fs::exists(w.out / "published" / "keepme"));
   // Nothing escaped: outside/ unchanged, no output outside out/, nothing written into the spool's new/.
   EXPECT_EQ(HostileWorld::listTree(w.outside), outsideBefore);
   EXPECT_FALSE(fs::exists("/tmp/volstyle_hostile_evil_output"));

@@ -52,7 +52,6 @@ json readJson(const fs::path& f) {
   return json::parse(in);
 }
 
-void writeText(const fs::path& f, const std::string& text) { std::ofstream(f) << text; }
 
 std::string stylizeJob(const std::string& id, const std::string& volume, int pixels, int iterations,
                        const std::string& solveExtra = "") {
@@ -162,6 +161,38 @@ TEST(ResourceLimits, WallClockLimitStopsARenderJobBetweenPhases) {
                     ", \"outputs\": {\"renders\": [\"targets\", \"novel\"], \"novel_views\": {\"count\": 24}}"));
 }
 
+// 65 536 light directions: the in-scatter field alone is minutes on lavapipe.
+// It was one device submission that no stop reached: serve hit the hard exit
+// 30 s after the limit and the ticket's last word was "lease expired". Cut
+// into short submissions, the stop lands within one of them.
+TEST(ResourceLimits, WallClockLimitStopsALongInScatterBetweenSubmissions) {
+  const HostileWorld w = HostileWorld::create("wallclock_inscatter");
+  std::string job = tinyRenderJob("long_inscatter", 32);
+  job.replace(job.find("\"light_directions\": 16"), 22, "\"light_directions\": 65536");
+  const auto t0 = std::chrono::steady_clock::now();
+  expectStoppedByTheWallClockLimit(w, "long_inscatter", job);
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  // 1 s limit + the stop within one submission (~0.4 s) + process start,
+  // probe and device set-up; the hard exit would come 30 s after the limit.
+  EXPECT_LT(seconds, 20.0) << "the stop did not reach the in-scatter's submissions";
+}
+
+// 100 000 directional lights: the same in-scatter length from the other
+// side (one light sample each), and a 5 MB spec.
+TEST(ResourceLimits, WallClockLimitStopsAHundredThousandDirectionalLights) {
+  const HostileWorld w = HostileWorld::create("wallclock_directional");
+  std::string lights = "\"directional\": [";
+  for (int i = 0; i < 100000; ++i)
+    lights += std::string(i ? ", " : "") + "{\"direction\": [0, 0, 1], \"irradiance\": [1e-5, 1e-5, 1e-5]}";
+  lights += "]";
+  std::string job = tinyRenderJob("many_lights", 32);
+  job.replace(job.find("\"light_directions\": 16"), 22, "\"light_directions\": 16, " + lights);
+  const auto t0 = std::chrono::steady_clock::now();
+  expectStoppedByTheWallClockLimit(w, "many_lights", job);
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_LT(seconds, 20.0) << "the stop did not reach the in-scatter's submissions";
+}
+
 // serve as a child whose writes above `maxFileBytes` fail (EFBIG), as on a full disk.
 int serveWithFileSizeLimit(const fs::path& spool, rlim_t maxFileBytes, const fs::path& log) {
   const pid_t pid = ::fork();
@@ -201,13 +232,14 @@ TEST(ResourceLimits, DiskFullWhileWritingResultsPublishesNothingAndRequeues) {
   // Retryable: exit 1 (a failed write is an OutputError, not a missing input), naming the file it could not write.
   EXPECT_EQ(history.back()["exit_code"].get<int>(), 1) << history.back().dump();
   EXPECT_NE(message.find("cannot write"), std::string::npos) << message;
+  EXPECT_NE(message.find("(File too large)"), std::string::npos) << "the system's reason (EFBIG): " << message;
   EXPECT_FALSE(fs::exists(w.out / "disk_full")) << "a partial output was published";
   for (const auto& p : HostileWorld::listTree(w.out)) EXPECT_EQ(p.find(".partial~"), std::string::npos) << p;
   for (const auto& p : HostileWorld::listTree(w.root / "out")) EXPECT_EQ(p.find("disk_full"), std::string::npos) << p;
 
   // Space again: the retry publishes.
-  EXPECT_EQ(runShell(kCli + " serve --once --poll 0.05 --log-level warn --spool " + w.spool.string() + " 2>" +
-                     (w.root / "serve_ok.log").string()),
+  EXPECT_EQ(runShell(kCli + " serve --once --poll 0.05 --retry-backoff 0 --log-level warn --spool " + w.spool.string() +
+                     " 2>" + (w.root / "serve_ok.log").string()),
             0);
   EXPECT_TRUE(fs::exists(w.out / "disk_full" / "result.json"));
 }

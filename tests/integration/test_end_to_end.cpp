@@ -43,7 +43,7 @@ int run(const std::string& args) {
 pid_t spawnWorker(const fs::path& spool, const fs::path& log) {
   pid_t pid = fork();
   if (pid == 0) {
-    std::string cmd = kCli + " serve --spool " + spool.string() + " --lease 2 --poll 0.2 --once --max-attempts 2 >>" +
+    std::string cmd = kCli + " serve --spool " + spool.string() + " --lease 2 --poll 0.2 --once --max-attempts 2 --retry-backoff 0 >>" +
                       log.string() + " 2>&1";
     execl("/bin/sh", "sh", "-c", ("exec " + cmd).c_str(), (char*)nullptr);
     _exit(127);

@@ -6,6 +6,7 @@ find_package(CLI11 CONFIG REQUIRED)
 
 add_executable(test_jobs
   test_spec.cpp
+  test_spec_limits.cpp
   test_spool.cpp
   test_worker.cpp
   test_spool_multiprocess.cpp

@@ -48,7 +48,12 @@ struct Case {
 const std::vector<Case>& corpusTable() {
   static const std::vector<Case> cases = {
       {"valid_stylize_minimal.json", Layer::Valid, 0, false, {}},
-      {"valid_stylize_full.json", Layer::Valid, 0, false, {}},
+      {"valid_stylize_full.json",
+       Layer::Valid,
+       0,
+       false,
+       {},
+       {{"/solve/regularization", "schema_version 1.0 weights are absolute"}}},
       {"valid_stylize_extinction.json", Layer::Valid, 0, false, {}},
       {"valid_render_matrix.json", Layer::Valid, 0, false, {}},
       {"valid_render_novel_only.json", Layer::Valid, 0, false, {}},
@@ -57,7 +62,7 @@ const std::vector<Case>& corpusTable() {
        0,
        false,
        {},
-       {{"/schema_version", "spec is schema_version 1.3 but this volstyle knows 1.0"},
+       {{"/schema_version", "spec is schema_version 1.3 but this volstyle knows 1.1"},
         {"/solve", "ignored for task \"render\""}}},
 
       {"bad_json_syntax.json", Layer::Syntax, 2, false, {{"", "invalid JSON: parse error at line 5, column 1"}}},

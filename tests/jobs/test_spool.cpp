@@ -11,6 +11,7 @@
 
 #include "jobs/durable_fs.hpp"
 #include "jobs/result.hpp"
+#include "jobs/crash_note.hpp"
 #include "jobs/spool.hpp"
 #include "test_helpers.hpp"
 
@@ -37,6 +38,14 @@ std::vector<std::string> hidden(const fs::path& dir) {
   for (const auto& e : fs::directory_iterator(dir))
     if (e.path().filename().string()[0] == '.') out.push_back(e.path().filename().string());
   return out;
+}
+
+// A worker on this host whose process is certainly dead (forked, exited, reaped).
+WorkerId deadLocalWorker() {
+  const pid_t child = ::fork();
+  if (child == 0) ::_exit(0);
+  ::waitpid(child, nullptr, 0);
+  return WorkerId{volstyle::jobs::durable::hostName(), child, "dead"};
 }
 
 WorkerId fakeWorker(const std::string& host, long pid) { return WorkerId{host, pid, "f00d"}; }
@@ -336,10 +345,7 @@ TEST_F(SpoolTest, ConcurrentRecoverersRecoverOnce) {
 
 TEST_F(SpoolTest, DeadLocalOwnerIsRecoveredWithoutWaitingForTheLease) {
   Spool spool(root());
-  const pid_t child = ::fork();
-  if (child == 0) ::_exit(0);
-  ::waitpid(child, nullptr, 0);  // now certainly dead (and reaped)
-  const WorkerId dead{volstyle::jobs::durable::hostName(), child, "dead"};
+  const WorkerId dead = deadLocalWorker();
   spool.registerWorker(dead, 3600s);
   spool.submit(job("orphan"), "orphan");
   ASSERT_TRUE(spool.claimNext(dead));
@@ -388,6 +394,66 @@ TEST_F(SpoolTest, DroppedFilesAreAdopted) {
   }
   EXPECT_EQ(parsedOk, 1);
   EXPECT_EQ(broken, 1);
+}
+
+TEST_F(SpoolTest, RequeuedTicketsWaitTheirBackoff) {
+  Spool spool(root());
+  const WorkerId me = WorkerId::forThisProcess();
+  spool.registerWorker(me, 60s);
+  const std::string flaky = spool.submit(job("flaky"), "flaky");
+  auto first = spool.claimNext(me, 1h);
+  ASSERT_TRUE(first) << "a ticket never attempted is claimed at once";
+  ASSERT_EQ(first->requeue(true, 3, json::object(), json{{"attempt", 1}, {"outcome", "retry"}}),
+            Claim::RequeueResult::Requeued);
+  EXPECT_FALSE(spool.claimNext(me, 1h)) << "requeued a moment ago: still backing off";
+  EXPECT_FALSE(spool.idle()) << "a backing-off ticket keeps --once serving";
+  auto second = spool.claimNext(me, 0ms);
+  ASSERT_TRUE(second) << "no backoff: at once";
+  EXPECT_EQ(second->attempt(), 2);
+  ASSERT_EQ(second->requeue(true, 3, json::object(), json{{"attempt", 2}, {"outcome", "retry"}}),
+            Claim::RequeueResult::Requeued);
+  // Attempt 2 waits twice the base: 50 ms base -> 100 ms.
+  std::this_thread::sleep_for(60ms);
+  EXPECT_FALSE(spool.claimNext(me, 50ms)) << "the wait doubles per attempt";
+  std::this_thread::sleep_for(200ms);
+  EXPECT_TRUE(spool.claimNext(me, 50ms));
+}
+
+TEST_F(SpoolTest, AClaimWithACrashNoteFailsAtOnceNamingTheSignal) {
+  Spool spool(root());
+  const WorkerId dead = deadLocalWorker();
+  spool.registerWorker(dead, 3600s);
+  const std::string poison = spool.submit(job("poison"), "poison");
+  auto c = spool.claimNext(dead);
+  ASSERT_TRUE(c);
+  // What the dying worker's signal handler writes (jobs/crash_note.cpp).
+  volstyle::jobs::test::writeText(c->path() / volstyle::jobs::kCrashNoteFile, "signal 11 (SIGSEGV)\n");
+  Spool::RecoveryOptions ro;
+  ro.lease = 3600s;
+  ro.maxAttempts = 5;  // attempts left: a plain lease expiry would requeue it
+  const auto events = spool.recoverStale(WorkerId::forThisProcess(), ro);
+  ASSERT_EQ(events.size(), 1u);
+  EXPECT_EQ(events[0].kind, SpoolEvent::Kind::Failed);
+  const json r = readJsonFile(root() / "failed" / poison / "result.json");
+  EXPECT_EQ(r["exit_code"], 1);
+  EXPECT_NE(r["message"].get<std::string>().find("killed its worker"), std::string::npos) << r.dump(2);
+  EXPECT_NE(r["message"].get<std::string>().find("signal 11 (SIGSEGV)"), std::string::npos) << r.dump(2);
+  const json h = readJsonFile(root() / "failed" / poison / "history.json");
+  EXPECT_EQ(h.back()["outcome"], "worker_crashed");
+}
+
+TEST_F(SpoolTest, ADroppedSpecWithDuplicateKeysIsRefusedOnClaim) {
+  Spool spool(root());
+  const WorkerId me = WorkerId::forThisProcess();
+  volstyle::jobs::test::writeText(root() / "new/dup.json",
+                                  R"({"schema_version": "1.0", "job_id": "dup", "task": "render", "task": "stylize"})");
+  const auto resolve = [](const json& r) { return r; };
+  ASSERT_EQ(spool.adoptDropped(me, resolve, 0ms).size(), 1u);
+  spool.registerWorker(me, 60s);
+  auto c = spool.claimNext(me);
+  ASSERT_TRUE(c);
+  EXPECT_NE(c->specError().find("duplicate field /task"), std::string::npos) << c->specError();
+  c->finishFailed(failedManifest(*c, 2, c->specError()));
 }
 
 TEST_F(SpoolTest, StatusListsEveryState) {

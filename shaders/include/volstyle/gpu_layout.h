@@ -224,7 +224,7 @@ struct InscatterPush {
   uint firstLight;
   uint lightCount;
   uint accumulate;  // 0: write, 1: add to the existing value
-  uint pad0;
+  uint firstSlot;   // the dispatch covers slots firstSlot.. (one submission's share)
 };
 
 // Elementwise vector ops (vector_ops.comp): one op per dispatch.
