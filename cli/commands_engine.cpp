@@ -166,7 +166,7 @@ void addEngineCommands(CLI::App& app) {
   r->add_option("--lights", a->lights, "light directions for the in-scatter field")->capture_default_str();
   r->add_option("--device", a->device, "Vulkan device: index, UUID or name substring (default auto)");
   r->footer("Single scattering, isotropic phase. Camera looks down -Z with +Y up; one ray per pixel centre.\n"
-            "Colour: $OCIO when set, else volstyle's built-in config (volstyle ocio-config prints it).\n"
+            "Colour: $OCIO when set, else volstyle's built-in config (volstyle colour --print-config prints it).\n"
             "Progress: ALF_PROGRESS n% lines on stdout; logs on stderr.");
   r->callback([a] { runRender(*a); });
 }

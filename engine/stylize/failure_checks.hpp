@@ -74,6 +74,8 @@ struct CoverageSummary {
   size_t seenByTwoOrMore = 0;
   size_t hiddenByOpticalDepth = 0; // of seenByNone: geometrically seen (by the same rule on the path-length W)
                                    // by some view, but behind too much extinction
+  size_t tooFaint = 0;             // of seenByNone: geometrically seen, and no view's rays hold enough optical
+                                   // depth to hide anything: their own extinction is too low to show
   std::vector<size_t> seenOnlyBy;  // per view: voxels seen by that view alone
   double fraction(size_t count) const { return voxels == 0 ? 0.0 : double(count) / double(voxels); }
 };

@@ -17,6 +17,8 @@ namespace volstyle {
 
 namespace {
 constexpr float kUnbounded = 3.0e38f;  // "no upper bound" in float bound vectors
+// The diagonal of L L for the 6-neighbour Laplacian stencil (deg^2 + deg).
+constexpr double kLaplacianDiagonal = 42.0;
 
 double luminance(glm::dvec3 c) { return 0.2126 * c.r + 0.7152 * c.g + 0.0722 * c.b; }
 
@@ -63,6 +65,11 @@ constexpr double kOneViewWarnFraction = 0.1;
 // Above this fraction seen by no view, warn (the counts are always in
 // StylizeResult::coverage): a dense core hides ~1-2 % in ordinary jobs.
 constexpr double kUnseenWarnFraction = 0.01;
+// A view counts as made worse when its residual grew by 5 % and by 0.005 at least.
+constexpr double kWorseViewFactor = 1.05;
+constexpr double kWorseViewMinimum = 0.005;
+// A cause of unreachable paint is named once it holds 5 % of the final squared residual.
+constexpr double kUnreachableWarnShare = 0.05;
 
 const char* quantityOf(Linearisation lin) {
   switch (lin) {
@@ -80,7 +87,7 @@ const char* quantityOf(Linearisation lin) {
 // one view (W is diagonal in the channels for every linearisation), so this
 // costs 2 ceil(views / 3) Wᵀ (half that for extinction). Voxels no view sees
 // are held fixed when nothing else couples them to the data (λ_L = 0).
-void measureCoverage(RayOperator& op, Linearisation lin, const StylizeSettings& settings,
+void measureCoverage(RayOperator& op, Linearisation lin, const StylizeSettings& settings, double maxOpticalDepth,
                      const std::vector<TargetView>& targets, const std::vector<float>& weight, size_t slots,
                      std::vector<float>& freeMask, StylizeResult& result) {
   const vk::Context& ctx = op.scene().context();
@@ -123,6 +130,13 @@ void measureCoverage(RayOperator& op, Linearisation lin, const StylizeSettings& 
   }
   std::vector<uint8_t> seen;
   CoverageSummary& cov = result.coverage = summariseCoverage(columns, crossings, candidate, seen);
+  // Hidden by optical depth needs an optical depth of ~9 on some view's ray;
+  // where no target pixel's ray holds that much (a fire of at most 7.4), the
+  // unseen but crossed voxels are merely too faint: no view would help.
+  if (maxOpticalDepth < -std::log(kSeenRelativeColumn)) {
+    cov.tooFaint = cov.hiddenByOpticalDepth;
+    cov.hiddenByOpticalDepth = 0;
+  }
 
   const bool laplacianFills = settings.regularisation.laplacian > 0.0;
   if (!laplacianFills)
@@ -140,13 +154,19 @@ void measureCoverage(RayOperator& op, Linearisation lin, const StylizeSettings& 
                           "depth above ~{:.0f} from every view)",
                           cov.hiddenByOpticalDepth, -std::log(kSeenRelativeColumn))
             : "";
+    if (cov.tooFaint > 0)
+      hidden += fmt::format(" ({} of them are in view but hold too little extinction for their {} to show: the "
+                            "largest optical depth through the volume is {:.1f}, so none is hidden)",
+                            cov.tooFaint, quantity, maxOpticalDepth);
+    // A view helps only the voxels no view's rays cross at all.
+    const bool viewWouldHelp = cov.seenByNone > cov.hiddenByOpticalDepth + cov.tooFaint;
     result.warnings.push_back(fmt::format(
-        "coverage: {} of {} voxels the solve could change ({:.1f}%) are seen by no target view{}: their {} {} {}. "
-        "Add a view that sees them if they matter",
+        "coverage: {} of {} voxels the solve could change ({:.1f}%) are seen by no target view{}: their {} {} {}.{}",
         cov.seenByNone, cov.voxels, 100.0 * cov.fraction(cov.seenByNone), hidden, quantity,
         lin == Linearisation::Joint ? "are" : "is",
         laplacianFills ? "filled in smoothly from their seen neighbours by the Laplacian regularisation"
-                       : "kept as they were (no view and no regularisation constrains them)"));
+                       : "kept as they were (no view and no regularisation constrains them)",
+        viewWouldHelp ? " Add a view that sees them if they matter" : ""));
   }
   if (cov.fraction(cov.seenByOne) > kOneViewWarnFraction) {
     size_t most = 0;
@@ -160,6 +180,45 @@ void measureCoverage(RayOperator& op, Linearisation lin, const StylizeSettings& 
         cov.seenByOne, cov.voxels, 100.0 * cov.fraction(cov.seenByOne), cov.seenOnlyBy[most], targets[most].name,
         quantity, settings.regularisation.laplacian));
   }
+}
+
+// A target view whose residual grew: the other views' paintings ask for a
+// change of the same voxels that this one does not want (often a view the TD
+// left unpainted). The joint least-squares answer trades it off; say so.
+void warnAboutViewsMadeWorse(const std::vector<TargetView>& targets, StylizeResult& result) {
+  for (size_t v = 0; v < targets.size(); ++v) {
+    const double before = result.initialViewResiduals[v], after = result.finalViewResiduals[v];
+    if (!(after > before * kWorseViewFactor && after - before > kWorseViewMinimum)) continue;
+    result.warnings.push_back(fmt::format(
+        "view '{}' matches its target worse after the solve than before (weighted relative RMS {:.3g} -> {:.3g}): the "
+        "other views' paintings ask the same voxels for a change this view does not show. Paint this view "
+        "consistently with the others, lower its weight if it does not matter, or give it more weight (views.weight) "
+        "if it must stay as it is",
+        targets[v].name, before, after));
+  }
+}
+
+// One plain sentence per cause that holds a noticeable share of the final
+// residual, with what would reach those pixels.
+void warnAboutUnreachablePaint(Linearisation lin, const ReachReport& r, std::vector<std::string>& warnings) {
+  const char* quantity = quantityOf(lin);
+  if (r.share(r.darkerThanReachable) >= kUnreachableWarnShare)
+    warnings.push_back(fmt::format(
+        "{:.0f}% of the remaining residual is in {} pixel channels painted darker than any {} within its bounds can "
+        "make them ({}): darken them with less extinction in front (solve.unknowns \"extinction\") or less light",
+        100.0 * r.share(r.darkerThanReachable), r.darkerChannels, quantity,
+        lin == Linearisation::Albedo ? "albedo 0 is the darkest" : "emission can only add light"));
+  if (r.share(r.brighterWithoutDensity) >= kUnreachableWarnShare)
+    warnings.push_back(fmt::format(
+        "{:.0f}% of the remaining residual is in {} pixel channels painted brighter where the view's rays cross no "
+        "density the solve can change (paint over empty space): the volume needs density there, or paint only over "
+        "the volume",
+        100.0 * r.share(r.brighterWithoutDensity), r.emptyChannels));
+  if (r.share(r.brighterThanAlbedoOne) >= kUnreachableWarnShare)
+    warnings.push_back(fmt::format(
+        "{:.0f}% of the remaining residual is in {} pixel channels painted brighter than albedo 1 can scatter: solve "
+        "for emission too (solve.unknowns \"emission+albedo\"), or raise the lighting",
+        100.0 * r.share(r.brighterThanAlbedoOne), r.albedoChannels));
 }
 
 // Immerkær noise estimates per view; an unregularised solve without a noise
@@ -329,6 +388,9 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   // Observations o (DESIGN.md): what the unknown part of the render must add up to.
   std::vector<float> obs(nRes, 0.0f);
   std::vector<float> freeMask(nUnk, 0.0f);
+  // The largest optical depth along any target pixel's ray (emission, albedo);
+  // extinction solves change it, so there it is left unknown (infinite).
+  double maxOpticalDepth = lin == Linearisation::Extinction ? std::numeric_limits<double>::infinity() : 0.0;
   if (lin != Linearisation::Extinction) {
     auto a0v = space.unknownFrom(a0);
     auto wa0 = space.residual();
@@ -339,6 +401,8 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
     auto W0 = space.download(wa0);
     for (size_t k = 0; k < nRes; ++k)
       if (k % kPixelComponents != 3) obs[k] = target[k] - R[k] + W0[k];
+      else if (R[k] > 0.0f) maxOpticalDepth = std::max(maxOpticalDepth, -std::log(double(R[k])));  // alpha holds T
+      else maxOpticalDepth = std::numeric_limits<double>::infinity();
     auto matters = voxelsThatMatter(medium, settings.march.basis);
     for (int b = 0; b < unknownBlocks(lin); ++b)
       for (size_t s = 0; s < slots; ++s)
@@ -448,27 +512,54 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
     }
   }
   const auto coverageStart = std::chrono::steady_clock::now();
-  measureCoverage(op, lin, settings, targets, weight, slots, freeMask, result);
+  measureCoverage(op, lin, settings, maxOpticalDepth, targets, weight, slots, freeMask, result);
   result.coverageSeconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - coverageStart).count();
   result.totalUnknowns = nUnk;
   for (float f : freeMask) result.freeUnknowns += f > 0 ? 1 : 0;
+  // Extinction: a voxel carved away by the visual hull or a mask is one some
+  // view sees the background through unattenuated, so it holds no extinction.
+  // It is set to 0, not held at its start (80 % of truly empty voxels kept the
+  // start's 0.05; residual 0.087 with masks against 0.032 without).
+  if (lin == Linearisation::Extinction)
+    for (size_t i = 0; i < nUnk; ++i)
+      if (freeMask[i] == 0.0f) a0[i] = 0.0f;
   warnAboutNoise(targets, settings, result);
 
   std::vector<float> prior = settings.priorIsOriginal ? a0 : std::vector<float>(nUnk, settings.priorValue);
   auto oV = space.residualFrom(obs), wV = space.residualFrom(weight);
   auto maskV = space.unknownFrom(freeMask), priorV = space.unknownFrom(prior);
   auto a = space.unknownFrom(a0);
-  std::optional<solve::DeviceSpace::Vec> precond;
-  if (settings.precondition) {
-    // M = Wᵀ D² W m + λ terms, m the free mask (the row sums of the free part of A).
+  // The row sums of the free part of the data Hessian, Wᵀ D² W m (m the free
+  // mask): the preconditioner's M without the λ terms, and the data term's
+  // curvature that data-relative weights are measured in (one W, one Wᵀ).
+  std::vector<float> rowSums;
+  if (settings.precondition || settings.regularisationScale == StylizeSettings::RegularisationScale::Data) {
     auto wm = space.residual();
     space.applyW(maskV, wm);
     space.mul(wV, wm);
     auto rowSum = space.unknown();
     space.applyWt(wm, rowSum);
-    std::vector<float> inv = space.download(rowSum);
-    const auto& reg = settings.regularisation;
-    const double shift = reg.magnitude + reg.prior + 42.0 * reg.laplacian;
+    rowSums = space.download(rowSum);
+  }
+  result.effectiveRegularisation = settings.regularisation;
+  if (settings.regularisationScale == StylizeSettings::RegularisationScale::Data) {
+    double sum = 0.0;
+    size_t seen = 0;
+    for (size_t i = 0; i < nUnk; ++i)
+      if (freeMask[i] > 0.0f && rowSums[i] > 0.0f && std::isfinite(rowSums[i])) {
+        sum += rowSums[i];
+        ++seen;
+      }
+    result.dataCurvature = seen > 0 ? sum / double(seen) : 0.0;
+    const double s = result.dataCurvature;
+    result.effectiveRegularisation = {settings.regularisation.laplacian * s / kLaplacianDiagonal,
+                                      settings.regularisation.magnitude * s, settings.regularisation.prior * s};
+  }
+  const solve::Regularisation& reg = result.effectiveRegularisation;
+  std::optional<solve::DeviceSpace::Vec> precond;
+  if (settings.precondition) {
+    std::vector<float> inv = rowSums;
+    const double shift = reg.magnitude + reg.prior + kLaplacianDiagonal * reg.laplacian;
     for (float& v : inv) {
       const double m = double(v) + shift;
       // Unseen unknowns: no scaling. So too where 1 / m overflows float: a W
@@ -482,7 +573,7 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
     }
     precond = space.unknownFrom(inv);
   }
-  solve::LeastSquaresProblem<solve::DeviceSpace::Vec> problem{oV, wV, settings.regularisation, &priorV, &maskV,
+  solve::LeastSquaresProblem<solve::DeviceSpace::Vec> problem{oV, wV, reg, &priorV, &maskV,
                                                               precond ? &*precond : nullptr};
   solve::SolveSettings ss;
   ss.maxIterations = settings.maxIterations;
@@ -505,6 +596,26 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
     case SolveMethod::CglsClamp: result.report = solve::solveCglsClampingEachStep(space, problem, a, ss); break;
   }
   if (settings.method == SolveMethod::Cgls) space.project(a);  // unconstrained-then-clamp: outputs must obey the bounds
+  // The reachable interval of every pixel channel (ReachReport): three W.
+  std::vector<float> reachLo, reachAlbedo, reachEmission;
+  if (lin != Linearisation::Extinction) {
+    std::vector<float> frozen(nUnk), albedoOnes(nUnk, 0.0f), emissionOnes(nUnk, 0.0f);
+    const size_t albedoStart = lin == Linearisation::Joint ? slots * 3 : (lin == Linearisation::Albedo ? 0 : nUnk);
+    for (size_t i = 0; i < nUnk; ++i) {
+      frozen[i] = freeMask[i] > 0.0f ? 0.0f : a0[i];
+      (i >= albedoStart ? albedoOnes : emissionOnes)[i] = freeMask[i] > 0.0f ? 1.0f : 0.0f;
+    }
+    auto applied = [&](const std::vector<float>& x) {
+      auto xv = space.unknownFrom(x);
+      auto y = space.residual();
+      space.applyW(xv, y);
+      return space.download(y);
+    };
+    reachLo = applied(frozen);
+    for (size_t k = 0; k < nRes; ++k) reachLo[k] += target[k] - obs[k];  // + the part no unknown changes
+    reachAlbedo = applied(albedoOnes);
+    reachEmission = applied(emissionOnes);
+  }
   std::vector<float> sol = space.download(a);
   warnAboutSolverStop(result.report, result.warnings);
   if (!std::all_of(sol.begin(), sol.end(), [](float v) { return std::isfinite(v); })) {
@@ -521,21 +632,33 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   result.finalRelativeResidual = result.report.solution.residualNorm / dNorm;
 
   Medium& out = result.medium;
-  auto targetResidual = [&](const std::vector<ImageRGBA>& imgs) {
-    double num = 0, den = 0;
+  // Σ D² (render − target)² and Σ D² target² of each target view: the views'
+  // and the whole's relative residuals, and the reach report's total, from one pass.
+  struct Sums {
+    double residual2 = 0.0, target2 = 0.0;
+  };
+  auto viewSums = [&](const std::vector<ImageRGBA>& imgs) {
+    std::vector<Sums> out(targets.size());
     for (size_t v = 0; v < targets.size(); ++v)
       for (size_t p = 0; p < cams[v].pixelCount(); ++p)
         for (int c = 0; c < 3; ++c) {
           size_t k = (op.pixelOffset(v) + p) * kPixelComponents + c;
           double d = imgs[v].rgba[p * 4 + c] - target[k];
-          num += weight[k] * d * d;
-          den += weight[k] * double(target[k]) * target[k];
+          out[v].residual2 += weight[k] * d * d;
+          out[v].target2 += weight[k] * double(target[k]) * target[k];
         }
-    return std::sqrt(num / std::max(den, 1e-300));
+    return out;
+  };
+  auto relative = [](double residual2, double target2) { return std::sqrt(residual2 / std::max(target2, 1e-300)); };
+  auto targetResidual = [&](const std::vector<Sums>& sums) {
+    Sums all;
+    for (const Sums& s : sums) all.residual2 += s.residual2, all.target2 += s.target2;
+    return relative(all.residual2, all.target2);
   };
   // `scene` still holds the input medium and its in-scatter field: render it as it is.
   result.originalRenders = renderViews(scene, cams, settings.march);
-  result.initialTargetResidual = targetResidual(result.originalRenders);
+  const std::vector<Sums> originalSums = viewSums(result.originalRenders);
+  result.initialTargetResidual = targetResidual(originalSums);
   if (lin == Linearisation::Emission || lin == Linearisation::Joint)
     std::copy(sol.begin(), sol.begin() + slots * 3, out.emission.values.begin());
   if (lin == Linearisation::Albedo) std::copy(sol.begin(), sol.end(), out.albedo.values.begin());
@@ -554,7 +677,42 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
     scene.uploadAlbedo(out.albedo);
   }
   result.resultRenders = renderViews(scene, cams, settings.march);
-  result.finalTargetResidual = targetResidual(result.resultRenders);
+  const std::vector<Sums> resultSums = viewSums(result.resultRenders);
+  result.finalTargetResidual = targetResidual(resultSums);
+  for (size_t v = 0; v < targets.size(); ++v) {
+    result.initialViewResiduals.push_back(relative(originalSums[v].residual2, originalSums[v].target2));
+    result.finalViewResiduals.push_back(relative(resultSums[v].residual2, resultSums[v].target2));
+  }
+  warnAboutViewsMadeWorse(targets, result);
+  if (!reachLo.empty()) {
+    ReachReport& reach = result.reach;
+    reach.measured = true;
+    for (const Sums& s : resultSums) reach.finalSquared += s.residual2;
+    for (size_t v = 0; v < targets.size(); ++v)
+      for (size_t p = 0; p < cams[v].pixelCount(); ++p)
+        for (int c = 0; c < 3; ++c) {
+          const size_t k = (op.pixelOffset(v) + p) * kPixelComponents + c;
+          if (!(weight[k] > 0.0f)) continue;
+          const double t = target[k];
+          const double lo = reachLo[k], tol = 1e-6 * std::max(1.0, std::abs(t));
+          const bool emissionShows = reachEmission[k] > 0.0f;
+          const double hi = emissionShows ? std::numeric_limits<double>::infinity() : lo + reachAlbedo[k];
+          if (t < lo - tol) {
+            reach.darkerThanReachable += weight[k] * (lo - t) * (lo - t);
+            ++reach.darkerChannels;
+          } else if (t > hi + tol) {
+            const double d2 = weight[k] * (t - hi) * (t - hi);
+            if (reachAlbedo[k] > 0.0f) {
+              reach.brighterThanAlbedoOne += d2;
+              ++reach.albedoChannels;
+            } else {
+              reach.brighterWithoutDensity += d2;
+              ++reach.emptyChannels;
+            }
+          }
+        }
+    warnAboutUnreachablePaint(lin, reach, result.warnings);
+  }
   return result;
 }
 

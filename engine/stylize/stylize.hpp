@@ -49,7 +49,21 @@ struct StylizeSettings {
   SolveMethod method = SolveMethod::Bounded;
   int maxIterations = 20;
   double tolerance = 1e-3;  // relative projected-gradient tolerance
+  // The weights as given; how they are read is regularisationScale.
   solve::Regularisation regularisation{0.001953125, 0.0, 0.001953125};  // 2^-9, as in the paper
+  // Data: each weight is relative to the data term's curvature, so that one
+  // number means the same on any scene, resolution, exposure and view count:
+  //   λ_0,eff = λ_0 s, λ_p,eff = λ_p s, λ_L,eff = λ_L s / 42,
+  // s = the mean, over the free unknowns some view sees, of the row sums of
+  // Wᵀ D² W (the preconditioner's M without the λ terms), 42 = the diagonal of
+  // L L for the 6-neighbour stencil. λ = 1 then weighs a unit change of an
+  // unknown like the data term weighs an average one. Absolute: the weights
+  // as given, multiplying the sums of squares directly (the paper's form: its
+  // 2^-9 assumed its own normalisation of pixels and radiance).
+  // Jobs use Data (solve.regularization.scale, jobs/runner.cpp); the engine's
+  // default stays Absolute so that a caller's weights keep their meaning.
+  enum class RegularisationScale { Data, Absolute };
+  RegularisationScale regularisationScale = RegularisationScale::Absolute;
   bool priorIsOriginal = true;  // prior = the original field; else priorValue everywhere
   float priorValue = 1.0f;
   glm::vec3 qo{0.0f};           // extinction: the constant medium radiance assumed
@@ -76,6 +90,23 @@ struct StylizeSettings {
   std::function<void(const solve::IterationRecord&)> onIteration;  // may throw to stop at an iteration boundary
 };
 
+// Why the final residual is what it is, as far as the bounds decide it
+// (emission, albedo, joint; not extinction). Each weighted pixel channel's
+// reachable interval is [lo, hi] with lo = the render without the free
+// unknowns' contribution (emission 0, albedo 0; the rest as it is) and hi =
+// lo + W·1 over the albedo unknowns (albedo 1), or +∞ where some emission
+// unknown shows in the pixel. A target outside its interval leaves at least
+// its distance squared in the residual whatever the solve does.
+struct ReachReport {
+  bool measured = false;
+  double finalSquared = 0.0;           // Σ D² (result − target)²
+  double darkerThanReachable = 0.0;    // Σ D² dist², target below lo: needs less light than the unknowns allow
+  double brighterWithoutDensity = 0.0; // target above hi where no free unknown shows: paint over empty space
+  double brighterThanAlbedoOne = 0.0;  // target above hi where albedo unknowns show: needs albedo > 1
+  size_t darkerChannels = 0, emptyChannels = 0, albedoChannels = 0;
+  double share(double part) const { return finalSquared > 0.0 ? part / finalSquared : 0.0; }
+};
+
 struct StylizeResult {
   Medium medium;                 // the input with the solved field(s) replaced
   solve::SolveReport report;
@@ -85,6 +116,8 @@ struct StylizeResult {
   // (RGB, the render of the returned volume, exactly as it will be written).
   double initialTargetResidual = 0.0;
   double finalTargetResidual = 0.0;
+  // The same per target view (weighted, relative to that view's target).
+  std::vector<double> initialViewResiduals, finalViewResiduals;
   // The renders those residuals were measured on, per target view (RGBA, alpha =
   // 1 - T): callers write these instead of rendering the same views again.
   std::vector<ImageRGBA> originalRenders, resultRenders;
@@ -97,6 +130,7 @@ struct StylizeResult {
   std::vector<LogDomainCounts> logDomainRejected;
   // How many target views see each voxel the solve could change (failure_checks.hpp).
   CoverageSummary coverage;
+  ReachReport reach;
   // Voxels seen by no view that were held at their start values (all of them
   // when the Laplacian weight is 0: nothing couples them to the data; none
   // otherwise: the Laplacian fills them from their seen neighbours).
@@ -105,6 +139,10 @@ struct StylizeResult {
   // upper bound, image edges add to it), scene-linear luminance.
   std::vector<double> targetNoiseEstimate;
   double discrepancyLevel = 0.0;  // the residual norm the solve stopped at or below (0 = not used)
+  // The data term's mean curvature per seen free unknown (s above) and the
+  // weights the solve used (settings' weights times s, or as given).
+  double dataCurvature = 0.0;
+  solve::Regularisation effectiveRegularisation;
   // The solver's iterate was not finite (never expected: the solver returns
   // its last finite iterate): the volume is returned unchanged.
   bool solutionDiscarded = false;

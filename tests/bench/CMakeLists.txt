@@ -17,3 +17,10 @@ target_compile_definitions(volstyle_bench_precision PRIVATE VOLSTYLE_SHARED_DATA
 # The cost of refraction (issue 7 item 4): curved vs straight rays, same run.
 add_executable(volstyle_bench_refraction bench_refraction.cpp)
 target_link_libraries(volstyle_bench_refraction PRIVATE volstyle_engine CLI11::CLI11)
+# Regularisation weights on consistent recovery problems (data-relative vs absolute).
+add_executable(volstyle_bench_regularization bench_regularization.cpp)
+target_link_libraries(volstyle_bench_regularization PRIVATE volstyle_engine CLI11::CLI11)
+target_compile_definitions(volstyle_bench_regularization PRIVATE VOLSTYLE_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")
+# Duplicate-key detection on large specs: the SAX pass against the callback DOM parser it replaced.
+add_executable(volstyle_bench_spec_parse bench_spec_parse.cpp)
+target_link_libraries(volstyle_bench_spec_parse PRIVATE volstyle_jobs CLI11::CLI11)

@@ -372,6 +372,35 @@ TEST_F(DeviceTest, VeryHighOpticalDepthHidesVoxelsAndTheyAreHeldAndReported) {
   }
 }
 
+// A thin volume (at most ~6 optical depth through it) with a faint halo: the
+// halo's voxels are in view but too faint to show. They are not "hidden by
+// optical depth" (nothing here is deep enough to hide anything), and no new
+// view would help, so the warning does not suggest one (a fire of at most 7.4
+// was told both).
+TEST_F(DeviceTest, FaintVoxelsInAThinVolumeAreNotBlamedOnOpticalDepth) {
+  const EnvironmentMap env = skyMap();
+  const auto cams = ring(2, 24);
+  StylizeSettings s = quickSettings(Linearisation::Emission);
+  Medium m = proceduralCloud(16, 3.0, 5);
+  float peak = 0.0f;
+  for (float v : m.sigmaT.values) peak = std::max(peak, v);
+  for (float& v : m.sigmaT.values)
+    if (v > 0.0f && v < 0.3f * peak) v = 1e-7f * peak;  // the halo: present, but faint
+  auto imgs = renderViews(context(), m, env, {}, cams, s.march, s.lightDirections);
+  for (auto& img : imgs)
+    for (size_t i = 0; i < img.rgba.size(); i += 4) img.rgba[i] += 0.3f * img.rgba[i + 3];
+  StylizeResult r = stylize(context(), m, env, {}, targetsFrom(imgs, cams), s);
+  const CoverageSummary& c = r.coverage;
+  std::printf("  thin volume with a faint halo: seen by none %zu, too faint %zu, hidden by depth %zu of %zu voxels\n",
+              c.seenByNone, c.tooFaint, c.hiddenByOpticalDepth, c.voxels);
+  printWarnings(r);
+  EXPECT_GT(c.tooFaint, c.voxels / 20) << "the halo is in view but too faint";
+  EXPECT_EQ(c.hiddenByOpticalDepth, 0u);
+  EXPECT_FALSE(anyWarningContains(r, "optical depth above"));
+  EXPECT_TRUE(anyWarningContains(r, "too little extinction"));
+  if (c.seenByNone == c.tooFaint) EXPECT_FALSE(anyWarningContains(r, "Add a view that sees them"));
+}
+
 // ----- No regularisation on noisy targets: semi-convergence.
 
 TEST_F(DeviceTest, NoisyUnregularisedSolveSemiConvergesAndTheNoiseLevelStopsItInTime) {

@@ -154,6 +154,46 @@ SpMat explicitLaplacian(const SparseGrid& g, int blocks) {
   return L;
 }
 
+// Data-relative weights mean the same at any exposure and view size: the
+// same albedo problem with 8x the light and views of twice the resolution
+// (data term 8^2 x 4 = 256x larger) solves to the same field; absolute
+// weights, relatively 256x weaker there, do not.
+TEST_F(DeviceTest, DataRelativeWeightsGiveTheSameSolveAtAnyExposureAndViewSize) {
+  Medium start = proceduralCloud(16, 5.0, 5);
+  Medium truth = start;
+  paintField(truth.albedo, truth.grid, {0.6f, 0.5f, 0.4f}, {0.3f, 0.3f, 0.3f}, 0.3);
+  auto solveAt = [&](float exposure, int res, StylizeSettings::RegularisationScale scale) {
+    StylizeSettings s = quickSettings(Linearisation::Albedo);
+    s.regularisation = {std::ldexp(1.0, -6), 0.0, std::ldexp(1.0, -9)};
+    s.regularisationScale = scale;
+    s.maxIterations = 40;
+    const std::vector<DirectionalLight> sun{{glm::dvec3(0.3, 1.0, 0.2), glm::dvec3(2.0 * exposure)}};
+    const EnvironmentMap env = EnvironmentMap::constant(glm::vec3(0.5f * exposure));
+    auto cams = views(2, res);
+    auto imgs = renderViews(context(), truth, env, sun, cams, s.march, s.lightDirections, s.lightSeed);
+    auto r = stylize(context(), start, env, sun, targetsFrom(imgs, cams), s);
+    return std::make_pair(r.medium.albedo.values, r.dataCurvature);
+  };
+  const auto [dataLow, curvatureLow] = solveAt(1.0f, 24, StylizeSettings::RegularisationScale::Data);
+  const auto [dataHigh, curvatureHigh] = solveAt(8.0f, 48, StylizeSettings::RegularisationScale::Data);
+  const auto [absLow, unusedLow] = solveAt(1.0f, 24, StylizeSettings::RegularisationScale::Absolute);
+  const auto [absHigh, unusedHigh] = solveAt(8.0f, 48, StylizeSettings::RegularisationScale::Absolute);
+  auto relDiff = [](const std::vector<float>& a, const std::vector<float>& b) {
+    double num = 0, den = 0;
+    for (size_t i = 0; i < a.size(); ++i) {
+      num += double(a[i] - b[i]) * (a[i] - b[i]);
+      den += double(a[i]) * a[i];
+    }
+    return std::sqrt(num / den);
+  };
+  const double dataShift = relDiff(dataLow, dataHigh), absShift = relDiff(absLow, absHigh);
+  std::printf("  albedo change from 8x light and 2x view resolution: data-relative weights %.4f, absolute %.4f "
+              "(data curvature %.3g -> %.3g, x%.0f)\n",
+              dataShift, absShift, curvatureLow, curvatureHigh, curvatureHigh / curvatureLow);
+  EXPECT_GT(curvatureHigh / curvatureLow, 100.0) << "the data term grew ~256x";
+  EXPECT_LT(dataShift, 0.5 * absShift) << "data-relative weights must move the answer far less than absolute ones";
+}
+
 TEST_F(DeviceTest, BoundedSolveMatchesDoublePrecisionOptimum) {
   const Linearisation lin = Linearisation::Joint;
   Medium m = proceduralCloud(12, 6.0, 8);
@@ -301,6 +341,78 @@ TEST_F(DeviceTest, InconsistentTargetsGiveTheWeightedCompromise) {
   EXPECT_NEAR(ratio[1], 0.25, 0.1) << "weight 4 on painting 0: residuals split 1 : 4";
 }
 
+// A TD paints one view much brighter and leaves the other as it was: the
+// emission that brightens the first shows in the second too, which gets worse
+// than before; the result says which view and by how much.
+TEST_F(DeviceTest, AnUnpaintedViewMadeWorseByTheOthersIsWarnedAbout) {
+  Scene2 sc;
+  StylizeSettings s = quickSettings(Linearisation::Emission);
+  s.maxIterations = 30;
+  auto base = renderViews(context(), sc.m, sc.env, {}, sc.cams, s.march, s.lightDirections);
+  std::vector<ImageRGBA> painted = base;
+  for (size_t i = 0; i < painted[0].rgba.size(); i += 4)
+    for (int c = 0; c < 3; ++c) painted[0].rgba[i + c] += 0.6f * painted[0].rgba[i + 3];  // brighter where the cloud is
+  auto r = stylize(context(), sc.m, sc.env, {}, targetsFrom(painted, sc.cams), s);
+  ASSERT_EQ(r.finalViewResiduals.size(), 2u);
+  std::printf("  painted view %.4f -> %.4f, unpainted view %.4f -> %.4f\n", r.initialViewResiduals[0],
+              r.finalViewResiduals[0], r.initialViewResiduals[1], r.finalViewResiduals[1]);
+  EXPECT_LT(r.finalViewResiduals[0], r.initialViewResiduals[0]);
+  EXPECT_GT(r.finalViewResiduals[1], r.initialViewResiduals[1] + 0.005);
+  bool warned = false;
+  for (const auto& w : r.warnings) warned = warned || w.find("view 'view1' matches its target worse") != std::string::npos;
+  EXPECT_TRUE(warned) << ::testing::PrintToString(r.warnings);
+  for (const auto& w : r.warnings) EXPECT_EQ(w.find("view 'view0' matches its target worse"), std::string::npos) << w;
+}
+
+// Paint no solve can reach, by cause: (1) an albedo-only solve asked for more
+// light than albedo 1 scatters; (2) a bright stripe painted over empty space
+// beside the volume. The reach report accounts for most of the final
+// residual and names the cause with what would reach it.
+TEST_F(DeviceTest, UnreachablePaintIsExplainedByCause) {
+  Scene2 sc;
+  {
+    StylizeSettings s = quickSettings(Linearisation::Albedo);
+    auto base = renderViews(context(), sc.m, sc.env, {}, sc.cams, s.march, s.lightDirections);
+    for (auto& img : base)
+      for (size_t i = 0; i < img.rgba.size(); i += 4)
+        for (int c = 0; c < 3; ++c) img.rgba[i + c] += 2.0f * img.rgba[i + 3];  // far brighter where the cloud is
+    auto r = stylize(context(), sc.m, sc.env, {}, targetsFrom(base, sc.cams), s);
+    ASSERT_TRUE(r.reach.measured);
+    const double share = r.reach.share(r.reach.brighterThanAlbedoOne);
+    std::printf("  albedo > 1 needed: %.1f%% of the final squared residual explained (%zu channels)\n", 100 * share,
+                r.reach.albedoChannels);
+    EXPECT_GE(share, 0.8);
+    bool named = false;
+    for (const auto& w : r.warnings) named = named || w.find("brighter than albedo 1") != std::string::npos;
+    EXPECT_TRUE(named) << ::testing::PrintToString(r.warnings);
+  }
+  {
+    StylizeSettings s = quickSettings(Linearisation::Emission);
+    auto base = renderViews(context(), sc.m, sc.env, {}, sc.cams, s.march, s.lightDirections);
+    // A bright stripe over the top rows of view 0, where no ray crosses the cloud.
+    ImageRGBA& img = base[0];
+    size_t painted = 0;
+    for (int y = 0; y < img.height; ++y)
+      for (int x = 0; x < img.width; ++x) {
+        float* px = &img.rgba[(size_t(y) * img.width + x) * 4];
+        if (px[3] > 0.0f) continue;  // only where the view sees no cloud at all
+        if (y < 4) {
+          px[0] += 1.0f, px[1] += 1.0f, px[2] += 1.0f;
+          ++painted;
+        }
+      }
+    ASSERT_GT(painted, 20u);
+    auto r = stylize(context(), sc.m, sc.env, {}, targetsFrom(base, sc.cams), s);
+    const double share = r.reach.share(r.reach.brighterWithoutDensity);
+    std::printf("  paint over empty space: %.1f%% of the final squared residual explained (%zu channels)\n",
+                100 * share, r.reach.emptyChannels);
+    EXPECT_GE(share, 0.8);
+    bool named = false;
+    for (const auto& w : r.warnings) named = named || w.find("paint over empty space") != std::string::npos;
+    EXPECT_TRUE(named) << ::testing::PrintToString(r.warnings);
+  }
+}
+
 TEST_F(DeviceTest, BoundedSolverBeatsClampedCgWhenTargetsNeedOutOfBoundValues) {
   Scene2 sc;
   StylizeSettings s = quickSettings(Linearisation::Albedo);
@@ -394,6 +506,46 @@ TEST_F(DeviceTest, UserMaskHoldsVoxelsOutsideItFixed) {
   std::cout << "changed voxels inside the mask " << changedInside << ", outside " << changedOutside << "\n";
   EXPECT_GT(changedInside, 100u);
   EXPECT_EQ(changedOutside, 0u);
+}
+
+// Extinction: a mask (or the automatic visual hull) carves voxels that hold
+// no extinction, so they are set to 0, not held at their start value.
+TEST_F(DeviceTest, ExtinctionMaskCarvesVoxelsToZero) {
+  Medium start = proceduralCloud(16, 5.0, 5);
+  start.setConstantAlbedo(glm::vec3(0.0f));
+  start.setConstantEmission(glm::vec3(0.4f));
+  const EnvironmentMap env = EnvironmentMap::constant(glm::vec3(1.0f, 0.9f, 0.8f));
+  StylizeSettings s = quickSettings(Linearisation::Extinction);
+  s.qo = glm::vec3(0.4f);
+  auto cams = views(3, 32);
+  auto imgs = renderViews(context(), start, env, {}, cams, s.march, s.lightDirections, s.lightSeed);
+  Camera maskCam = Camera::lookAt({0, 3.2, 0.01}, {0, 0, 0}, {0, 0, -1}, 50.0, 32, 32);
+  MaskView mask{maskCam, std::vector<float>(maskCam.pixelCount(), 0.0f)};
+  for (int y = 0; y < 32; ++y)
+    for (int x = 0; x < 16; ++x) mask.inside[y * 32 + x] = 1.0f;
+  s.masks = {mask};
+  auto r = stylize(context(), start, env, {}, targetsFrom(imgs, cams), s);
+  glm::dmat4 worldFromGrid = start.grid.worldFromGrid();
+  glm::dmat4 camFromWorld = glm::inverse(maskCam.worldFromCamera);
+  size_t carved = 0, carvedNonZero = 0, keptDense = 0;
+  for (uint32_t i = 0; i < start.grid.slotCount(); ++i) {
+    if (start.sigmaT.at(i) <= 0.0f) continue;
+    glm::dvec3 p(camFromWorld * worldFromGrid * glm::dvec4(glm::dvec3(start.grid.voxelOfSlot(i)), 1.0));
+    if (p.z >= 0) continue;
+    const double nx = (p.x / -p.z) / std::tan(glm::radians(25.0)), ny = (p.y / -p.z) / std::tan(glm::radians(25.0));
+    if (std::abs(nx) > 0.95 || std::abs(ny) > 0.95 || std::abs(nx) < 0.1) continue;  // clear of the mask's edges
+    if (nx > 0) {
+      ++carved;
+      carvedNonZero += r.medium.sigmaT.at(i) != 0.0f;
+    } else {
+      keptDense += r.medium.sigmaT.at(i) > 0.0f;
+    }
+  }
+  std::cout << "carved voxels " << carved << " (non-zero after the solve: " << carvedNonZero << "), inside with extinction "
+            << keptDense << "\n";
+  EXPECT_GT(carved, 50u);
+  EXPECT_EQ(carvedNonZero, 0u);
+  EXPECT_GT(keptDense, 50u);
 }
 
 }  // namespace
