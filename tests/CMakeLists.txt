@@ -1,5 +1,8 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
+# Real files written by other tools (Houdini, OpenUSD, Arnold; licences in
+# tests/data/NOTICE), shipped in the tree so that a fresh clone runs every test.
+set(VOLSTYLE_TEST_DATA_DIR "${CMAKE_SOURCE_DIR}/tests/data")
 add_subdirectory(engine)
 add_subdirectory(jobs)
 add_subdirectory(solve)
@@ -13,14 +16,11 @@ if(VOLSTYLE_BUILD_BENCHMARKS)
   add_subdirectory(bench)
 endif()
 add_subdirectory(integration)
-# Areas being built this session (farm, frames, hostile inputs, fuzzing, device
-# faults, accuracy): added once their CMakeLists.txt exists.
-foreach(area farm frames hostile fuzz faults accuracy auto)
-  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${area}/CMakeLists.txt)
-    add_subdirectory(${area})
-  endif()
-endforeach()
-# Issue 7 item 4: refraction (curved camera rays).
-if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/refraction/CMakeLists.txt)
-  add_subdirectory(refraction)
-endif()
+add_subdirectory(farm)
+add_subdirectory(frames)
+add_subdirectory(hostile)
+add_subdirectory(fuzz)
+add_subdirectory(faults)
+add_subdirectory(accuracy)
+add_subdirectory(auto)
+add_subdirectory(refraction)

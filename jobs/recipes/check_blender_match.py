@@ -21,7 +21,7 @@ What it does, in --work:
      systematic part left after removing the 1/N noise (from two counts).
 
 Case "stylized": constant sky + the example's sun (as in the job). Case "env":
-the same volume under ../shared/data/rooftop_small.hdr rotated 30 degrees, Y up
+the same volume under tests/data/rooftop_small.hdr rotated 30 degrees, Y up
 (checks the map orientation, rotation and HDR decoding).
 Only the Python standard library, `oiiotool` (Debian openimageio-tools) and `vdb_print`
 (libopenvdb-tools) are used.
@@ -155,7 +155,7 @@ def main():
         json.dump(camera_json, f, indent=1)
 
     cases = ["stylized", "env"] if args.case == "both" else [args.case]
-    hdr = os.path.join(REPO, "..", "shared", "data", "rooftop_small.hdr")
+    hdr = os.path.join(REPO, "tests", "data", "rooftop_small.hdr")
     for case in cases:
         if case == "env" and not os.path.exists(hdr):
             print(f"case env: skipped, {hdr} not found")

@@ -13,5 +13,5 @@ add_executable(test_accuracy
 )
 target_include_directories(test_accuracy PRIVATE ${CMAKE_SOURCE_DIR}/tests/engine)
 target_link_libraries(test_accuracy PRIVATE volstyle_engine GTest::gtest_main)
-target_compile_definitions(test_accuracy PRIVATE VOLSTYLE_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")
+target_compile_definitions(test_accuracy PRIVATE VOLSTYLE_TEST_DATA="${VOLSTYLE_TEST_DATA_DIR}")
 gtest_discover_tests(test_accuracy PROPERTIES ENVIRONMENT "VOLSTYLE_VALIDATION=1" DISCOVERY_TIMEOUT 60)

@@ -92,8 +92,8 @@ TEST_F(DeviceTest, ExactTraversalMatchesTwinOnGeneratedCloud) {
 }
 
 TEST_F(DeviceTest, ExactTraversalMatchesTwinOnRealSmoke) {
-  VOLSTYLE_REQUIRE_SHARED(vdb, "usd_smoke_000003.vdb");
-  VOLSTYLE_REQUIRE_SHARED(hdr, "rooftop_small.hdr");
+  VOLSTYLE_REQUIRE_TEST_DATA(vdb, "usd_smoke_000003.vdb");
+  VOLSTYLE_REQUIRE_TEST_DATA(hdr, "rooftop_small.hdr");
   Medium m = readVdb(vdb, {.densityScale = 4.0});
   EnvironmentMap env = EnvironmentMap::load(hdr, 1.0f, 30.0, UpAxis::Z);
   auto views = framingCameras(m, 2, 32);

@@ -138,7 +138,7 @@ void expectAutoMeetsAccuracyCheaply(const char* name, const Medium& medium, cons
 class AutoEndToEnd : public DeviceTest {};
 
 TEST_F(AutoEndToEnd, DevelopmentCloud) {
-  VOLSTYLE_REQUIRE_SHARED(hdr, "rooftop_small.hdr");
+  VOLSTYLE_REQUIRE_TEST_DATA(hdr, "rooftop_small.hdr");
   Medium medium = proceduralCloud(32, 1.0, 7);
   scalePeakOpticalDepth(medium, 0.4);
   medium.setConstantAlbedo(glm::vec3(0.9f, 0.8f, 0.7f));
@@ -149,8 +149,8 @@ TEST_F(AutoEndToEnd, DevelopmentCloud) {
 }
 
 TEST_F(AutoEndToEnd, FirstHeldOutSmoke) {
-  VOLSTYLE_REQUIRE_SHARED(vdb, "usd_smoke_000003.vdb");
-  VOLSTYLE_REQUIRE_SHARED(hdr, "rooftop_small.hdr");
+  VOLSTYLE_REQUIRE_TEST_DATA(vdb, "usd_smoke_000003.vdb");
+  VOLSTYLE_REQUIRE_TEST_DATA(hdr, "rooftop_small.hdr");
   VdbReadOptions opt;
   opt.maxResolution = 32;
   Medium medium = readVdb(vdb, opt);
@@ -163,8 +163,8 @@ TEST_F(AutoEndToEnd, FirstHeldOutSmoke) {
 }
 
 TEST_F(AutoEndToEnd, HeldOutDensityAndHeat) {
-  VOLSTYLE_REQUIRE_SHARED(vdb, "usd_densityAndHeat.vdb");
-  VOLSTYLE_REQUIRE_SHARED(hdr, "StinsonBeach.hdr");
+  VOLSTYLE_REQUIRE_TEST_DATA(vdb, "usd_densityAndHeat.vdb");
+  VOLSTYLE_REQUIRE_TEST_DATA(hdr, "StinsonBeach.hdr");
   VdbReadOptions opt;
   opt.emissionGrid = "heat";
   opt.defaultEmission = glm::vec3(1.5f, 0.6f, 0.2f);  // the colour `heat` scales
@@ -187,8 +187,8 @@ TEST_F(AutoEndToEnd, HeldOutDensityAndHeat) {
 }
 
 TEST_F(AutoEndToEnd, SecondHeldOutHydrogen) {
-  VOLSTYLE_REQUIRE_SHARED(vdb, "scivis_hydrogen_posdensity.vdb");
-  VOLSTYLE_REQUIRE_SHARED(hdr, "StinsonBeach.hdr");
+  VOLSTYLE_REQUIRE_TEST_DATA(vdb, "scivis_hydrogen_posdensity.vdb");
+  VOLSTYLE_REQUIRE_TEST_DATA(hdr, "StinsonBeach.hdr");
   VdbReadOptions opt;
   opt.densityGrid = "posdensity";
   opt.maxResolution = 32;
@@ -210,8 +210,8 @@ TEST_F(AutoEndToEnd, SecondHeldOutHydrogen) {
 // a low sun from behind, three views. Fixed before the chooser's final run on
 // the tuned-on cases above, and run once.
 TEST_F(AutoEndToEnd, FourthHeldOutGafferSmoke) {
-  VOLSTYLE_REQUIRE_SHARED(vdb, "gaffer_smoke.vdb");
-  VOLSTYLE_REQUIRE_SHARED(hdr, "rooftop_small.hdr");
+  VOLSTYLE_REQUIRE_TEST_DATA(vdb, "gaffer_smoke.vdb");
+  VOLSTYLE_REQUIRE_TEST_DATA(hdr, "rooftop_small.hdr");
   VdbReadOptions opt;
   opt.maxResolution = 32;
   Medium medium = readVdb(vdb, opt);

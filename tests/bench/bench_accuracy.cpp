@@ -3,7 +3,7 @@
 // in one run and writes a CSV and a chart (x: time, y: error, log-log; each point
 // labelled, the default ringed, the Pareto front drawn).
 //
-// Scene: ../shared/data/gaffer_smoke.vdb resampled to a longest side of 40 voxels
+// Scene: tests/data/gaffer_smoke.vdb resampled to a longest side of 40 voxels
 // (--quick: 24), environment rooftop_small.hdr, 4 training views and 2 held-out
 // views (48^2; --quick 32^2).
 //
@@ -245,8 +245,8 @@ double fittedOrder(const std::vector<Row>& rows, int group, bool forward) {
 
 int main(int argc, char** argv) {
   CLI::App app{"volstyle speed-vs-accuracy chart: every knob that trades speed for accuracy, measured in one run"};
-  std::string volume = std::string(VOLSTYLE_SHARED_DATA) + "/gaffer_smoke.vdb";
-  std::string hdr = std::string(VOLSTYLE_SHARED_DATA) + "/rooftop_small.hdr";
+  std::string volume = std::string(VOLSTYLE_TEST_DATA) + "/gaffer_smoke.vdb";
+  std::string hdr = std::string(VOLSTYLE_TEST_DATA) + "/rooftop_small.hdr";
   std::string out = "docs", device;
   bool quick = false;
   int repeats = 3;

@@ -42,8 +42,8 @@ double meanSeconds(int reps, F&& f) {
 
 int main(int argc, char** argv) {
   CLI::App app{"volstyle per-operator timing (flagship scene by default)"};
-  std::string volume = std::string(VOLSTYLE_SHARED_DATA) + "/gaffer_smoke.vdb";
-  std::string hdr = std::string(VOLSTYLE_SHARED_DATA) + "/rooftop_small.hdr";
+  std::string volume = std::string(VOLSTYLE_TEST_DATA) + "/gaffer_smoke.vdb";
+  std::string hdr = std::string(VOLSTYLE_TEST_DATA) + "/rooftop_small.hdr";
   int res = 128, pixels = 512, views = 2, lights = 32, reps = 3;
   double stepsDiagonal = 256, minT = 0.0;
   bool dense = false;

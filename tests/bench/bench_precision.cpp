@@ -34,8 +34,8 @@ double relRms(std::span<const float> ref, std::span<const float> x) {
 
 int main(int argc, char** argv) {
   CLI::App app{"volstyle fp32 vs fp16 storage: W, Wt, render timing and error in one run"};
-  std::string volume = std::string(VOLSTYLE_SHARED_DATA) + "/gaffer_smoke.vdb";
-  std::string hdr = std::string(VOLSTYLE_SHARED_DATA) + "/rooftop_small.hdr";
+  std::string volume = std::string(VOLSTYLE_TEST_DATA) + "/gaffer_smoke.vdb";
+  std::string hdr = std::string(VOLSTYLE_TEST_DATA) + "/rooftop_small.hdr";
   int res = 128, pixels = 256, views = 2, lights = 32, reps = 3;
   double stepsDiagonal = 256;
   std::string linName = "emission+albedo";

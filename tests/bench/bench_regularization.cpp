@@ -1,7 +1,7 @@
 // volstyle_bench_regularization: which regularisation weights a default should
 // be, measured on consistent recovery problems (not a test; it prints tables).
 //
-// Each case: a real volume from ../shared/data, a known ground-truth field
+// Each case: a real volume from tests/data, a known ground-truth field
 // (emission, albedo or both: a smooth pattern), targets rendered by volstyle
 // from it from 2 training views (so a perfect solve exists; a second variant
 // adds 2 % Gaussian noise), a solve from the job's start (the medium as read:
@@ -123,7 +123,7 @@ void addNoise(std::vector<ImageRGBA>& imgs, double relative, uint32_t seed) {
 
 int main(int argc, char** argv) {
   CLI::App app{"volstyle regularisation weights on consistent recovery problems"};
-  const std::string data = VOLSTYLE_SHARED_DATA;
+  const std::string data = VOLSTYLE_TEST_DATA;
   bool quick = false;
   int iterations = 40;
   double noise = 0.02;

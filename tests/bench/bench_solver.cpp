@@ -4,7 +4,7 @@
 // and channel) in the same run, so speed-ups are ratios measured side by side.
 //
 // Cases (issue 6):
-//   flagship   ../shared/data/gaffer_smoke.vdb resampled so its longest side has
+//   flagship   tests/data/gaffer_smoke.vdb resampled so its longest side has
 //              128 voxels, 256 ray-march steps along the grid diagonal, two 512^2
 //              views, joint emission + albedo, environment rooftop_small.hdr;
 //   views      the flagship with 1, 2, 4, 8 views;
@@ -388,8 +388,8 @@ nlohmann::json toJson(const PathResult& p) {
 
 int main(int argc, char** argv) {
   CLI::App app{"volstyle solver benchmark: fast path and naive reference path side by side"};
-  std::string volume = std::string(VOLSTYLE_SHARED_DATA) + "/gaffer_smoke.vdb";
-  std::string hdr = std::string(VOLSTYLE_SHARED_DATA) + "/rooftop_small.hdr";
+  std::string volume = std::string(VOLSTYLE_TEST_DATA) + "/gaffer_smoke.vdb";
+  std::string hdr = std::string(VOLSTYLE_TEST_DATA) + "/rooftop_small.hdr";
   std::string cases = "flagship", csv = "bench_solver.csv", json = "bench_solver.json", device;
   int lights = 32, iterations = 20;
   double stepsDiagonal = 256, tolerance = 1e-3;

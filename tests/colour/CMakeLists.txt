@@ -6,5 +6,5 @@ add_executable(test_colour
   test_target_image.cpp
 )
 target_link_libraries(test_colour PRIVATE volstyle_engine Eigen3::Eigen GTest::gtest_main)
-target_compile_definitions(test_colour PRIVATE VOLSTYLE_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")
+target_compile_definitions(test_colour PRIVATE VOLSTYLE_TEST_DATA="${VOLSTYLE_TEST_DATA_DIR}")
 gtest_discover_tests(test_colour DISCOVERY_TIMEOUT 60)

@@ -372,8 +372,8 @@ TEST(ImageIO, TruncatedPngIsRejectedNamingWhereItEnds) {
 }
 
 TEST(ImageIO, ShippedHdrEnvironmentMapLoadsAsSceneLinear) {
-  const fs::path file = fs::path(VOLSTYLE_SHARED_DATA) / "rooftop_small.hdr";
-  if (!fs::exists(file)) GTEST_SKIP() << "shared data not found at " << file << " (tests read ../shared/data)";
+  const fs::path file = fs::path(VOLSTYLE_TEST_DATA) / "rooftop_small.hdr";
+  if (!fs::exists(file)) GTEST_FAIL() << file << " is missing: the checkout is incomplete";
   std::vector<std::string> warnings;
   ImageRGBA env = loadSceneLinearImage(file, "", ColourConfig::shipped(), &warnings);
   ImageRGBA raw = readImage(file);

@@ -12,7 +12,7 @@ add_executable(test_engine
 target_link_libraries(test_engine PRIVATE volstyle_engine GTest::gtest_main)
 target_include_directories(test_engine PRIVATE ${CMAKE_SOURCE_DIR}/tests/common)
 target_compile_definitions(test_engine PRIVATE
-  VOLSTYLE_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data"
+  VOLSTYLE_TEST_DATA="${VOLSTYLE_TEST_DATA_DIR}"
   VOLSTYLE_CLI="$<TARGET_FILE:volstyle>")
 add_dependencies(test_engine volstyle)
 # Every device test runs with the Khronos validation layer and fails on any message.

@@ -24,8 +24,8 @@ void DeviceTest::TearDown() {
   for (size_t i = messagesBefore_; i < msgs.size(); ++i) ADD_FAILURE() << "Vulkan validation message: " << msgs[i];
 }
 
-std::filesystem::path sharedData(const std::string& file) {
-  std::filesystem::path p = std::filesystem::path(VOLSTYLE_SHARED_DATA) / file;
+std::filesystem::path testData(const std::string& file) {
+  std::filesystem::path p = std::filesystem::path(VOLSTYLE_TEST_DATA) / file;
   std::error_code ec;
   return std::filesystem::exists(p, ec) ? p : std::filesystem::path();
 }

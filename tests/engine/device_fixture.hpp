@@ -1,5 +1,5 @@
 // Test support: one validated Vulkan context per test binary, a check that no
-// validation message appeared during a test, and access to ../shared/data.
+// validation message appeared during a test, and access to tests/data.
 #pragma once
 
 #include "vk/context.hpp"
@@ -25,11 +25,11 @@ class DeviceTest : public ::testing::Test {
   size_t messagesBefore_ = 0;
 };
 
-// ../shared/data, or GTEST_SKIP with a clear message when absent.
-std::filesystem::path sharedData(const std::string& file);
-#define VOLSTYLE_REQUIRE_SHARED(var, file)                                                        \
-  std::filesystem::path var = ::volstyle::test::sharedData(file);                                \
-  if (var.empty()) GTEST_SKIP() << "../shared/data/" << file << " not found: skipping real-data test"
+// tests/data/<file>; a test failure when absent (the files ship in the tree).
+std::filesystem::path testData(const std::string& file);
+#define VOLSTYLE_REQUIRE_TEST_DATA(var, file)                                                        \
+  std::filesystem::path var = ::volstyle::test::testData(file);                                \
+  if (var.empty()) GTEST_FAIL() << "tests/data/" << file << " is missing: the checkout is incomplete"
 
 // Fresh seed per run, printed so a failure can be replayed (VOLSTYLE_SEED=N).
 uint64_t testSeed();

@@ -73,8 +73,8 @@ void compareRender(SceneSetup& s, MarchSettings settings, int lights) {
 }
 
 TEST_F(DeviceTest, ForwardMatchesTwinOnRealSmoke) {
-  VOLSTYLE_REQUIRE_SHARED(vdb, "usd_smoke_000003.vdb");
-  VOLSTYLE_REQUIRE_SHARED(hdr, "rooftop_small.hdr");
+  VOLSTYLE_REQUIRE_TEST_DATA(vdb, "usd_smoke_000003.vdb");
+  VOLSTYLE_REQUIRE_TEST_DATA(hdr, "rooftop_small.hdr");
   SceneSetup s{readVdb(vdb, {.densityScale = 4.0}), EnvironmentMap::load(hdr, 1.0f, 30.0, UpAxis::Z), {}};
   s.views = framingCameras(s.medium, 2, 48);
   compareRender(s, {}, 64);

@@ -321,8 +321,8 @@ TEST(StorageDecision, RealVolumes) {
                                                        {"scivis_hydrogen_posdensity.vdb", "posdensity"},
                                                        {"usd_densityAndHeat.vdb", "density"}};
   for (const auto& [f, grid] : files) {
-    const std::filesystem::path p = sharedData(f);
-    if (p.empty()) GTEST_SKIP() << "../shared/data/" << f << " not found: skipping real-data test";
+    const std::filesystem::path p = testData(f);
+    if (p.empty()) GTEST_FAIL() << "tests/data/" << f << " is missing: the checkout is incomplete";
     const Medium m = readVdb(p, {.densityGrid = grid, .densityScale = 1.0});
     const HalfFieldStats s = measureExtinctionHalfStorage(m);
     const HalfVerdict v = halfStorageVerdict(s);

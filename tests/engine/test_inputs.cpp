@@ -32,14 +32,14 @@ TEST(VdbInput, MissingFile) {
 }
 
 TEST(VdbInput, MissingGridListsTheGridsPresent) {
-  VOLSTYLE_REQUIRE_SHARED(f, "usd_densityAndHeat.vdb");
+  VOLSTYLE_REQUIRE_TEST_DATA(f, "usd_densityAndHeat.vdb");
   auto msg = readError(f, {.densityGrid = "smoke"});
   EXPECT_NE(msg.find("no grid named 'smoke'"), std::string::npos) << msg;
   EXPECT_NE(msg.find("'heat'"), std::string::npos) << msg;
 }
 
 TEST(VdbInput, AmbiguousGridNameListsCandidates) {
-  VOLSTYLE_REQUIRE_SHARED(f, "arnold_grids_3xdensity.vdb");
+  VOLSTYLE_REQUIRE_TEST_DATA(f, "arnold_grids_3xdensity.vdb");
   auto msg = readError(f);
   EXPECT_NE(msg.find("3 grids are named 'density'"), std::string::npos) << msg;
 }
@@ -63,7 +63,7 @@ TEST(VdbInput, CorruptFileIsRefused) {
 }
 
 TEST(VdbInput, TruncatedRealFileIsRefused) {
-  VOLSTYLE_REQUIRE_SHARED(src, "usd_smoke_000002.vdb");
+  VOLSTYLE_REQUIRE_TEST_DATA(src, "usd_smoke_000002.vdb");
   fs::path f = tempDir() / "truncated.vdb";
   std::ifstream in(src, std::ios::binary);
   std::string bytes((std::istreambuf_iterator<char>(in)), {});
@@ -85,7 +85,7 @@ TEST(VdbInput, NonScalarDensityIsRefused) {
 }
 
 TEST(VdbInput, NegativeDensitiesAreClampedWithAWarning) {
-  VOLSTYLE_REQUIRE_SHARED(f, "scivis_hydrogen_posdensity.vdb");
+  VOLSTYLE_REQUIRE_TEST_DATA(f, "scivis_hydrogen_posdensity.vdb");
   Medium m = readVdb(f, {.densityGrid = "posdensity"});
   ASSERT_GE(m.warnings.size(), 1u);
   EXPECT_NE(m.warnings[0].find("negative densities"), std::string::npos);
@@ -123,7 +123,7 @@ TEST(CliInput, CorruptVolumeExitsWithInputCode) {
 }
 
 TEST(CliInput, MissingGridExitsWithInputCode) {
-  VOLSTYLE_REQUIRE_SHARED(f, "usd_densityAndHeat.vdb");
+  VOLSTYLE_REQUIRE_TEST_DATA(f, "usd_densityAndHeat.vdb");
   auto r = runCli("render " + f.string() + " --grid nope");
   EXPECT_EQ(r.exitCode, 3);
   EXPECT_NE(r.stderrText.find("no grid named 'nope'"), std::string::npos) << r.stderrText;
@@ -143,7 +143,7 @@ namespace {
 // writeVdb -> readVdb keeps the topology, values and the index-to-world transform
 // (non-uniform voxel sizes included), and writes the documented grids.
 TEST(VdbOutput, RoundTripKeepsValuesAndTransform) {
-  VOLSTYLE_REQUIRE_SHARED(src, "usd_smoke_000002.vdb");  // voxels 0.1326 x 0.1329 x 0.1317
+  VOLSTYLE_REQUIRE_TEST_DATA(src, "usd_smoke_000002.vdb");  // voxels 0.1326 x 0.1329 x 0.1317
   Medium m = readVdb(src);
   for (uint32_t s = 0; s < m.grid.slotCount(); ++s) {
     glm::ivec3 v = m.grid.voxelOfSlot(s);

@@ -11,6 +11,6 @@ target_link_libraries(test_hostile PRIVATE volstyle_runner GTest::gtest_main)
 target_compile_definitions(test_hostile PRIVATE
   VOLSTYLE_CLI="$<TARGET_FILE:volstyle>"
   VOLSTYLE_HOSTILE_DIR="${CMAKE_CURRENT_SOURCE_DIR}"
-  VOLSTYLE_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")
+  VOLSTYLE_TEST_DATA="${VOLSTYLE_TEST_DATA_DIR}")
 add_dependencies(test_hostile volstyle)
 gtest_discover_tests(test_hostile DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900 LABELS hostile)

@@ -53,8 +53,8 @@ openvdb::FloatGrid::Ptr fogGrid(int n, const std::string& name = "density") {
 // The shared data's real files when present (truncated copies of them are the
 // interesting case), else the ones this world generated.
 fs::path realOr(const char* name, const fs::path& fallback) {
-#ifdef VOLSTYLE_SHARED_DATA
-  const fs::path real = fs::path(VOLSTYLE_SHARED_DATA) / name;
+#ifdef VOLSTYLE_TEST_DATA
+  const fs::path real = fs::path(VOLSTYLE_TEST_DATA) / name;
   if (fs::exists(real)) return real;
 #endif
   return fallback;

@@ -12,7 +12,7 @@ add_executable(test_refraction
 )
 target_include_directories(test_refraction PRIVATE ${CMAKE_SOURCE_DIR}/tests/engine)
 target_link_libraries(test_refraction PRIVATE volstyle_engine GTest::gtest_main)
-target_compile_definitions(test_refraction PRIVATE VOLSTYLE_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")
+target_compile_definitions(test_refraction PRIVATE VOLSTYLE_TEST_DATA="${VOLSTYLE_TEST_DATA_DIR}")
 gtest_discover_tests(test_refraction PROPERTIES ENVIRONMENT "VOLSTYLE_VALIDATION=1" DISCOVERY_TIMEOUT 60)
 
 add_executable(test_refraction_job test_refraction_job.cpp)

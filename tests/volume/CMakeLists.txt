@@ -1,4 +1,4 @@
-# VDB in/out against every real file in ../shared/data and files written here
+# VDB in/out against every real file in tests/data and files written here
 # with OpenVDB (split vectors, double/half precision, Blender/Houdini grid
 # names). No device needed.
 add_executable(test_volume
@@ -11,6 +11,6 @@ add_executable(test_volume
 target_link_libraries(test_volume PRIVATE volstyle_engine GTest::gtest_main)
 target_include_directories(test_volume PRIVATE ${CMAKE_SOURCE_DIR}/tests/common)
 target_compile_definitions(test_volume PRIVATE
-  VOLSTYLE_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data"
+  VOLSTYLE_TEST_DATA="${VOLSTYLE_TEST_DATA_DIR}"
   VOLSTYLE_VDB_PRINT="/usr/bin/vdb_print")
 gtest_discover_tests(test_volume DISCOVERY_TIMEOUT 60)

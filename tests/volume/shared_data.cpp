@@ -10,8 +10,8 @@
 namespace volstyle::test {
 namespace fs = std::filesystem;
 
-fs::path sharedData(const std::string& name) {
-  fs::path p = fs::path(VOLSTYLE_SHARED_DATA) / name;
+fs::path testData(const std::string& name) {
+  fs::path p = fs::path(VOLSTYLE_TEST_DATA) / name;
   std::error_code ec;
   return fs::exists(p, ec) ? p : fs::path();
 }

@@ -11,8 +11,8 @@
 
 namespace volstyle::test {
 
-// ../shared/data/<name>, or empty when the folder or file is absent.
-std::filesystem::path sharedData(const std::string& name);
+// tests/data/<name>, or empty when the file is absent.
+std::filesystem::path testData(const std::string& name);
 // A fresh directory for this process's files.
 std::filesystem::path tempDir();
 // The InputError message readVdb gives (checked to be one line naming the
@@ -24,7 +24,7 @@ float maxExtinction(const Medium& m);
 
 }  // namespace volstyle::test
 
-#define VOLSTYLE_REQUIRE_SHARED(var, file)                                 \
-  std::filesystem::path var = ::volstyle::test::sharedData(file);         \
-  if (var.empty()) GTEST_SKIP() << "../shared/data/" << file << " not found (VOLSTYLE_SHARED_DATA=" \
-                                << VOLSTYLE_SHARED_DATA << "): skipping real-data test"
+#define VOLSTYLE_REQUIRE_TEST_DATA(var, file)                                 \
+  std::filesystem::path var = ::volstyle::test::testData(file);         \
+  if (var.empty()) GTEST_FAIL() << "tests/data/" << file << " is missing (VOLSTYLE_TEST_DATA=" \
+                                << VOLSTYLE_TEST_DATA << "): the checkout is incomplete"

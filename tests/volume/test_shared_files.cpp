@@ -1,6 +1,6 @@
-// Every real file in ../shared/data is read correctly or refused with a clear
+// Every real file in tests/data is read correctly or refused with a clear
 // message. Facts (voxel counts, boxes, maxima, voxel sizes) are those of
-// ../shared/data/README.md and `vdb_print -l`; the expected brick layout is
+// tests/data/SOURCES.md and `vdb_print -l`; the expected brick layout is
 // recomputed here from the file with OpenVDB's own dilation.
 #include "shared_data.hpp"
 
@@ -83,7 +83,7 @@ void checkDensityFile(const fs::path& file, const DensityFacts& f) {
   }
   auto g = onlyFloatGrid(file, f.grid);
   ASSERT_TRUE(g);
-  EXPECT_EQ(g->activeVoxelCount(), f.activeVoxels) << "README fact";
+  EXPECT_EQ(g->activeVoxelCount(), f.activeVoxels) << "tests/data/SOURCES.md fact";
   EXPECT_EQ(m.grid.brickCount(), expectedBricks(*g, m.grid.dims())) << "stored bricks = bricks of the 1-voxel dilation";
   // Every active value lands in its voxel, times the density scale.
   size_t checked = 0;
@@ -101,25 +101,25 @@ void checkDensityFile(const fs::path& file, const DensityFacts& f) {
 }
 
 TEST(SharedVdb, GafferSmokeHalfPrecisionHoudini) {
-  VOLSTYLE_REQUIRE_SHARED(f, "gaffer_smoke.vdb");
+  VOLSTYLE_REQUIRE_TEST_DATA(f, "gaffer_smoke.vdb");
   // Written by Houdini with is_saved_as_half_float: the values are halves widened to float.
   checkDensityFile(f, {"gaffer_smoke.vdb", "density", 1049275, {1, 2, 1}, {111, 223, 112}, 5.71484f, glm::dvec3(0.476)});
 }
 
 TEST(SharedVdb, UsdSmoke2NonCubicVoxels) {
-  VOLSTYLE_REQUIRE_SHARED(f, "usd_smoke_000002.vdb");
+  VOLSTYLE_REQUIRE_TEST_DATA(f, "usd_smoke_000002.vdb");
   checkDensityFile(f, {"usd_smoke_000002.vdb", "density", 71983, {1, 1, 11}, {51, 49, 90}, 0.872154f,
                        glm::dvec3(0.1326, 0.1329, 0.1317)});
 }
 
 TEST(SharedVdb, UsdSmoke3) {
-  VOLSTYLE_REQUIRE_SHARED(f, "usd_smoke_000003.vdb");
+  VOLSTYLE_REQUIRE_TEST_DATA(f, "usd_smoke_000003.vdb");
   checkDensityFile(f, {"usd_smoke_000003.vdb", "density", 90197, {1, 1, 3}, {51, 49, 98}, 0.999985f,
                        glm::dvec3(0.1326, 0.1329, 0.1317)});
 }
 
 TEST(SharedVdb, UsdDensityAndHeatDensity) {
-  VOLSTYLE_REQUIRE_SHARED(f, "usd_densityAndHeat.vdb");
+  VOLSTYLE_REQUIRE_TEST_DATA(f, "usd_densityAndHeat.vdb");
   checkDensityFile(f, {"usd_densityAndHeat.vdb", "density", 6124, {1, 1, 31}, {23, 23, 72}, 0.997509f,
                        glm::dvec3(0.703, 0.703, 0.716)});
 }
@@ -127,7 +127,7 @@ TEST(SharedVdb, UsdDensityAndHeatDensity) {
 // The heat grid as emission: a scalar emission grid scales the default emission
 // colour. Same transform as the density, so voxel centres sample it exactly.
 TEST(SharedVdb, UsdHeatGridAsEmission) {
-  VOLSTYLE_REQUIRE_SHARED(f, "usd_densityAndHeat.vdb");
+  VOLSTYLE_REQUIRE_TEST_DATA(f, "usd_densityAndHeat.vdb");
   const glm::vec3 colour(1.0f, 0.5f, 0.25f);
   Medium m = readVdb(f, {.emissionGrid = "heat", .defaultEmission = colour});
   EXPECT_TRUE(m.warnings.empty()) << m.warnings.front();
@@ -148,7 +148,7 @@ TEST(SharedVdb, UsdHeatGridAsEmission) {
     maxRed = std::max(maxRed, m.emission.at(s, 0));
     if (m.emission.at(s, 0) > 0.0f) ++emitting;
   }
-  EXPECT_NEAR(maxRed, 0.759538f, 1e-5f) << "README: heat max 0.76";
+  EXPECT_NEAR(maxRed, 0.759538f, 1e-5f) << "tests/data/SOURCES.md: heat max 0.76";
   EXPECT_EQ(emitting, inside) << "emission exactly at the heat voxels that have storage";
   EXPECT_GT(inside, 5000u);
   std::cout << fmt::format("heat as emission: {} of 5224 heat voxels inside the density's bricks, max Le.r {:.6g}\n",
@@ -164,7 +164,7 @@ TEST(SharedVdb, UsdHeatGridAsEmission) {
 
 // A density grid not called `density`, with negative values.
 TEST(SharedVdb, ScivisPosdensityNeedsItsNameAndIsClamped) {
-  VOLSTYLE_REQUIRE_SHARED(f, "scivis_hydrogen_posdensity.vdb");
+  VOLSTYLE_REQUIRE_TEST_DATA(f, "scivis_hydrogen_posdensity.vdb");
   auto msg = readError(f);
   EXPECT_NE(msg.find("no grid named 'density'"), std::string::npos) << msg;
   EXPECT_NE(msg.find("'posdensity' (float)"), std::string::npos) << "lists what is there: " << msg;
@@ -194,7 +194,7 @@ TEST(SharedVdb, ScivisPosdensityNeedsItsNameAndIsClamped) {
 
 // Three grids named `density` (Houdini 20.5 via Arnold's test suite).
 TEST(SharedVdb, ArnoldThreeDensitiesAreAmbiguous) {
-  VOLSTYLE_REQUIRE_SHARED(f, "arnold_grids_3xdensity.vdb");
+  VOLSTYLE_REQUIRE_TEST_DATA(f, "arnold_grids_3xdensity.vdb");
   auto msg = readError(f);
   std::cout << "error: " << msg << "\n";
   EXPECT_NE(msg.find("3 grids are named 'density'"), std::string::npos) << msg;
@@ -239,19 +239,19 @@ void checkHdr(const fs::path& file, const HdrFacts& f) {
 }
 
 TEST(SharedHdr, RooftopSmall) {
-  VOLSTYLE_REQUIRE_SHARED(f, "rooftop_small.hdr");
+  VOLSTYLE_REQUIRE_TEST_DATA(f, "rooftop_small.hdr");
   checkHdr(f, {"rooftop_small.hdr", 300, 150});
 }
 
 TEST(SharedHdr, StinsonBeach) {
-  VOLSTYLE_REQUIRE_SHARED(f, "StinsonBeach.hdr");
+  VOLSTYLE_REQUIRE_TEST_DATA(f, "StinsonBeach.hdr");
   checkHdr(f, {"StinsonBeach.hdr", 1024, 512});
 }
 
-// A file added to ../shared/data gets a test here too.
+// A file added to tests/data gets a test here too.
 TEST(SharedData, EveryFileHasATest) {
-  VOLSTYLE_REQUIRE_SHARED(dir, "README.md");
-  const std::set<std::string> tested = {"README.md",           "gaffer_smoke.vdb",      "usd_smoke_000002.vdb",
+  VOLSTYLE_REQUIRE_TEST_DATA(dir, "SOURCES.md");
+  const std::set<std::string> tested = {"SOURCES.md", "NOTICE",           "gaffer_smoke.vdb",      "usd_smoke_000002.vdb",
                                         "usd_smoke_000003.vdb", "usd_densityAndHeat.vdb", "scivis_hydrogen_posdensity.vdb",
                                         "arnold_grids_3xdensity.vdb", "rooftop_small.hdr", "StinsonBeach.hdr"};
   for (const auto& e : fs::directory_iterator(dir.parent_path()))

@@ -88,12 +88,12 @@ TEST(VdbPreflight, EveryRealFilePasses) {
                          "usd_densityAndHeat.vdb", "usd_smoke_000002.vdb", "usd_smoke_000003.vdb"};
   int found = 0;
   for (const char* name : files) {
-    const fs::path f = sharedData(name);
+    const fs::path f = testData(name);
     if (f.empty()) continue;
     ++found;
     EXPECT_NO_THROW(preflightVdbFile(f)) << name;
   }
-  if (found == 0) GTEST_SKIP() << "../shared/data not found: the real files were not checked";
+  EXPECT_EQ(found, int(std::size(files))) << "tests/data is missing real files: the checkout is incomplete";
 }
 
 TEST(VdbPreflight, EveryGridMetadataAndMapTypeOpenVdbWritesPasses) {
