@@ -13,7 +13,7 @@
 # without ccache took 467 s (session 5, before the VDB run was added).
 # VOLSTYLE_CI_FUZZ_LOADERS=0 leaves the image fuzzer out, VOLSTYLE_CI_FUZZ_VDB=0
 # the VDB fuzzer.
-# Not here (see README "Sanitizers and fuzzing"): the whole suite under the
+# Not here (see docs/TESTING.md "Sanitizers and fuzzing"): the whole suite under the
 # sanitizers (clang build of everything ~22 CPU-min, i.e. ~11 min on 2 idle
 # cores, plus the suite itself, ~30 min under ASan): docker/test-sanitizers.sh;
 # longer fuzzing with a kept corpus: tests/fuzz/run_fuzzers.sh.

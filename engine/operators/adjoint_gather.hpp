@@ -5,8 +5,8 @@
 //
 // Why: the scatter adds every sample into its 8 taps with one atomic per tap and
 // channel when the ray leaves a cell — on lavapipe ~60 % of Wᵀ, and every way of
-// running fewer of them per ray or per subgroup cost more than it saved (README,
-// rounds 3 and 4). Rays through one cell are many (a cell covers several pixels
+// running fewer of them per ray or per subgroup cost more than it saved (measured;
+// docs/DESIGN.md "Wᵀ as a gather over cells"). Rays through one cell are many (a cell covers several pixels
 // in each view), so gathering per cell runs ~48 atomics per cell (all views
 // summed first) instead of ~48 per sample.
 //
@@ -23,7 +23,7 @@
 // The same weights give W of a mostly-zero x cheaply (recordSparseW), which the
 // solver's projected search uses for the correction of a projected step.
 //
-// Where it pays (README, round 5): the gather costs per sample and per cell and
+// Where it pays (docs/PERFORMANCE.md "Operators alone"): the gather costs per sample and per cell and
 // view visited, the scatter per sample; at ~1 pixel per voxel (a 256 grid in
 // 512² views) both cost the same, coarser footprints favour the gather. The
 // operator does not choose between them by that count yet.

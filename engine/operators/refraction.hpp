@@ -21,7 +21,7 @@
 //    Snell refraction at the box faces; let n reach 1 on the border to model an
 //    object in air);
 //  - only camera rays bend; the in-scatter field's shadow rays stay straight (see
-//    RefractionGeometry below and the README);
+//    RefractionGeometry below and docs/DESIGN.md "Refraction");
 //  - the background (environment) is looked up in the exit direction.
 // The path depends on n only, not on the unknowns, so W stays linear and the
 // adjoint marches the same path: Wᵀ is still W's exact transpose.

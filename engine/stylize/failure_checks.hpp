@@ -1,4 +1,4 @@
-// Detectors for the regimes where the stylizer's methods fail (README "Where
+// Detectors for the regimes where the stylizer's methods fail (docs/ACCURACY.md "Where
 // methods fail"): log-domain observations that have no logarithm, voxels no
 // view (or only one view) sees, targets noisy enough that an unregularised
 // solve fits the noise. Host-side and pure: stylize.cpp gathers the inputs on

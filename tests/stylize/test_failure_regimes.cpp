@@ -1,7 +1,7 @@
-// Where the stylizer's methods fail (README "Where methods fail"): each test
+// Where the stylizer's methods fail (docs/ACCURACY.md "Where methods fail"): each test
 // drives one method into its failure regime and checks that stylize() detects
 // it (a plain-words warning and a structured field), does the safest thing, and
-// prints the figures the README quotes. Device tests on small generated volumes.
+// prints the figures docs/ACCURACY.md quotes. Device tests on small generated volumes.
 #include "../engine/device_fixture.hpp"
 #include "stylize_fixtures.hpp"
 

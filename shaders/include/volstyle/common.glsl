@@ -11,7 +11,7 @@
 // MarchSettings::texelLoads, fast path only). On lavapipe a buffer load whose
 // address differs per lane is a loop over the SIMD lanes per 64-bit word, each
 // turn a store and reload of the vector through the stack, where a texelFetch is
-// one unrolled gather of a whole texel (README, "Round 4"). The values are the
+// one unrolled gather of a whole texel (docs/DESIGN.md "Fast path and naive path"). The values are the
 // stored floats either way, bit for bit.
 #ifdef VS_TEXEL_FIELDS
 layout(set = 0, binding = VS_TEXEL_BRICKS) uniform usamplerBuffer brickTexels;
