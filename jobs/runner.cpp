@@ -297,7 +297,14 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
     progress.update(0.05, "in-scatter and set-up");
     ss.march = march;
     ss.lightDirections = lightDirections;
+    // render.auto knows the model's own error (its accuracy, relative to what
+    // the unknowns change): the solve stops there instead of fitting it.
+    if (plan.automatic && !plan.accuracyRelativeTo.empty()) ss.modelError = plan.accuracy;
     StylizeResult res = stylize(ctx, solveMedium, env, lights, targets, ss);
+    if (res.matchedWithinModelError)
+      spdlog::info("job {}: the targets already match the volume within the model's own error (relative residual "
+                   "{:.3g} <= render.accuracy {:.3g}): the volume is returned unchanged",
+                   spec.jobId, res.initialRelativeResidual, ss.modelError);
     if (solveFactor > 1)
       moveResultOntoInputGrid(res, medium, solveFactor, march.basis, ss.unknowns, ctx, env, lights, targets, march,
                               lightDirections);
@@ -409,6 +416,9 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
         noise.push_back({{"view", viewNames[v]}, {"sigma", res.targetNoiseEstimate[v]}});
       metrics["target_noise_estimate"] = noise;
       metrics["discrepancy_level"] = res.discrepancyLevel;
+      metrics["model_error_level"] = res.modelErrorLevel;
+      metrics["stopped_at_model_error"] = res.stoppedAtModelError;
+      metrics["matched_within_model_error"] = res.matchedWithinModelError;
       metrics["solution_discarded"] = res.solutionDiscarded;
       metrics["stop_reason_code"] = std::string(solve::name(res.report.stopReason));
     }

@@ -684,7 +684,7 @@ class Checker {
       SolveSpec solve = readSolve(*s);
       if (stylize_) spec_.solve = solve;
     } else if (stylize_) {
-      spec_.solve = SolveSpec{};
+      spec_.solve = defaultSolve();
     }
 
     // render
@@ -783,6 +783,7 @@ class Checker {
       target.colorspace = readColourSpace(*t, tp, target.file);
       view.target = target;
     }
+    if (docMinor_ < 1) view.weight.kind = WeightSpec::Kind::Alpha;  // schema 1.0's default
     if (auto w = member(v, "weight")) {
       if (w->is_string()) {
         view.weight.kind = w->get<std::string>() == "none" ? WeightSpec::Kind::None : WeightSpec::Kind::Alpha;
@@ -794,8 +795,16 @@ class Checker {
     return view;
   }
 
-  SolveSpec readSolve(const json& s) {
+  // Schema 1.0's defaults where 1.1 changed them (what a 1.0 spec that does
+  // not say meant when it was written).
+  SolveSpec defaultSolve() const {
     SolveSpec solve;
+    if (docMinor_ < 1) solve.maxIterations = 20;
+    return solve;
+  }
+
+  SolveSpec readSolve(const json& s) {
+    SolveSpec solve = defaultSolve();
     readEnum(s, "unknowns", solve.unknowns, kUnknowns);
     readEnum(s, "method", solve.method, kMethods);
     readInt(s, "max_iterations", solve.maxIterations);

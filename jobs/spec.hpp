@@ -165,7 +165,11 @@ struct TargetSpec {
 
 struct WeightSpec {
   enum class Kind { Alpha, None, Image };
-  Kind kind = Kind::Alpha;
+  // "none" unless the spec says: a painting over a volstyle render keeps that
+  // render's alpha (1 - transmittance), which is coverage, not confidence;
+  // weighting by it ignores paint over empty space. Schema 1.0 specs that do
+  // not say keep 1.0's default, "alpha".
+  Kind kind = Kind::None;
   std::filesystem::path file;  ///< Kind::Image only
 
   bool operator==(const WeightSpec&) const = default;
@@ -214,7 +218,10 @@ struct MaskSpec {
 struct SolveSpec {
   Unknowns unknowns = Unknowns::EmissionAlbedo;
   SolveMethod method = SolveMethod::Bounded;
-  int maxIterations = 20;
+  // A cap: the stop rules end a solve (tolerance, the model's error,
+  // target_noise);
+  // schema 1.0 specs that do not say keep 1.0's 20.
+  int maxIterations = 200;
   double tolerance = 1e-3;
   double targetNoise = 0.0;  ///< noise σ per pixel channel of the paintings; > 0 stops at the noise level
   RegularizationSpec regularization;

@@ -280,6 +280,10 @@ struct SolveSettings {
   // stopping when the residual reaches the noise level, τ·sqrt(E‖D n‖²) with
   // τ slightly above 1, stops near the error minimum without knowing the truth.
   double residualAbsoluteTolerance = 0.0;
+  // What that level is, for the stop message (the caller knows: the noise of
+  // the observations, or the forward model's own error).
+  std::string residualAbsoluteToleranceMeaning =
+      "the noise level of the observations (discrepancy principle: iterating further would fit the noise)";
   int stagnationWindow = 10;                         // steps
   double stagnationRelativeDecrease = 1e-13;         // of f
   double divergenceFactor = 1.01;                    // f above this × the lowest f so far
@@ -948,9 +952,8 @@ class LeastSquaresSolver {
                                                          report.weightedObservationNorm)};
     if (record.residualNorm <= settings_.residualAbsoluteTolerance)
       return std::pair{StopReason::Residual,
-                       fmt::format("residual {:.3g} <= {:.3g}, the noise level of the observations (discrepancy "
-                                   "principle: iterating further would fit the noise)",
-                                   record.residualNorm, settings_.residualAbsoluteTolerance)};
+                       fmt::format("residual {:.3g} <= {:.3g}, {}", record.residualNorm,
+                                   settings_.residualAbsoluteTolerance, settings_.residualAbsoluteToleranceMeaning)};
     if (record.iteration >= settings_.maxIterations)
       return std::pair{StopReason::MaxIterations, fmt::format("{} iterations", record.iteration)};
     const int window = settings_.stagnationWindow;

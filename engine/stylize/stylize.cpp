@@ -580,15 +580,23 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   ss.projectedGradientRelativeTolerance = settings.tolerance;
   ss.onIteration = settings.onIteration;
   ss.residualRefreshInterval = settings.residualRefreshInterval;
-  {
-    // Float rounding floor of the objective (see SolveSettings::divergenceAbsoluteTolerance).
-    double observationNorm2 = 0.0;
-    for (size_t k = 0; k < nRes; ++k) observationNorm2 += double(weight[k]) * obs[k] * obs[k];
-    ss.divergenceAbsoluteTolerance = 0.5 * 1e-10 * observationNorm2;
-  }
+  double observationNorm2 = 0.0;  // ‖D o‖²
+  for (size_t k = 0; k < nRes; ++k) observationNorm2 += double(weight[k]) * obs[k] * obs[k];
+  // Float rounding floor of the objective (see SolveSettings::divergenceAbsoluteTolerance).
+  ss.divergenceAbsoluteTolerance = 0.5 * 1e-10 * observationNorm2;
   if (settings.targetNoise > 0.0) {
     result.discrepancyLevel = discrepancyLevel(settings, target, weight, nRes);
     ss.residualAbsoluteTolerance = result.discrepancyLevel;
+  }
+  if (settings.modelError > 0.0) {
+    result.modelErrorLevel = settings.modelError * std::sqrt(observationNorm2);
+    if (result.modelErrorLevel > ss.residualAbsoluteTolerance) {
+      ss.residualAbsoluteTolerance = result.modelErrorLevel;
+      ss.residualAbsoluteToleranceMeaning = fmt::format(
+          "the forward model's own error ({:.3g} of what the unknowns change, render.accuracy): iterating further "
+          "would fit the model's error, not the painting",
+          settings.modelError);
+    }
   }
   switch (settings.method) {
     case SolveMethod::Bounded: result.report = solve::solveBounded(space, problem, a, ss); break;
@@ -618,6 +626,11 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   }
   std::vector<float> sol = space.download(a);
   warnAboutSolverStop(result.report, result.warnings);
+  if (result.modelErrorLevel > 0.0 && result.report.stopReason == solve::StopReason::Residual &&
+      result.report.solution.residualNorm <= result.modelErrorLevel && result.modelErrorLevel >= result.discrepancyLevel) {
+    result.stoppedAtModelError = true;
+    result.matchedWithinModelError = result.report.solution.iteration == 0;
+  }
   if (!std::all_of(sol.begin(), sol.end(), [](float v) { return std::isfinite(v); })) {
     // The solver returns its last finite iterate, so this means a broken Space;
     // never write NaN into a volume.

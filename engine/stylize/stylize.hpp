@@ -84,6 +84,12 @@ struct StylizeSettings {
   // otherwise improves and then fits the noise (semi-convergence).
   double targetNoise = 0.0;
   double discrepancyFactor = 1.1;
+  // The forward model's own relative error on what the unknowns change
+  // (render.auto's accuracy, measured against the medium's own light; 0 = not
+  // known). The solve stops once ‖D(W a − o)‖ <= modelError · ‖D o‖: below
+  // that the residual is the model's error, and iterating on would move a
+  // correct volume to fit it. Targets already within it leave the volume as it is.
+  double modelError = 0.0;
   MarchSettings march;
   int lightDirections = 256;
   uint64_t lightSeed = kJobLightSeed;
@@ -139,6 +145,10 @@ struct StylizeResult {
   // upper bound, image edges add to it), scene-linear luminance.
   std::vector<double> targetNoiseEstimate;
   double discrepancyLevel = 0.0;  // the residual norm the solve stopped at or below (0 = not used)
+  double modelErrorLevel = 0.0;   // modelError · ‖D o‖, the residual norm of the model's own error (0 = not used)
+  // The solve stopped at the model's error (before its first step: the
+  // targets already matched the volume within it).
+  bool stoppedAtModelError = false, matchedWithinModelError = false;
   // The data term's mean curvature per seen free unknown (s above) and the
   // weights the solve used (settings' weights times s, or as given).
   double dataCurvature = 0.0;

@@ -468,6 +468,7 @@ TEST_F(SpecTest, DefaultsMatchTheSchema) {
   // A minimal stylize spec (one view, one mask, one light, no optional field
   // set) resolves to the schema's documented defaults.
   json doc = json::parse(volstyle::jobs::test::readText(kCorpus / "valid_stylize_minimal.json"));
+  doc["schema_version"] = "1.1";  // the schema documents this version's defaults
   doc["solve"] = {{"masks", json::array({{{"camera", doc["views"][0]["camera"]}, {"file", "masks/m0.png"}}})}};
   doc["lighting"] = {{"directional", json::array({{{"direction", {0, 1, 0}}, {"irradiance", {1, 1, 1}}}})},
                      {"environment", {{"file", "env.exr"}}}};
@@ -501,6 +502,27 @@ TEST_F(SpecTest, DefaultsMatchTheSchema) {
   ASSERT_TRUE(render.spec);
   EXPECT_FALSE(render.spec->solve.has_value());
   EXPECT_FALSE(toJson(*render.spec).contains("solve"));
+}
+
+// A view's weight defaults to "none" from schema 1.1 (a volstyle render's
+// alpha is coverage, not confidence); a 1.0 spec that does not say keeps
+// 1.0's "alpha"; a weight given is read as given in either.
+TEST_F(SpecTest, ViewWeightDefaultFollowsTheSchemaVersion) {
+  json doc = json::parse(volstyle::jobs::test::readText(kCorpus / "valid_stylize_minimal.json"));
+  ParseOptions o;
+  o.base = base.path();
+  auto weightOf = [&](const std::string& version, const json& weight) {
+    json d = doc;
+    d["schema_version"] = version;
+    if (!weight.is_null()) d["views"][0]["weight"] = weight;
+    const ParseResult r = parseJobJson(d, "w.json", o);
+    EXPECT_TRUE(r.spec) << r.report.format();
+    return r.spec ? r.spec->views[0].weight.kind : WeightSpec::Kind::Image;
+  };
+  EXPECT_EQ(weightOf("1.1", nullptr), WeightSpec::Kind::None);
+  EXPECT_EQ(weightOf("1.0", nullptr), WeightSpec::Kind::Alpha);
+  EXPECT_EQ(weightOf("1.1", "alpha"), WeightSpec::Kind::Alpha);
+  EXPECT_EQ(weightOf("1.0", "none"), WeightSpec::Kind::None);
 }
 
 TEST_F(SpecTest, RelativePathsResolveAgainstTheBase) {

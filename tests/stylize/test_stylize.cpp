@@ -413,6 +413,63 @@ TEST_F(DeviceTest, UnreachablePaintIsExplainedByCause) {
   }
 }
 
+// The model's own error as a stop (StylizeSettings::modelError): targets
+// rendered from the true albedo by another job's settings (finer steps, other
+// light directions) differ from this job's model of them by its error. From
+// the truth, a solve without the stop moves the albedo to fit that error; with
+// it the volume stays exactly as it was and the result says the targets
+// already matched. From another start, the solve stops once the residual is
+// at the model's error, in fewer iterations.
+TEST_F(DeviceTest, SolveStopsAtTheModelsOwnError) {
+  Scene2 sc;
+  Medium truth = sc.m;
+  paintField(truth.albedo, truth.grid, {0.7f, 0.6f, 0.5f}, {0.2f, 0.2f, 0.2f}, 0.3);
+  StylizeSettings s = quickSettings(Linearisation::Albedo);
+  s.maxIterations = 40;
+  MarchSettings other = s.march;
+  other.stepsPerVoxel = 4.0;
+  auto imgs = renderViews(context(), truth, sc.env, {}, sc.cams, other, 512, s.lightSeed + 17);
+  const auto targets = targetsFrom(imgs, sc.cams);
+  auto albedoError = [&](const Medium& m) {
+    double num = 0, den = 0;
+    for (size_t i = 0; i < m.albedo.values.size(); ++i) {
+      num += std::pow(double(m.albedo.values[i]) - truth.albedo.values[i], 2);
+      den += std::pow(double(truth.albedo.values[i]), 2);
+    }
+    return std::sqrt(num / den);
+  };
+  const double modelError = 0.03;
+  StylizeSettings unstopped = s;
+  auto fitted = stylize(context(), truth, sc.env, {}, targets, unstopped);
+  s.modelError = modelError;
+  auto kept = stylize(context(), truth, sc.env, {}, targets, s);
+  std::printf("  from the truth: relative residual %.4f (model error %.3g); albedo error without the stop %.4f "
+              "(%d iterations), with it %.4f (%d iterations)\n",
+              kept.initialRelativeResidual, modelError, albedoError(fitted.medium), fitted.report.solution.iteration,
+              albedoError(kept.medium), kept.report.solution.iteration);
+  ASSERT_GT(kept.initialRelativeResidual, 1e-3) << "the two settings must differ measurably";
+  ASSERT_LT(kept.initialRelativeResidual, modelError) << "and by less than the model error given";
+  EXPECT_GT(albedoError(fitted.medium), 1e-3) << "without the stop the solve fits the model's error";
+  EXPECT_TRUE(kept.matchedWithinModelError);
+  EXPECT_EQ(kept.report.solution.iteration, 0);
+  EXPECT_EQ(kept.medium.albedo.values, truth.albedo.values);
+  EXPECT_NE(kept.report.stopMessage.find("model's own error"), std::string::npos) << kept.report.stopMessage;
+
+  Medium start = sc.m;
+  start.setConstantAlbedo(glm::vec3(0.3f));
+  auto full = stylize(context(), start, sc.env, {}, targets, unstopped);
+  auto stopped = stylize(context(), start, sc.env, {}, targets, s);
+  std::printf("  from albedo 0.3: without the stop %d iterations to relative residual %.4f (albedo error %.4f); "
+              "with it %d iterations to %.4f (albedo error %.4f)\n",
+              full.report.solution.iteration, full.finalRelativeResidual, albedoError(full.medium),
+              stopped.report.solution.iteration, stopped.finalRelativeResidual, albedoError(stopped.medium));
+  EXPECT_TRUE(stopped.stoppedAtModelError);
+  EXPECT_FALSE(stopped.matchedWithinModelError);
+  EXPECT_LE(stopped.finalRelativeResidual, modelError * (1 + 1e-6));
+  EXPECT_GT(stopped.report.solution.iteration, 0);
+  EXPECT_LT(stopped.report.solution.iteration, full.report.solution.iteration);
+}
+
 TEST_F(DeviceTest, BoundedSolverBeatsClampedCgWhenTargetsNeedOutOfBoundValues) {
   Scene2 sc;
   StylizeSettings s = quickSettings(Linearisation::Albedo);
