@@ -47,7 +47,7 @@ set_target_properties(OpenColorIO::OpenColorIO PROPERTIES INTERFACE_INCLUDE_DIRE
 find_package(nlohmann_json REQUIRED)
 find_package(valijson CONFIG REQUIRED)
 # RE2 (linear-time regular expressions) for the schema's "pattern" keyword:
-# valijson's std::regex recurses per input character (jobs/schema_validation.cpp).
+# valijson's std::regex recurses per input character (jobs/spec/schema_validation.cpp).
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(RE2 REQUIRED IMPORTED_TARGET re2)
 find_package(CLI11 CONFIG REQUIRED)

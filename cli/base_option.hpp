@@ -1,6 +1,6 @@
 #pragma once
 // `--base`, the option every command that reads a job spec shares: where the
-// spec's relative paths resolve (jobs/spec.hpp ParseOptions::base).
+// spec's relative paths resolve (jobs/spec/spec.hpp ParseOptions::base).
 #include <string>
 
 #include <CLI/CLI.hpp>

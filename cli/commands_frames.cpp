@@ -8,10 +8,10 @@
 #include <spdlog/spdlog.h>
 
 #include "cli/base_option.hpp"
-#include "jobs/exit_codes.hpp"
-#include "jobs/frame_jobs.hpp"
-#include "jobs/frames.hpp"
-#include "jobs/spec.hpp"
+#include "jobs/service/exit_codes.hpp"
+#include "jobs/farm/frame_jobs.hpp"
+#include "jobs/farm/frames.hpp"
+#include "jobs/spec/spec.hpp"
 
 namespace volstyle::cli {
 

@@ -11,11 +11,11 @@
 #include "cli/device_flags.hpp"
 #include "cli/guard_flags.hpp"
 #include "cli/submit_slurm_options.hpp"
-#include "jobs/exit_codes.hpp"
-#include "jobs/frame_jobs.hpp"
-#include "jobs/progress.hpp"
-#include "jobs/spool.hpp"
-#include "jobs/worker.hpp"
+#include "jobs/service/exit_codes.hpp"
+#include "jobs/farm/frame_jobs.hpp"
+#include "jobs/service/progress.hpp"
+#include "jobs/service/spool.hpp"
+#include "jobs/service/worker.hpp"
 
 namespace volstyle::cli {
 

@@ -14,9 +14,9 @@
 
 #include <CLI/CLI.hpp>
 
-#include "jobs/executor.hpp"
-#include "jobs/resource_limits.hpp"
-#include "jobs/spec.hpp"
+#include "jobs/service/executor.hpp"
+#include "jobs/guards/resource_limits.hpp"
+#include "jobs/spec/spec.hpp"
 
 namespace volstyle::cli {
 
@@ -25,7 +25,7 @@ struct JobCommandOptions {
   /// by run/validate/submit/serve; leave empty to skip those checks.
   jobs::SemanticHooks hooks;
   /// Reads a job's volume footprint for the memory estimate of run/serve
-  /// (jobs/volume_footprint.hpp); empty: no memory check.
+  /// (jobs/guards/volume_footprint.hpp); empty: no memory check.
   jobs::FootprintReader volumeFootprint;
 };
 

@@ -1,13 +1,13 @@
 #pragma once
 // --device, --allow-cpu and --no-cpu-fallback for `run` and `serve`: they
-// override the job's "device" and "allow_cpu_fallback" (jobs/device_overrides.hpp).
+// override the job's "device" and "allow_cpu_fallback" (jobs/service/device_overrides.hpp).
 // The selection policy itself is vk/device_selection.hpp.
 
 #include <string>
 
 #include <CLI/CLI.hpp>
 
-#include "jobs/device_overrides.hpp"
+#include "jobs/service/device_overrides.hpp"
 
 namespace volstyle::cli {
 

@@ -1,6 +1,6 @@
 #pragma once
 // Confinement and resource-limit options of `run` and `serve`
-// (jobs/confinement.hpp, jobs/resource_limits.hpp; policy in jobs/SECURITY.md).
+// (jobs/guards/confinement.hpp, jobs/guards/resource_limits.hpp; policy in jobs/SECURITY.md).
 //
 //   --input-root DIR (repeatable)   env VOLSTYLE_INPUT_ROOTS  (':'-separated)
 //   --output-root DIR (repeatable)  env VOLSTYLE_OUTPUT_ROOTS (':'-separated)
@@ -23,8 +23,8 @@
 
 #include <CLI/CLI.hpp>
 
-#include "jobs/confinement.hpp"
-#include "jobs/resource_limits.hpp"
+#include "jobs/guards/confinement.hpp"
+#include "jobs/guards/resource_limits.hpp"
 
 namespace volstyle::cli {
 

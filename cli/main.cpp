@@ -7,8 +7,8 @@
 #include "commands_demo.hpp"
 #include "commands_frames.hpp"
 #include "commands_jobs.hpp"
-#include "jobs/runner.hpp"
-#include "jobs/volume_footprint.hpp"
+#include "jobs/run/runner.hpp"
+#include "jobs/guards/volume_footprint.hpp"
 
 #include <CLI/CLI.hpp>
 #include <spdlog/sinks/stdout_color_sinks.h>
@@ -17,7 +17,7 @@
 #include <iostream>
 
 int main(int argc, char** argv) {
-  // The sandboxed VDB probe of the memory estimate (jobs/volume_footprint.hpp): not a user command.
+  // The sandboxed VDB probe of the memory estimate (jobs/guards/volume_footprint.hpp): not a user command.
   if (argc >= 2 && argv[1] == volstyle::jobs::kFootprintProbeCommand) return volstyle::jobs::footprintProbeMain(argc, argv);
   // Logs go to stderr with a level prefix; stdout carries results and progress lines.
   auto logger = spdlog::stderr_color_mt("volstyle");

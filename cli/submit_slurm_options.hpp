@@ -6,12 +6,12 @@
 
 #include <CLI/CLI.hpp>
 
-#include "jobs/slurm_submit.hpp"
+#include "jobs/farm/slurm_submit.hpp"
 
 namespace volstyle::cli {
 
 inline void addSlurmSubmitOptions(CLI::App* cmd, jobs::slurm::SlurmSubmitRequest& r) {
-  const std::string g = "Slurm (with --slurm; see jobs/FARM.md)";
+  const std::string g = "Slurm (with --slurm; see jobs/farm/README.md)";
   auto& o = r.array;
   cmd->add_flag("--slurm", r.enabled,
                 "Submit one Slurm job array (sbatch) instead of using a spool: a task per job, or per frame of a "

@@ -11,7 +11,7 @@
 # binary: `docker run IMAGE run /show/job.json --frame 7` runs one job as a
 # farm task instead). Mount every directory the specs name (inputs and
 # outputs) at the same path as on the submitting hosts: submitted specs hold
-# absolute paths. See jobs/FARM.md#containers.
+# absolute paths. See jobs/farm/README.md#containers.
 
 # ---- build: compile and install into /usr/local -------------------------
 FROM debian:12 AS volstyle

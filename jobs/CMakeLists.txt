@@ -1,6 +1,6 @@
 # volstyle_jobs: the JSON boundary (schema, typed spec, validation), the spool
 # (file queue), the worker loop, progress/logging conventions. No engine
-# dependency: the engine plugs in through jobs/executor.hpp.
+# dependency: the engine plugs in through jobs/service/executor.hpp.
 
 set(_jobs_schemas job result)
 set(_jobs_generated)
@@ -24,28 +24,30 @@ foreach(_name IN LISTS _jobs_schemas)
 endforeach()
 
 add_library(volstyle_jobs STATIC
-  child_output.cpp
-  crash_note.cpp
-  durable_fs.cpp
-  frame_jobs.cpp
-  frames.cpp
-  progress.cpp
-  result.cpp
-  schema_validation.cpp
-  spec.cpp
-  spool.cpp
-  worker.cpp
-  # Hostile inputs (issue 8): path confinement and resource limits.
-  confinement.cpp
-  duplicate_outputs.cpp
-  json_limits.cpp
-  resource_limits.cpp
-  # Farm (issue 9): Slurm job arrays (script text; sbatch submission).
-  slurm.cpp
-  slurm_submit.cpp
+  # spec/: the job spec, its schema checks and JSON limits
+  spec/json_limits.cpp
+  spec/schema_validation.cpp
+  spec/spec.cpp
+  # service/: the spool, the worker loop, results, progress, crash notes
+  service/crash_note.cpp
+  service/durable_fs.cpp
+  service/progress.cpp
+  service/result.cpp
+  service/spool.cpp
+  service/worker.cpp
+  # farm/: frame sequences and Slurm job arrays
+  farm/child_output.cpp
+  farm/frame_jobs.cpp
+  farm/frames.cpp
+  farm/slurm.cpp
+  farm/slurm_submit.cpp
+  # guards/: path confinement, resource limits, output collisions
+  guards/confinement.cpp
+  guards/duplicate_outputs.cpp
+  guards/resource_limits.cpp
   ${_jobs_generated})
 
-# Headers are included as "jobs/spec.hpp": the repository root is the include root.
+# Headers are included as "jobs/spec/spec.hpp": the repository root is the include root.
 target_include_directories(volstyle_jobs PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/..)
 target_compile_features(volstyle_jobs PUBLIC cxx_std_20)
 if(PROJECT_VERSION)
@@ -55,7 +57,9 @@ target_link_libraries(volstyle_jobs
   PUBLIC nlohmann_json::nlohmann_json spdlog::spdlog fmt::fmt Threads::Threads
   PRIVATE valijson PkgConfig::RE2)
 
-# The engine-backed executor (jobs/runner.cpp): the only part of jobs/ that
+# The engine-backed executor (jobs/run/runner.cpp): the only part of jobs/ that
 # links the engine, so everything above stays testable without a device.
-add_library(volstyle_runner STATIC runner.cpp engine_bridge.cpp auto_plan.cpp job_outputs.cpp volume_footprint.cpp)
+# guards/volume_footprint.cpp reads VDB headers through the engine, so it is built here.
+add_library(volstyle_runner STATIC run/runner.cpp run/engine_bridge.cpp run/auto_plan.cpp run/job_outputs.cpp
+                                   guards/volume_footprint.cpp)
 target_link_libraries(volstyle_runner PUBLIC volstyle_jobs volstyle_engine)

@@ -1,5 +1,5 @@
 // Errors that carry where they came from. The CLI and the job runner map each
-// kind to a farm exit code (jobs/exit_codes.hpp).
+// kind to a farm exit code (jobs/service/exit_codes.hpp).
 #pragma once
 
 #include <cerrno>

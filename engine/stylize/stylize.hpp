@@ -60,7 +60,7 @@ struct StylizeSettings {
   // unknown like the data term weighs an average one. Absolute: the weights
   // as given, multiplying the sums of squares directly (the paper's form: its
   // 2^-9 assumed its own normalisation of pixels and radiance).
-  // Jobs use Data (solve.regularization.scale, jobs/runner.cpp); the engine's
+  // Jobs use Data (solve.regularization.scale, jobs/run/runner.cpp); the engine's
   // default stays Absolute so that a caller's weights keep their meaning.
   enum class RegularisationScale { Data, Absolute };
   RegularisationScale regularisationScale = RegularisationScale::Absolute;

@@ -7,7 +7,7 @@
 //                            fails with VK_ERROR_OUT_OF_DEVICE_MEMORY
 //   crash@N                  the N-th queue submission raises SIGSEGV: the
 //                            process dies as of a driver or parser crash
-//                            (for the worker's crash notes, jobs/crash_note.hpp)
+//                            (for the worker's crash notes, jobs/service/crash_note.hpp)
 //   no_float_atomics         every device reports shaderBufferFloat32AtomicAdd
 //                            as unsupported (so none is usable)
 // Each @N fault fires once: a long-lived worker hits it in one job and the jobs

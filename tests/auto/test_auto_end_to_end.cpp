@@ -85,7 +85,7 @@ void expectAutoMeetsAccuracyCheaply(const char* name, const Medium& medium, cons
   const double accuracy = 0.01;
   autoset::AutoRequest req;
   req.accuracy = accuracy;
-  // As a job without render.precision does (jobs/auto_plan.cpp): 16-bit
+  // As a job without render.precision does (jobs/run/auto_plan.cpp): 16-bit
   // volume fields offered for the groups the half-storage rule allows.
   req.fp16Candidate =
       decideStoragePrecision(medium, Precision::Fp16, {.inscatterUpperBound = inscatterUpperBound(env, sun), .solves = false})

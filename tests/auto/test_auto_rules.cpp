@@ -1,7 +1,7 @@
 // render.auto's pure parts: budget split, footprint -> steps, the resolution
 // rule, Richardson, the termination bound, resampling geometry, and the spec's
 // pinned fields. No device.
-#include "jobs/spec.hpp"
+#include "jobs/spec/spec.hpp"
 #include "stylize/auto_settings.hpp"
 #include "volume/generate.hpp"
 #include "volume/resample.hpp"

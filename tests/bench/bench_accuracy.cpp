@@ -63,7 +63,7 @@ struct Config {
   int lights = 256;
   int iterations = 20;
   Precision precision = Precision::Fp32;
-  bool isDefault() const {  // what a job gets without a render section (jobs/spec.hpp RenderSettings, StylizeSettings)
+  bool isDefault() const {  // what a job gets without a render section (jobs/spec/spec.hpp RenderSettings, StylizeSettings)
     return traversal == Traversal::March && basis == Basis::Trilinear && stepsPerVoxel == 2.0 && lights == 256 &&
            iterations == 20 && precision == Precision::Fp32;
   }

@@ -1,5 +1,5 @@
 // volstyle_bench_spec_parse: parsing a large spec with duplicate-key
-// detection, the way jobs/json_limits.cpp does it (a plain parse plus a SAX
+// detection, the way jobs/spec/json_limits.cpp does it (a plain parse plus a SAX
 // pass over the keys) against nlohmann's DOM parser with a callback, which
 // the project used before and which scans the parent container at every
 // object's end (quadratic in the views of a spec). Both in the same run,
@@ -7,7 +7,7 @@
 //
 //   build/tests/bench/volstyle_bench_spec_parse                  # ~1 min on 2 cores
 //   build/tests/bench/volstyle_bench_spec_parse --views 20000,100000
-#include "jobs/json_limits.hpp"
+#include "jobs/spec/json_limits.hpp"
 
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>

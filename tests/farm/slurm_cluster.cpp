@@ -1,6 +1,6 @@
 #include "slurm_cluster.hpp"
 
-#include "jobs/child_output.hpp"
+#include "jobs/farm/child_output.hpp"
 
 #include <arpa/inet.h>
 #include <fcntl.h>

@@ -1,4 +1,4 @@
-// Unit tests of the Slurm array generation (jobs/slurm.hpp) and of the batch
+// Unit tests of the Slurm array generation (jobs/farm/slurm.hpp) and of the batch
 // script's behaviour, run under bash with a fake `volstyle` and a fake
 // `scontrol` (no daemons): exit-code mapping, requeue limit, signal
 // forwarding, task lookup. About 5 s.
@@ -18,8 +18,8 @@
 #include <fmt/format.h>
 
 #include "engine/core/errors.hpp"
-#include "jobs/slurm.hpp"
-#include "jobs/slurm_submit.hpp"
+#include "jobs/farm/slurm.hpp"
+#include "jobs/farm/slurm_submit.hpp"
 #include "slurm_cluster.hpp"
 
 namespace fs = std::filesystem;

@@ -1,7 +1,7 @@
 // Device faults (issue 8 item 6), provoked through the VOLSTYLE_INJECT_FAULT
 // test seam (engine/vk/fault_injection.hpp) because lavapipe never loses its
 // device, never runs out of memory on a tiny job and always has float atomics.
-// Policy under test (jobs/runner.cpp): device lost and out of device memory are
+// Policy under test (jobs/run/runner.cpp): device lost and out of device memory are
 // device faults, exit 4 (retry, preferably on another node); a device without
 // float atomics is unusable, exit 4 as for no device. Each error is one clear
 // line; nothing is published; a `serve` worker keeps serving after the fault.

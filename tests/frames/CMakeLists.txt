@@ -1,4 +1,4 @@
-# Frame sequences (jobs/frames, jobs/frame_jobs) and GPU selection on farm
+# Frame sequences (jobs/farm/frames, jobs/farm/frame_jobs) and GPU selection on farm
 # nodes (engine/vk/device_selection).
 #   test_frames            pure: frame ranges, patterns, frame jobs in the spec layer   (< 1 s)
 #   test_device_selection  the policy over fake NVIDIA devices, plus one real

@@ -1,7 +1,7 @@
-// Frame-range parsing and frame-pattern substitution (jobs/frames.hpp): pure.
+// Frame-range parsing and frame-pattern substitution (jobs/farm/frames.hpp): pure.
 #include <gtest/gtest.h>
 
-#include "jobs/frames.hpp"
+#include "jobs/farm/frames.hpp"
 
 namespace volstyle::jobs {
 namespace {

@@ -1,6 +1,6 @@
 // Frame jobs in the spec layer: "frames", patterned paths checked per frame,
 // per-frame output directories, specForFrame, and `run`'s frame rule
-// (jobs/frame_jobs.hpp). No engine: input files are placeholders.
+// (jobs/farm/frame_jobs.hpp). No engine: input files are placeholders.
 #include <gtest/gtest.h>
 
 #include <atomic>
@@ -9,9 +9,9 @@
 #include <fmt/format.h>
 
 #include "../jobs/test_helpers.hpp"
-#include "jobs/frame_jobs.hpp"
-#include "jobs/frames.hpp"
-#include "jobs/spec.hpp"
+#include "jobs/farm/frame_jobs.hpp"
+#include "jobs/farm/frames.hpp"
+#include "jobs/spec/spec.hpp"
 
 namespace volstyle::jobs {
 namespace {

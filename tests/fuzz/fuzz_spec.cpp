@@ -1,4 +1,4 @@
-// Fuzz target: the job spec parser and validator (jobs/spec.hpp).
+// Fuzz target: the job spec parser and validator (jobs/spec/spec.hpp).
 // Contract checked for every input:
 //  * parseJobText never throws and never crashes, whatever the bytes;
 //  * a spec is returned iff the report has no error; the exit code is 0, 2 or 3
@@ -7,7 +7,7 @@
 //  * an accepted spec's resolved JSON (toJson) validates again and parses back
 //    to an equal JobSpec (what `submit` relies on: the spool stores toJson).
 #include "fuzz_support.hpp"
-#include "jobs/spec.hpp"
+#include "jobs/spec/spec.hpp"
 
 #include <string>
 #include <string_view>

@@ -40,7 +40,7 @@ int runShell(const std::string& command);
 /// largest process the command started (children and grandchildren included).
 std::pair<int, long> runShellPeakRss(const std::string& command);
 
-/// The ticket job-id rule of the spool (jobs/spool.cpp sanitizeJobId).
+/// The ticket job-id rule of the spool (jobs/service/spool.cpp sanitizeJobId).
 std::string sanitizedJobId(const std::string& id);
 
 }  // namespace volstyle::hostile

@@ -1,6 +1,6 @@
 // Path confinement and the size parser, in-process (fast).
-#include "jobs/confinement.hpp"
-#include "jobs/resource_limits.hpp"
+#include "jobs/guards/confinement.hpp"
+#include "jobs/guards/resource_limits.hpp"
 
 #include <gtest/gtest.h>
 #include <sys/stat.h>

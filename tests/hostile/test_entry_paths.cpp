@@ -5,7 +5,7 @@
 // and a VDB whose trees exceed the memory limit is refused over the limit.
 #include "hostile_fixture.hpp"
 
-#include "jobs/volume_footprint.hpp"
+#include "jobs/guards/volume_footprint.hpp"
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>

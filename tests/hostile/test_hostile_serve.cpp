@@ -10,7 +10,7 @@
 // any device work).
 #include "hostile_fixture.hpp"
 
-#include "jobs/spool.hpp"
+#include "jobs/service/spool.hpp"
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>

@@ -9,8 +9,8 @@
 #include "hostile_fixture.hpp"
 
 #include "io/image_io.hpp"
-#include "jobs/exit_codes.hpp"
-#include "jobs/spool.hpp"
+#include "jobs/service/exit_codes.hpp"
+#include "jobs/service/spool.hpp"
 #include "volume/generate.hpp"
 #include "volume/vdb_io.hpp"
 

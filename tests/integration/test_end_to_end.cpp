@@ -5,7 +5,7 @@
 //    SIGKILLed mid-job and restarted, a bad job fails without stopping anyone,
 //    and every job ends exactly once in done/ or failed/ with complete outputs.
 #include "io/image_io.hpp"
-#include "jobs/result.hpp"
+#include "jobs/service/result.hpp"
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>

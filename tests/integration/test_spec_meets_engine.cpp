@@ -1,8 +1,8 @@
 // Where the job spec (which links no engine) and the engine compute the same
 // thing twice, they must agree: the film-back field of view the spec uses for
 // its visibility checks is the one the engine renders with.
-#include "jobs/engine_bridge.hpp"
-#include "jobs/spec.hpp"
+#include "jobs/run/engine_bridge.hpp"
+#include "jobs/spec/spec.hpp"
 
 #include <gtest/gtest.h>
 

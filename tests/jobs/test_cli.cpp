@@ -5,7 +5,7 @@
 #include <fstream>
 
 #include "cli/commands_jobs.hpp"
-#include "jobs/spool.hpp"
+#include "jobs/service/spool.hpp"
 #include "test_helpers.hpp"
 
 namespace fs = std::filesystem;

@@ -9,8 +9,8 @@
 #include <numbers>
 #include <set>
 
-#include "jobs/schema_validation.hpp"
-#include "jobs/spec.hpp"
+#include "jobs/spec/schema_validation.hpp"
+#include "jobs/spec/spec.hpp"
 #include "test_helpers.hpp"
 
 namespace fs = std::filesystem;

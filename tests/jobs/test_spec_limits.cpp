@@ -12,10 +12,10 @@
 #include <functional>
 #include <set>
 
-#include "jobs/json_limits.hpp"
-#include "jobs/result.hpp"
-#include "jobs/schema_validation.hpp"
-#include "jobs/spec.hpp"
+#include "jobs/spec/json_limits.hpp"
+#include "jobs/service/result.hpp"
+#include "jobs/spec/schema_validation.hpp"
+#include "jobs/spec/spec.hpp"
 #include "test_helpers.hpp"
 
 namespace fs = std::filesystem;

@@ -9,10 +9,10 @@
 
 #include <fmt/format.h>
 
-#include "jobs/durable_fs.hpp"
-#include "jobs/result.hpp"
-#include "jobs/crash_note.hpp"
-#include "jobs/spool.hpp"
+#include "jobs/service/durable_fs.hpp"
+#include "jobs/service/result.hpp"
+#include "jobs/service/crash_note.hpp"
+#include "jobs/service/spool.hpp"
 #include "test_helpers.hpp"
 
 namespace fs = std::filesystem;
@@ -426,7 +426,7 @@ TEST_F(SpoolTest, AClaimWithACrashNoteFailsAtOnceNamingTheSignal) {
   const std::string poison = spool.submit(job("poison"), "poison");
   auto c = spool.claimNext(dead);
   ASSERT_TRUE(c);
-  // What the dying worker's signal handler writes (jobs/crash_note.cpp).
+  // What the dying worker's signal handler writes (jobs/service/crash_note.cpp).
   volstyle::jobs::test::writeText(c->path() / volstyle::jobs::kCrashNoteFile, "signal 11 (SIGSEGV)\n");
   Spool::RecoveryOptions ro;
   ro.lease = 3600s;

@@ -14,9 +14,9 @@
 #include <set>
 #include <thread>
 
-#include "jobs/result.hpp"
-#include "jobs/spool.hpp"
-#include "jobs/worker.hpp"
+#include "jobs/service/result.hpp"
+#include "jobs/service/spool.hpp"
+#include "jobs/service/worker.hpp"
 #include "test_helpers.hpp"
 
 namespace fs = std::filesystem;

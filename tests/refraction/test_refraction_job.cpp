@@ -3,7 +3,7 @@
 // volume.refractive_index_grid; the loader's and the spec's errors name the
 // field and the file, with the farm's exit codes.
 #include "io/image_io.hpp"
-#include "jobs/spec.hpp"
+#include "jobs/spec/spec.hpp"
 #include "volume/generate.hpp"
 #include "volume/vdb_io.hpp"
 

@@ -5,7 +5,7 @@
 //   report_samples JOB_OUT_DIR TARGET_DIR OUT_DIR
 //
 // JOB_OUT_DIR holds report.json, views/<name>_{original,result}.exr and
-// novel/novel_NN.exr (what jobs/runner.cpp writes); TARGET_DIR holds
+// novel/novel_NN.exr (what jobs/run/runner.cpp writes); TARGET_DIR holds
 // <name>_painted.exr (the demo's targets, alpha = weight). The display transform
 // here is a plain sRGB encode with clamping, standing in for the job's OCIO
 // display/view transform. Not a test: a tool for people.

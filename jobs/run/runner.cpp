@@ -1,0 +1,481 @@
+#include "jobs/run/runner.hpp"
+
+#include "core/errors.hpp"
+#include "core/version.hpp"
+#include "io/target_image.hpp"
+#include "jobs/run/auto_plan.hpp"
+#include "jobs/run/engine_bridge.hpp"
+#include "jobs/run/job_outputs.hpp"
+#include "operators/device_scene.hpp"
+#include "operators/storage_decision.hpp"
+#include "stylize/stylize.hpp"
+#include "vk/buffer.hpp"
+#include "vk/context.hpp"
+#include "vk/device_faults.hpp"
+#include "volume/resample.hpp"
+#include "volume/vdb_io.hpp"
+
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <cmath>
+
+namespace volstyle::jobs {
+namespace fs = std::filesystem;
+
+namespace {
+
+struct StopRequested : std::exception {
+  const char* what() const noexcept override { return "stop requested"; }
+};
+
+using Clock = std::chrono::steady_clock;
+double secondsSince(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+// The novel-view ring around the volume's box centre, and each camera's azimuth.
+// Storage precision: the job asks (render.precision), the scene decides per field
+// group (operators/storage_decision.hpp). Fallbacks to fp32 are logged, reported as
+// warnings and listed in report.json's "storage_precision".
+StoragePrecision storageFor(const JobSpec& spec, const AutoPlan& plan, const Medium& medium, const EnvironmentMap& env,
+                            const std::vector<volstyle::DirectionalLight>& lights, const StorageScene& partial,
+                            std::vector<std::string>& warnings, nlohmann::json& report) {
+  StorageScene scene = partial;
+  scene.inscatterUpperBound = inscatterUpperBound(env, lights);
+  // render.auto may choose 16-bit volume fields (plan.march.storage: measured
+  // within its precision share); the unknowns then stay fp32, which only the
+  // spec's own "fp16" request changes.
+  const bool askedFp16 = spec.render.precision == jobs::Precision::Fp16;
+  const bool autoFp16 = plan.march.storage.anyHalf() && !askedFp16;
+  const volstyle::Precision requested = askedFp16 || autoFp16 ? volstyle::Precision::Fp16 : volstyle::Precision::Fp32;
+  StorageDecision d = decideStoragePrecision(medium, requested, scene);
+  if (autoFp16) d.storage.unknown = volstyle::Precision::Fp32;
+  for (const auto& f : d.fallbacks) {
+    if (autoFp16) {  // render.auto's own choice, not the TD's request: no warning
+      spdlog::info("job {}: auto: {}", spec.jobId, f);
+      continue;
+    }
+    spdlog::warn("job {}: {}", spec.jobId, f);
+    warnings.push_back(f);
+  }
+  if (requested == volstyle::Precision::Fp16) spdlog::info("job {}: storage precision: {}", spec.jobId, describe(d.storage));
+  auto nm = [](volstyle::Precision p) { return std::string(volstyle::name(p)); };
+  report["storage_precision"] = {{"requested", autoFp16 ? "fp16 (render.auto, volume fields)" : nm(requested)},
+                                 {"sigma_t", nm(d.storage.sigmaT)},
+                                 {"emission", nm(d.storage.emission)},
+                                 {"albedo", nm(d.storage.albedo)},
+                                 {"inscatter", nm(d.storage.lscat)},
+                                 {"unknowns", scene.solves ? nm(d.storage.unknown) : "none (render job)"},
+                                 {"fallbacks", d.fallbacks}};
+  return d.storage;
+}
+
+struct NovelRing {
+  std::vector<Camera> cameras;
+  std::vector<double> azimuthsDeg;
+};
+
+NovelRing novelRingFor(const JobSpec& spec, const Medium& medium, const std::vector<Camera>& viewCams) {
+  NovelRing ring;
+  if (!spec.outputs.wants(RenderKind::Novel) || spec.outputs.novelViews.count <= 0) return ring;
+  const glm::dvec3 lo(medium.grid.worldFromGrid() * glm::dvec4(0, 0, 0, 1));
+  const glm::dvec3 hi(medium.grid.worldFromGrid() * glm::dvec4(glm::dvec3(medium.grid.dims()), 1));
+  const glm::dvec3 centre = (lo + hi) * 0.5;
+  const double radius = glm::length(hi - lo) * 0.5;
+  const auto& nv = spec.outputs.novelViews;
+  const int res = viewCams.empty() ? 256 : viewCams.front().width;
+  const double fov = 40.0;
+  const glm::dvec3 up = upAxisOf(spec) == volstyle::UpAxis::Y ? glm::dvec3(0, 1, 0) : glm::dvec3(0, 0, 1);
+  ring.cameras = ringCameras(centre, radius / std::sin(glm::radians(fov * 0.5)) * nv.distanceScale, nv.elevationDeg,
+                             nv.count, up, fov, res, res);
+  for (int i = 0; i < nv.count; ++i) ring.azimuthsDeg.push_back(360.0 * i / nv.count);
+  return ring;
+}
+
+// Painted targets, in the working space, with their weights; warnings appended.
+std::vector<TargetView> loadTargets(const JobSpec& spec, const std::vector<Camera>& viewCams, const ColourConfig& colour,
+                                    std::vector<std::string>& warnings) {
+  std::vector<TargetView> targets;
+  for (size_t i = 0; i < spec.views.size(); ++i) {
+    const ViewSpec& v = spec.views[i];
+    TargetImageRequest req;
+    req.file = v.target->file;
+    req.colourSpace = colourSpaceIn(colour, v.target->colorspace);
+    req.cameraWidth = viewCams[i].width;
+    req.cameraHeight = viewCams[i].height;
+    req.weight = v.weight.kind == WeightSpec::Kind::Alpha  ? TargetWeightSource::Alpha
+                 : v.weight.kind == WeightSpec::Kind::None ? TargetWeightSource::None
+                                                           : TargetWeightSource::Mask;
+    req.maskFile = v.weight.file;
+    TargetImage t = loadTargetImage(req, colour);
+    warnings.insert(warnings.end(), t.warnings.begin(), t.warnings.end());
+    targets.push_back({v.name, viewCams[i], std::move(t.colour), std::move(t.weight)});
+  }
+  return targets;
+}
+
+std::vector<MaskView> loadMasks(const SolveSpec& sv) {
+  std::vector<MaskView> masks;
+  for (const auto& mk : sv.masks) {
+    MaskView mv{toCamera(mk.camera), {}};
+    ImageRGBA img = readImage(mk.file);  // data: no colour conversion
+    if (img.width != mv.camera.width || img.height != mv.camera.height)
+      throw SettingError(fmt::format("mask {} is {}x{}, its camera renders {}x{}", mk.file.string(), img.width,
+                                     img.height, mv.camera.width, mv.camera.height));
+    for (size_t p = 0; p < mv.camera.pixelCount(); ++p) {
+      const float v = img.rgba[p * 4];
+      mv.inside.push_back(std::isfinite(v) ? v : 0.0f);  // NaN/Inf: outside
+    }
+    masks.push_back(std::move(mv));
+  }
+  return masks;
+}
+
+StylizeSettings stylizeSettingsFor(const JobSpec& spec) {
+  const SolveSpec& sv = *spec.solve;
+  StylizeSettings ss;
+  ss.unknowns = sv.unknowns == Unknowns::Emission         ? Linearisation::Emission
+                : sv.unknowns == Unknowns::Albedo         ? Linearisation::Albedo
+                : sv.unknowns == Unknowns::EmissionAlbedo ? Linearisation::Joint
+                                                          : Linearisation::Extinction;
+  ss.method = sv.method == jobs::SolveMethod::Bounded ? volstyle::SolveMethod::Bounded
+              : sv.method == jobs::SolveMethod::Cgls  ? volstyle::SolveMethod::Cgls
+                                                      : volstyle::SolveMethod::CglsClamp;
+  ss.maxIterations = sv.maxIterations;
+  ss.tolerance = sv.tolerance;
+  ss.targetNoise = sv.targetNoise;
+  ss.regularisation = {sv.regularization.laplacian, sv.regularization.magnitude, sv.regularization.prior};
+  ss.regularisationScale = sv.regularization.scale == RegularizationScale::Data
+                               ? StylizeSettings::RegularisationScale::Data
+                               : StylizeSettings::RegularisationScale::Absolute;
+  ss.priorIsOriginal = !sv.regularization.priorValue.has_value();
+  ss.priorValue = float(sv.regularization.priorValue.value_or(1.0));
+  ss.qo = glm::vec3(sv.qo[0], sv.qo[1], sv.qo[2]);
+  ss.march = marchSettingsFor(spec.render);
+  ss.lightDirections = spec.lighting.lightDirections;
+  ss.masks = loadMasks(sv);
+  return ss;
+}
+
+JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& progress, const std::atomic<bool>& stop) {
+  const auto started = Clock::now();
+  nlohmann::json report;
+  report["job_id"] = spec.jobId;
+  if (spec.frame) report["frame"] = *spec.frame;  // one frame of a frame job (jobs/farm/frame_jobs.hpp)
+  report["software"] = softwareVersion();
+  std::vector<std::string> warnings;
+  // A stop (SIGTERM, the wall-clock limit) is honoured at every solver
+  // iteration and before each expensive phase (the settings chooser, the
+  // in-scatter and set-up, each rendered camera of a render job), so that a
+  // render job does not run on until the hard exit. Work already finished
+  // (a completed solve, the last render) is written out, not discarded.
+  auto stopPoint = [&] {
+    if (stop.load()) throw StopRequested();
+  };
+
+  progress.update(0.0, "loading");
+  const ColourConfig colour = ColourConfig::fromEnvironment();
+  if (!colour.notice().empty()) {
+    spdlog::warn("job {}: {}", spec.jobId, colour.notice());
+    warnings.push_back(colour.notice());
+  }
+  report["colour"] = {{"config", colour.source()},
+                      {"scene_linear", colour.sceneLinear()},
+                      {"display", colour.defaultDisplay()},
+                      {"view", colour.defaultView()}};
+  Medium medium = readVdb(spec.volume.file, vdbReadOptionsFor(spec));
+  warnings.insert(warnings.end(), medium.warnings.begin(), medium.warnings.end());
+  const EnvironmentMap env = environmentFor(spec, colour, &warnings);
+  const std::vector<volstyle::DirectionalLight> lights = lightsFor(spec);
+
+  vk::Context ctx({.deviceSelector = spec.device == "auto" ? "" : spec.device,
+                   .allowCpu = spec.allowCpuFallback,
+                   .validation = vk::validationRequestedByEnvironment()});
+  ctx.setStopFlag(&stop);  // long device phases stop between their submissions (core/errors.hpp Interrupted)
+  const std::string device = fmt::format("{} ({}, {})", ctx.selected().name, ctx.selected().type, ctx.selected().uuid);
+  spdlog::info("job {}: device {} — {}", spec.jobId, device, ctx.selectionReason());
+  if (ctx.selected().type == "cpu" && spec.device == "auto") spdlog::info("job {}: running on the CPU (lavapipe)", spec.jobId);
+  report["device"] = {{"name", ctx.selected().name}, {"type", ctx.selected().type}, {"uuid", ctx.selected().uuid},
+                      {"why", ctx.selectionReason()}};
+
+  std::vector<Camera> viewCams;
+  std::vector<std::string> viewNames;
+  for (const auto& v : spec.views) {
+    viewCams.push_back(toCamera(v.camera));
+    viewNames.push_back(v.name);
+  }
+  // render.auto (jobs/run/auto_plan.hpp): the solve grid, then the cheapest settings
+  // meeting render.accuracy on it; given fields are kept. Logged per knob and
+  // recorded in report.json and result.json (metrics.settings).
+  stopPoint();
+  progress.update(0.02, "choosing settings");
+  const autoset::KnobChoice coarsening = solveCoarseningFor(spec, viewCams, medium.grid);
+  const int solveFactor = int(coarsening.value);
+  const Medium coarseMedium = solveFactor > 1 ? coarsenMedium(medium, solveFactor) : Medium{};
+  const Medium& solveMedium = solveFactor > 1 ? coarseMedium : medium;
+  const AutoPlan plan = planSettings(spec, ctx, solveMedium, env, lights, viewCams, coarsening);
+  for (const auto& c : plan.choices) spdlog::info("job {}: auto: {}", spec.jobId, autoset::describe(c));
+  if (!plan.automatic) spdlog::info("job {}: render.auto is off: the spec's settings are used as given", spec.jobId);
+  report["settings"] = plan.toJson();
+  stopPoint();
+  MarchSettings march = plan.march;  // .storage: decided below, once the targets are known
+  const int lightDirections = plan.lightDirections;
+  const NovelRing ring = novelRingFor(spec, medium, viewCams);
+  JobOutputs out(spec, outDir, colour);
+  {
+    std::vector<std::string> names = viewNames;
+    std::vector<Camera> cams = viewCams;
+    for (size_t i = 0; i < ring.cameras.size(); ++i) {
+      names.push_back(fmt::format("novel_{:02d}", i));
+      cams.push_back(ring.cameras[i]);
+    }
+    out.writeCameras(names, cams);
+  }
+
+  nlohmann::json metrics;
+  if (spec.task == Task::Render) {
+    march.storage = storageFor(spec, plan, medium, env, lights, {.solves = false}, warnings, report);
+    progress.update(0.05, "in-scatter");
+    // One in-scatter field for the views and the novel ring; the cameras one
+    // at a time, so that a stop (the wall-clock limit) is honoured between them.
+    DeviceScene scene(ctx, medium, env, march.storage);
+    scene.computeInscatter(sampleLightDirections(env, lights, lightDirections, kJobLightSeed), march);
+    auto renderEach = [&](const std::vector<Camera>& cams, double from, double to, const std::string& what) {
+      return renderViews(scene, cams, march, [&](size_t i) {
+        stopPoint();
+        progress.update(from + (to - from) * double(i) / double(cams.size()), fmt::format("{} {}/{}", what, i + 1, cams.size()));
+      });
+    };
+    const auto imgs = renderEach(viewCams, 0.1, 0.5, "rendering view");
+    for (size_t i = 0; i < imgs.size(); ++i) {
+      out.writeRender("views", viewNames[i], imgs[i], viewCams[i]);
+      out.writePreview("views", viewNames[i], imgs[i]);
+    }
+    if (!ring.cameras.empty())
+      out.writeNovelViews(renderEach(ring.cameras, 0.5, 0.9, "novel view"), ring.cameras, ring.azimuthsDeg,
+                          "input volume");
+  } else {
+    const SolveSpec& sv = *spec.solve;
+    const std::vector<TargetView> targets = loadTargets(spec, viewCams, colour, warnings);
+    StylizeSettings ss = stylizeSettingsFor(spec);
+    {
+      double targetMax = 0.0;
+      for (const auto& t : targets)
+        for (size_t i = 0; i < t.target.rgba.size(); ++i)
+          if (i % 4 != 3 && std::isfinite(t.target.rgba[i])) targetMax = std::max(targetMax, std::fabs(double(t.target.rgba[i])));
+      march.storage = storageFor(spec, plan, solveMedium, env, lights, {.targetMax = targetMax, .unknowns = ss.unknowns},
+                                 warnings,
+                                 report);
+      ss.march.storage = march.storage;
+    }
+    nlohmann::json log = nlohmann::json::array();
+    std::vector<report::ConvergencePoint> convergence;
+    Clock::time_point solveStarted{};
+    ss.onIteration = [&](const solve::IterationRecord& r) {
+      if (stop.load()) throw StopRequested();
+      if (r.iteration == 0) solveStarted = Clock::now();
+      const double elapsed = r.iteration == 0 ? 0.0 : secondsSince(solveStarted);
+      spdlog::info("job {}: {}", spec.jobId, solve::describe(r));
+      convergence.push_back({r.iteration, elapsed, r.objective.total(), r.residualNorm, r.projectedGradientNorm});
+      log.push_back({{"iteration", r.iteration},
+                     {"seconds_elapsed", elapsed},
+                     {"objective", r.objective.total()},
+                     {"data", r.objective.data},
+                     {"laplacian", r.objective.laplacian},
+                     {"magnitude", r.objective.magnitude},
+                     {"prior", r.objective.prior},
+                     {"residual_norm", r.residualNorm},
+                     {"projected_gradient_norm", r.projectedGradientNorm},
+                     {"seconds_W", r.seconds.applyW},
+                     {"seconds_Wt", r.seconds.applyWt},
+                     {"seconds_laplacian", r.seconds.applyLaplacian},
+                     {"seconds_vector", r.seconds.vector}});
+      progress.update(0.1 + 0.7 * double(r.iteration) / std::max(1, sv.maxIterations),
+                      fmt::format("solve {}/{}", r.iteration, sv.maxIterations));
+    };
+    stopPoint();
+    progress.update(0.05, "in-scatter and set-up");
+    ss.march = march;
+    ss.lightDirections = lightDirections;
+    // render.auto knows the model's own error (its accuracy, relative to what
+    // the unknowns change): the solve stops there instead of fitting it.
+    if (plan.automatic && !plan.accuracyRelativeTo.empty()) ss.modelError = plan.accuracy;
+    StylizeResult res = stylize(ctx, solveMedium, env, lights, targets, ss);
+    if (res.matchedWithinModelError)
+      spdlog::info("job {}: the targets already match the volume within the model's own error (relative residual "
+                   "{:.3g} <= render.accuracy {:.3g}): the volume is returned unchanged",
+                   spec.jobId, res.initialRelativeResidual, ss.modelError);
+    if (solveFactor > 1)
+      moveResultOntoInputGrid(res, medium, solveFactor, march.basis, ss.unknowns, ctx, env, lights, targets, march,
+                              lightDirections);
+    warnings.insert(warnings.end(), res.warnings.begin(), res.warnings.end());
+    for (const auto& w : res.warnings) spdlog::warn("job {}: {}", spec.jobId, w);
+    progress.update(0.8, "writing renders and reports");
+
+    const std::string unknowns(toString(sv.unknowns));
+    nlohmann::json perView = nlohmann::json::array();
+    if (spec.outputs.wants(RenderKind::Targets)) {
+      std::vector<report::ContactSheetRow> rows;
+      for (size_t i = 0; i < targets.size(); ++i) {
+        out.writeRender("views", viewNames[i] + "_original", res.originalRenders[i], viewCams[i]);
+        out.writeRender("views", viewNames[i] + "_result", res.resultRenders[i], viewCams[i]);
+        out.writePreview("views", viewNames[i] + "_result", res.resultRenders[i]);
+        report::ContactSheetRow row;
+        row.viewName = viewNames[i];
+        row.originalDisplay = out.display(res.originalRenders[i]);
+        row.targetDisplay = out.display(targets[i].target);
+        row.resultDisplay = out.display(res.resultRenders[i]);
+        row.targetLinear = targets[i].target;
+        row.resultLinear = res.resultRenders[i];
+        row.originalLinear = res.originalRenders[i];
+        row.weight = targets[i].weight;
+        rows.push_back(std::move(row));
+      }
+      report::ContactSheetOptions opt;
+      opt.unknowns = unknowns;
+      opt.iterations = std::to_string(res.report.solution.iteration);
+      opt.notes.push_back(fmt::format("solver {}: stopped on {}{}", toString(sv.method), res.report.stopMessage,
+                                      res.report.converged() ? " (converged)" : " (tolerance not reached)"));
+      opt.residualBefore = fmt::format("{:.4g}", res.initialTargetResidual);
+      opt.residualAfter = fmt::format("{:.4g}", res.finalTargetResidual);
+      for (const auto& s : out.writeContactSheet(rows, opt))
+        perView.push_back({{"view", s.viewName},
+                           {"weighted_relative_rms", s.weightedRelativeRms},
+                           {"original_weighted_relative_rms", s.originalWeightedRelativeRms},
+                           {"max_pixel_error", s.maxPixelError},
+                           {"masked_fraction", s.maskedFraction}});
+    }
+    out.writeConvergencePlot(convergence, fmt::format("job {} · {} · {} · {}", spec.jobId, unknowns,
+                                                      toString(sv.method), res.report.stopMessage));
+    if (!ring.cameras.empty()) {
+      progress.update(0.9, "novel views");
+      out.writeNovelViews(renderViews(ctx, res.medium, env, lights, ring.cameras, march, lightDirections),
+                          ring.cameras, ring.azimuthsDeg, "result");
+    }
+    if (spec.outputs.wants(RenderKind::Volume)) out.writeVolume(res.medium, unknowns);
+    metrics = {{"iterations", res.report.solution.iteration},
+               {"stop_reason", res.report.stopMessage},
+               {"converged", res.report.converged()},
+               {"objective", res.report.solution.objective.total()},
+               {"initial_relative_residual", res.initialRelativeResidual},
+               {"final_relative_residual", res.finalRelativeResidual},
+               {"initial_target_residual", res.initialTargetResidual},
+               {"final_target_residual", res.finalTargetResidual},
+               {"free_unknowns", res.freeUnknowns},
+               {"total_unknowns", res.totalUnknowns},
+               {"masked_pixels", res.maskedPixels},
+               {"qo_variation", res.qoVariation},
+               // The weights as given, how they were read, and what the solve used (DESIGN: scale-free weights).
+               {"regularization",
+                {{"scale", toString(sv.regularization.scale)},
+                 {"given", {{"laplacian", sv.regularization.laplacian},
+                            {"magnitude", sv.regularization.magnitude},
+                            {"prior", sv.regularization.prior}}},
+                 {"data_curvature", res.dataCurvature},
+                 {"effective", {{"laplacian", res.effectiveRegularisation.laplacian},
+                                {"magnitude", res.effectiveRegularisation.magnitude},
+                                {"prior", res.effectiveRegularisation.prior}}}}},
+               // Shares of the final squared residual that the unknowns' bounds make unreachable, by cause.
+               {"unreachable",
+                res.reach.measured
+                    ? nlohmann::json{{"darker_than_reachable", res.reach.share(res.reach.darkerThanReachable)},
+                                     {"brighter_without_density", res.reach.share(res.reach.brighterWithoutDensity)},
+                                     {"brighter_than_albedo_1", res.reach.share(res.reach.brighterThanAlbedoOne)},
+                                     {"channels", {{"darker", res.reach.darkerChannels},
+                                                   {"without_density", res.reach.emptyChannels},
+                                                   {"albedo_1", res.reach.albedoChannels}}}}
+                    : nlohmann::json(nullptr)},
+               {"seconds_inscatter", res.inscatterSeconds},
+               {"seconds_W", res.report.seconds.applyW},
+               {"seconds_Wt", res.report.seconds.applyWt},
+               {"seconds_vector", res.report.seconds.vector}};
+    {
+      const CoverageSummary& c = res.coverage;
+      nlohmann::json only = nlohmann::json::object();
+      for (size_t v = 0; v < c.seenOnlyBy.size() && v < viewNames.size(); ++v) only[viewNames[v]] = c.seenOnlyBy[v];
+      metrics["coverage"] = {{"voxels", c.voxels},
+                             {"seen_by_none", c.seenByNone},
+                             {"seen_by_one", c.seenByOne},
+                             {"seen_by_two_or_more", c.seenByTwoOrMore},
+                             {"hidden_by_optical_depth", c.hiddenByOpticalDepth},
+                             {"seen_only_by", only},
+                             {"unseen_held", res.unseenVoxelsHeld},
+                             {"seconds", res.coverageSeconds}};
+      if (sv.unknowns == Unknowns::Extinction) {
+        nlohmann::json rejected = nlohmann::json::array();
+        for (size_t v = 0; v < res.logDomainRejected.size() && v < viewNames.size(); ++v)
+          rejected.push_back({{"view", viewNames[v]},
+                              {"at_or_beyond_qo", res.logDomainRejected[v].atOrBeyondQo},
+                              {"beyond_background", res.logDomainRejected[v].beyondBackground},
+                              {"background_at_qo", res.logDomainRejected[v].backgroundAtQo}});
+        metrics["log_domain_rejected"] = rejected;
+        metrics["qo_mean_luminance"] = res.qoMeanLuminance;
+      }
+      nlohmann::json noise = nlohmann::json::array();
+      for (size_t v = 0; v < res.targetNoiseEstimate.size() && v < viewNames.size(); ++v)
+        noise.push_back({{"view", viewNames[v]}, {"sigma", res.targetNoiseEstimate[v]}});
+      metrics["target_noise_estimate"] = noise;
+      metrics["discrepancy_level"] = res.discrepancyLevel;
+      metrics["model_error_level"] = res.modelErrorLevel;
+      metrics["stopped_at_model_error"] = res.stoppedAtModelError;
+      metrics["matched_within_model_error"] = res.matchedWithinModelError;
+      metrics["solution_discarded"] = res.solutionDiscarded;
+      metrics["stop_reason_code"] = std::string(solve::name(res.report.stopReason));
+    }
+    report["views"] = perView;
+    report["solver_log"] = log;
+  }
+  const double seconds = secondsSince(started);
+  metrics["seconds_total"] = seconds;
+  metrics["settings"] = report["settings"];
+  // Measured peak of Vulkan buffers, beside the estimate (jobs/guards/resource_limits.hpp).
+  metrics["memory_measured"]["device_peak_bytes"] = vk::DeviceBuffer::peakBytes();
+  report["metrics"] = metrics;
+  report["warnings"] = warnings;
+  out.writeJson("report.json", report);
+  progress.update(1.0, "done");
+  JobOutcome o = JobOutcome::done(
+      spec.task == Task::Render ? fmt::format("rendered {} views in {:.1f} s", spec.views.size(), seconds)
+                                : fmt::format("stylized in {} iterations, target residual {:.3g} -> {:.3g}, {:.1f} s",
+                                              metrics.value("iterations", 0), metrics.value("initial_target_residual", 0.0),
+                                              metrics.value("final_target_residual", 0.0), seconds),
+      metrics);
+  o.outputs = out.written();
+  o.device = device;
+  return o;
+}
+
+}  // namespace
+
+JobExecutor makeEngineExecutor() {
+  return [](const JobSpec& spec, const fs::path& outDir, ProgressSink& progress, const std::atomic<bool>& stop) {
+    try {
+      return execute(spec, outDir, progress, stop);
+    } catch (const StopRequested&) {
+      return JobOutcome::retry(ExitCode::Failure, "stopped at a phase or solver-iteration boundary on request; retry later");
+    } catch (const Interrupted&) {
+      return JobOutcome::retry(ExitCode::Failure, "stopped between device submissions on request; retry later");
+    } catch (const InputError& e) {
+      return JobOutcome::retry(ExitCode::MissingInput, e.what());
+    } catch (const OutputError& e) {
+      // Disk full, quota, permissions: nothing is published (the staging
+      // directory is discarded); another attempt, maybe on another node, may work.
+      return JobOutcome::retry(ExitCode::Failure, std::string("cannot write the job's outputs: ") + e.what());
+    } catch (const SettingError& e) {
+      return JobOutcome::failed(ExitCode::InvalidSpec, e.what());
+    } catch (const vk::NoUsableDevice& e) {
+      return JobOutcome::retry(ExitCode::NoDevice, e.what());
+    } catch (const vk::DeviceFault& e) {
+      // Device lost or out of device memory: the device failed this job, not the
+      // spec; retry (exit 4: preferably on another node). The attempt limit
+      // bounds a job that exhausts every device it meets.
+      return JobOutcome::retry(ExitCode::NoDevice, std::string("device fault, retry on another device: ") + e.what());
+    } catch (const ::vk::DeviceLostError& e) {  // raised where the engine does not translate it
+      return JobOutcome::retry(ExitCode::NoDevice, std::string("device fault, retry on another device: Vulkan device lost: ") + e.what());
+    } catch (const ::vk::OutOfDeviceMemoryError& e) {
+      return JobOutcome::retry(ExitCode::NoDevice, std::string("device fault, retry on another device: out of device memory: ") + e.what());
+    }
+  };
+}
+
+}  // namespace volstyle::jobs
