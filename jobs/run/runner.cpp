@@ -157,24 +157,42 @@ StylizeSettings stylizeSettingsFor(const JobSpec& spec) {
   return ss;
 }
 
-JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& progress, const std::atomic<bool>& stop) {
-  const auto started = Clock::now();
-  nlohmann::json report;
-  report["job_id"] = spec.jobId;
-  if (spec.frame) report["frame"] = *spec.frame;  // one frame of a frame job (jobs/farm/frame_jobs.hpp)
-  report["software"] = softwareVersion();
+// What a job's phases share: the spec, the report as it grows, the warnings
+// and metrics, and where it may stop. execute() below runs the phases in
+// order, the same phases its progress lines name: loading, device, choosing
+// settings, in-scatter and the render or the solve, writing, done.
+struct JobRun {
+  const JobSpec& spec;
+  ProgressSink& progress;
+  const std::atomic<bool>& stop;
+  Clock::time_point started = Clock::now();
+  nlohmann::json report, metrics;
   std::vector<std::string> warnings;
   // A stop (SIGTERM, the wall-clock limit) is honoured at every solver
   // iteration and before each expensive phase (the settings chooser, the
   // in-scatter and set-up, each rendered camera of a render job), so that a
   // render job does not run on until the hard exit. Work already finished
   // (a completed solve, the last render) is written out, not discarded.
-  auto stopPoint = [&] {
+  void stopPoint() const {
     if (stop.load()) throw StopRequested();
-  };
+  }
+};
 
+// Phase "loading": the colour config, the volume and its lighting.
+struct LoadedScene {
+  ColourConfig colour;
+  Medium medium;
+  EnvironmentMap env;
+  std::vector<volstyle::DirectionalLight> lights;
+};
+
+LoadedScene loadScene(JobRun& run) {
+  const JobSpec& spec = run.spec;
+  auto& warnings = run.warnings;
+  auto& report = run.report;
+  auto& progress = run.progress;
   progress.update(0.0, "loading");
-  const ColourConfig colour = ColourConfig::fromEnvironment();
+  ColourConfig colour = ColourConfig::fromEnvironment();
   if (!colour.notice().empty()) {
     spdlog::warn("job {}: {}", spec.jobId, colour.notice());
     warnings.push_back(colour.notice());
@@ -185,246 +203,298 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
                       {"view", colour.defaultView()}};
   Medium medium = readVdb(spec.volume.file, vdbReadOptionsFor(spec));
   warnings.insert(warnings.end(), medium.warnings.begin(), medium.warnings.end());
-  const EnvironmentMap env = environmentFor(spec, colour, &warnings);
-  const std::vector<volstyle::DirectionalLight> lights = lightsFor(spec);
+  EnvironmentMap env = environmentFor(spec, colour, &warnings);
+  std::vector<volstyle::DirectionalLight> lights = lightsFor(spec);
+  return {std::move(colour), std::move(medium), std::move(env), std::move(lights)};
+}
 
-  vk::Context ctx({.deviceSelector = spec.device == "auto" ? "" : spec.device,
-                   .allowCpu = spec.allowCpuFallback,
-                   .validation = vk::validationRequestedByEnvironment()});
-  ctx.setStopFlag(&stop);  // long device phases stop between their submissions (core/errors.hpp Interrupted)
-  const std::string device = fmt::format("{} ({}, {})", ctx.selected().name, ctx.selected().type, ctx.selected().uuid);
-  spdlog::info("job {}: device {} — {}", spec.jobId, device, ctx.selectionReason());
-  if (ctx.selected().type == "cpu" && spec.device == "auto") spdlog::info("job {}: running on the CPU (lavapipe)", spec.jobId);
-  report["device"] = {{"name", ctx.selected().name}, {"type", ctx.selected().type}, {"uuid", ctx.selected().uuid},
-                      {"why", ctx.selectionReason()}};
-
+// Phase "choosing settings": the target views, the solve grid and render.auto
+// (jobs/run/auto_plan.hpp: the cheapest settings meeting render.accuracy on
+// that grid; given fields are kept; logged per knob and recorded in
+// report.json and result.json's metrics.settings), and the novel-view ring.
+struct JobPlan {
   std::vector<Camera> viewCams;
   std::vector<std::string> viewNames;
+  int solveFactor = 1;  // the solve grid is this many times coarser than the input
+  Medium coarseMedium;  // that grid, when solveFactor > 1
+  AutoPlan settings;
+  NovelRing ring;
+  const Medium& solveMedium(const Medium& input) const { return solveFactor > 1 ? coarseMedium : input; }
+};
+
+JobPlan planJob(JobRun& run, const LoadedScene& scene, const vk::Context& ctx) {
+  const JobSpec& spec = run.spec;
+  JobPlan plan;
   for (const auto& v : spec.views) {
-    viewCams.push_back(toCamera(v.camera));
-    viewNames.push_back(v.name);
+    plan.viewCams.push_back(toCamera(v.camera));
+    plan.viewNames.push_back(v.name);
   }
-  // render.auto (jobs/run/auto_plan.hpp): the solve grid, then the cheapest settings
-  // meeting render.accuracy on it; given fields are kept. Logged per knob and
-  // recorded in report.json and result.json (metrics.settings).
-  stopPoint();
-  progress.update(0.02, "choosing settings");
-  const autoset::KnobChoice coarsening = solveCoarseningFor(spec, viewCams, medium.grid);
-  const int solveFactor = int(coarsening.value);
-  const Medium coarseMedium = solveFactor > 1 ? coarsenMedium(medium, solveFactor) : Medium{};
-  const Medium& solveMedium = solveFactor > 1 ? coarseMedium : medium;
-  const AutoPlan plan = planSettings(spec, ctx, solveMedium, env, lights, viewCams, coarsening);
-  for (const auto& c : plan.choices) spdlog::info("job {}: auto: {}", spec.jobId, autoset::describe(c));
-  if (!plan.automatic) spdlog::info("job {}: render.auto is off: the spec's settings are used as given", spec.jobId);
-  report["settings"] = plan.toJson();
-  stopPoint();
+  run.stopPoint();
+  run.progress.update(0.02, "choosing settings");
+  const autoset::KnobChoice coarsening = solveCoarseningFor(spec, plan.viewCams, scene.medium.grid);
+  plan.solveFactor = int(coarsening.value);
+  if (plan.solveFactor > 1) plan.coarseMedium = coarsenMedium(scene.medium, plan.solveFactor);
+  plan.settings = planSettings(spec, ctx, plan.solveMedium(scene.medium), scene.env, scene.lights, plan.viewCams,
+                               coarsening);
+  for (const auto& c : plan.settings.choices) spdlog::info("job {}: auto: {}", spec.jobId, autoset::describe(c));
+  if (!plan.settings.automatic)
+    spdlog::info("job {}: render.auto is off: the spec's settings are used as given", spec.jobId);
+  run.report["settings"] = plan.settings.toJson();
+  run.stopPoint();
+  plan.ring = novelRingFor(spec, scene.medium, plan.viewCams);
+  return plan;
+}
+
+// cameras.json: the target views, then the novel ring.
+void writeCameras(JobOutputs& out, const JobPlan& plan) {
+  std::vector<std::string> names = plan.viewNames;
+  std::vector<Camera> cams = plan.viewCams;
+  for (size_t i = 0; i < plan.ring.cameras.size(); ++i) {
+    names.push_back(fmt::format("novel_{:02d}", i));
+    cams.push_back(plan.ring.cameras[i]);
+  }
+  out.writeCameras(names, cams);
+}
+
+// A render job: "in-scatter", then each view and the novel ring.
+void renderPhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan, vk::Context& ctx, JobOutputs& out) {
+  const JobSpec& spec = run.spec;
+  auto& warnings = run.warnings;
+  auto& report = run.report;
+  auto& progress = run.progress;
+  auto stopPoint = [&] { run.stopPoint(); };
+  const Medium& medium = loaded.medium;
+  const EnvironmentMap& env = loaded.env;
+  const auto& lights = loaded.lights;
+  const AutoPlan& plan = jobPlan.settings;
+  MarchSettings march = plan.march;  // .storage: decided here
+  const int lightDirections = plan.lightDirections;
+  const auto& viewCams = jobPlan.viewCams;
+  const auto& viewNames = jobPlan.viewNames;
+  const NovelRing& ring = jobPlan.ring;
+  march.storage = storageFor(spec, plan, medium, env, lights, {.solves = false}, warnings, report);
+  progress.update(0.05, "in-scatter");
+  // One in-scatter field for the views and the novel ring; the cameras one
+  // at a time, so that a stop (the wall-clock limit) is honoured between them.
+  DeviceScene scene(ctx, medium, env, march.storage);
+  scene.computeInscatter(sampleLightDirections(env, lights, lightDirections, kJobLightSeed), march);
+  auto renderEach = [&](const std::vector<Camera>& cams, double from, double to, const std::string& what) {
+    return renderViews(scene, cams, march, [&](size_t i) {
+      stopPoint();
+      progress.update(from + (to - from) * double(i) / double(cams.size()), fmt::format("{} {}/{}", what, i + 1, cams.size()));
+    });
+  };
+  const auto imgs = renderEach(viewCams, 0.1, 0.5, "rendering view");
+  for (size_t i = 0; i < imgs.size(); ++i) {
+    out.writeRender("views", viewNames[i], imgs[i], viewCams[i]);
+    out.writePreview("views", viewNames[i], imgs[i]);
+  }
+  if (!ring.cameras.empty())
+    out.writeNovelViews(renderEach(ring.cameras, 0.5, 0.9, "novel view"), ring.cameras, ring.azimuthsDeg,
+                        "input volume");
+}
+
+// A stylize job: the targets, "in-scatter and set-up", the solve, then
+// "writing renders and reports" and the novel views of the result.
+void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan, vk::Context& ctx, JobOutputs& out) {
+  const JobSpec& spec = run.spec;
+  auto& warnings = run.warnings;
+  auto& report = run.report;
+  auto& metrics = run.metrics;
+  auto& progress = run.progress;
+  const std::atomic<bool>& stop = run.stop;
+  auto stopPoint = [&] { run.stopPoint(); };
+  const ColourConfig& colour = loaded.colour;
+  const Medium& medium = loaded.medium;
+  const EnvironmentMap& env = loaded.env;
+  const auto& lights = loaded.lights;
+  const AutoPlan& plan = jobPlan.settings;
   MarchSettings march = plan.march;  // .storage: decided below, once the targets are known
   const int lightDirections = plan.lightDirections;
-  const NovelRing ring = novelRingFor(spec, medium, viewCams);
-  JobOutputs out(spec, outDir, colour);
+  const auto& viewCams = jobPlan.viewCams;
+  const auto& viewNames = jobPlan.viewNames;
+  const NovelRing& ring = jobPlan.ring;
+  const int solveFactor = jobPlan.solveFactor;
+  const Medium& solveMedium = jobPlan.solveMedium(medium);
+  const SolveSpec& sv = *spec.solve;
+  const std::vector<TargetView> targets = loadTargets(spec, viewCams, colour, warnings);
+  StylizeSettings ss = stylizeSettingsFor(spec);
   {
-    std::vector<std::string> names = viewNames;
-    std::vector<Camera> cams = viewCams;
-    for (size_t i = 0; i < ring.cameras.size(); ++i) {
-      names.push_back(fmt::format("novel_{:02d}", i));
-      cams.push_back(ring.cameras[i]);
-    }
-    out.writeCameras(names, cams);
+    double targetMax = 0.0;
+    for (const auto& t : targets)
+      for (size_t i = 0; i < t.target.rgba.size(); ++i)
+        if (i % 4 != 3 && std::isfinite(t.target.rgba[i])) targetMax = std::max(targetMax, std::fabs(double(t.target.rgba[i])));
+    march.storage = storageFor(spec, plan, solveMedium, env, lights, {.targetMax = targetMax, .unknowns = ss.unknowns},
+                               warnings,
+                               report);
+    ss.march.storage = march.storage;
   }
+  nlohmann::json log = nlohmann::json::array();
+  std::vector<report::ConvergencePoint> convergence;
+  Clock::time_point solveStarted{};
+  ss.onIteration = [&](const solve::IterationRecord& r) {
+    if (stop.load()) throw StopRequested();
+    if (r.iteration == 0) solveStarted = Clock::now();
+    const double elapsed = r.iteration == 0 ? 0.0 : secondsSince(solveStarted);
+    spdlog::info("job {}: {}", spec.jobId, solve::describe(r));
+    convergence.push_back({r.iteration, elapsed, r.objective.total(), r.residualNorm, r.projectedGradientNorm});
+    log.push_back({{"iteration", r.iteration},
+                   {"seconds_elapsed", elapsed},
+                   {"objective", r.objective.total()},
+                   {"data", r.objective.data},
+                   {"laplacian", r.objective.laplacian},
+                   {"magnitude", r.objective.magnitude},
+                   {"prior", r.objective.prior},
+                   {"residual_norm", r.residualNorm},
+                   {"projected_gradient_norm", r.projectedGradientNorm},
+                   {"seconds_W", r.seconds.applyW},
+                   {"seconds_Wt", r.seconds.applyWt},
+                   {"seconds_laplacian", r.seconds.applyLaplacian},
+                   {"seconds_vector", r.seconds.vector}});
+    progress.update(0.1 + 0.7 * double(r.iteration) / std::max(1, sv.maxIterations),
+                    fmt::format("solve {}/{}", r.iteration, sv.maxIterations));
+  };
+  stopPoint();
+  progress.update(0.05, "in-scatter and set-up");
+  ss.march = march;
+  ss.lightDirections = lightDirections;
+  // render.auto knows the model's own error (its accuracy, relative to what
+  // the unknowns change): the solve stops there instead of fitting it.
+  if (plan.automatic && !plan.accuracyRelativeTo.empty()) ss.modelError = plan.accuracy;
+  StylizeResult res = stylize(ctx, solveMedium, env, lights, targets, ss);
+  if (res.matchedWithinModelError)
+    spdlog::info("job {}: the targets already match the volume within the model's own error (relative residual "
+                 "{:.3g} <= render.accuracy {:.3g}): the volume is returned unchanged",
+                 spec.jobId, res.initialRelativeResidual, ss.modelError);
+  if (solveFactor > 1)
+    moveResultOntoInputGrid(res, medium, solveFactor, march.basis, ss.unknowns, ctx, env, lights, targets, march,
+                            lightDirections);
+  warnings.insert(warnings.end(), res.warnings.begin(), res.warnings.end());
+  for (const auto& w : res.warnings) spdlog::warn("job {}: {}", spec.jobId, w);
+  progress.update(0.8, "writing renders and reports");
 
-  nlohmann::json metrics;
-  if (spec.task == Task::Render) {
-    march.storage = storageFor(spec, plan, medium, env, lights, {.solves = false}, warnings, report);
-    progress.update(0.05, "in-scatter");
-    // One in-scatter field for the views and the novel ring; the cameras one
-    // at a time, so that a stop (the wall-clock limit) is honoured between them.
-    DeviceScene scene(ctx, medium, env, march.storage);
-    scene.computeInscatter(sampleLightDirections(env, lights, lightDirections, kJobLightSeed), march);
-    auto renderEach = [&](const std::vector<Camera>& cams, double from, double to, const std::string& what) {
-      return renderViews(scene, cams, march, [&](size_t i) {
-        stopPoint();
-        progress.update(from + (to - from) * double(i) / double(cams.size()), fmt::format("{} {}/{}", what, i + 1, cams.size()));
-      });
-    };
-    const auto imgs = renderEach(viewCams, 0.1, 0.5, "rendering view");
-    for (size_t i = 0; i < imgs.size(); ++i) {
-      out.writeRender("views", viewNames[i], imgs[i], viewCams[i]);
-      out.writePreview("views", viewNames[i], imgs[i]);
+  const std::string unknowns(toString(sv.unknowns));
+  nlohmann::json perView = nlohmann::json::array();
+  if (spec.outputs.wants(RenderKind::Targets)) {
+    std::vector<report::ContactSheetRow> rows;
+    for (size_t i = 0; i < targets.size(); ++i) {
+      out.writeRender("views", viewNames[i] + "_original", res.originalRenders[i], viewCams[i]);
+      out.writeRender("views", viewNames[i] + "_result", res.resultRenders[i], viewCams[i]);
+      out.writePreview("views", viewNames[i] + "_result", res.resultRenders[i]);
+      report::ContactSheetRow row;
+      row.viewName = viewNames[i];
+      row.originalDisplay = out.display(res.originalRenders[i]);
+      row.targetDisplay = out.display(targets[i].target);
+      row.resultDisplay = out.display(res.resultRenders[i]);
+      row.targetLinear = targets[i].target;
+      row.resultLinear = res.resultRenders[i];
+      row.originalLinear = res.originalRenders[i];
+      row.weight = targets[i].weight;
+      rows.push_back(std::move(row));
     }
-    if (!ring.cameras.empty())
-      out.writeNovelViews(renderEach(ring.cameras, 0.5, 0.9, "novel view"), ring.cameras, ring.azimuthsDeg,
-                          "input volume");
-  } else {
-    const SolveSpec& sv = *spec.solve;
-    const std::vector<TargetView> targets = loadTargets(spec, viewCams, colour, warnings);
-    StylizeSettings ss = stylizeSettingsFor(spec);
-    {
-      double targetMax = 0.0;
-      for (const auto& t : targets)
-        for (size_t i = 0; i < t.target.rgba.size(); ++i)
-          if (i % 4 != 3 && std::isfinite(t.target.rgba[i])) targetMax = std::max(targetMax, std::fabs(double(t.target.rgba[i])));
-      march.storage = storageFor(spec, plan, solveMedium, env, lights, {.targetMax = targetMax, .unknowns = ss.unknowns},
-                                 warnings,
-                                 report);
-      ss.march.storage = march.storage;
-    }
-    nlohmann::json log = nlohmann::json::array();
-    std::vector<report::ConvergencePoint> convergence;
-    Clock::time_point solveStarted{};
-    ss.onIteration = [&](const solve::IterationRecord& r) {
-      if (stop.load()) throw StopRequested();
-      if (r.iteration == 0) solveStarted = Clock::now();
-      const double elapsed = r.iteration == 0 ? 0.0 : secondsSince(solveStarted);
-      spdlog::info("job {}: {}", spec.jobId, solve::describe(r));
-      convergence.push_back({r.iteration, elapsed, r.objective.total(), r.residualNorm, r.projectedGradientNorm});
-      log.push_back({{"iteration", r.iteration},
-                     {"seconds_elapsed", elapsed},
-                     {"objective", r.objective.total()},
-                     {"data", r.objective.data},
-                     {"laplacian", r.objective.laplacian},
-                     {"magnitude", r.objective.magnitude},
-                     {"prior", r.objective.prior},
-                     {"residual_norm", r.residualNorm},
-                     {"projected_gradient_norm", r.projectedGradientNorm},
-                     {"seconds_W", r.seconds.applyW},
-                     {"seconds_Wt", r.seconds.applyWt},
-                     {"seconds_laplacian", r.seconds.applyLaplacian},
-                     {"seconds_vector", r.seconds.vector}});
-      progress.update(0.1 + 0.7 * double(r.iteration) / std::max(1, sv.maxIterations),
-                      fmt::format("solve {}/{}", r.iteration, sv.maxIterations));
-    };
-    stopPoint();
-    progress.update(0.05, "in-scatter and set-up");
-    ss.march = march;
-    ss.lightDirections = lightDirections;
-    // render.auto knows the model's own error (its accuracy, relative to what
-    // the unknowns change): the solve stops there instead of fitting it.
-    if (plan.automatic && !plan.accuracyRelativeTo.empty()) ss.modelError = plan.accuracy;
-    StylizeResult res = stylize(ctx, solveMedium, env, lights, targets, ss);
-    if (res.matchedWithinModelError)
-      spdlog::info("job {}: the targets already match the volume within the model's own error (relative residual "
-                   "{:.3g} <= render.accuracy {:.3g}): the volume is returned unchanged",
-                   spec.jobId, res.initialRelativeResidual, ss.modelError);
-    if (solveFactor > 1)
-      moveResultOntoInputGrid(res, medium, solveFactor, march.basis, ss.unknowns, ctx, env, lights, targets, march,
-                              lightDirections);
-    warnings.insert(warnings.end(), res.warnings.begin(), res.warnings.end());
-    for (const auto& w : res.warnings) spdlog::warn("job {}: {}", spec.jobId, w);
-    progress.update(0.8, "writing renders and reports");
-
-    const std::string unknowns(toString(sv.unknowns));
-    nlohmann::json perView = nlohmann::json::array();
-    if (spec.outputs.wants(RenderKind::Targets)) {
-      std::vector<report::ContactSheetRow> rows;
-      for (size_t i = 0; i < targets.size(); ++i) {
-        out.writeRender("views", viewNames[i] + "_original", res.originalRenders[i], viewCams[i]);
-        out.writeRender("views", viewNames[i] + "_result", res.resultRenders[i], viewCams[i]);
-        out.writePreview("views", viewNames[i] + "_result", res.resultRenders[i]);
-        report::ContactSheetRow row;
-        row.viewName = viewNames[i];
-        row.originalDisplay = out.display(res.originalRenders[i]);
-        row.targetDisplay = out.display(targets[i].target);
-        row.resultDisplay = out.display(res.resultRenders[i]);
-        row.targetLinear = targets[i].target;
-        row.resultLinear = res.resultRenders[i];
-        row.originalLinear = res.originalRenders[i];
-        row.weight = targets[i].weight;
-        rows.push_back(std::move(row));
-      }
-      report::ContactSheetOptions opt;
-      opt.unknowns = unknowns;
-      opt.iterations = std::to_string(res.report.solution.iteration);
-      opt.notes.push_back(fmt::format("solver {}: stopped on {}{}", toString(sv.method), res.report.stopMessage,
-                                      res.report.converged() ? " (converged)" : " (tolerance not reached)"));
-      opt.residualBefore = fmt::format("{:.4g}", res.initialTargetResidual);
-      opt.residualAfter = fmt::format("{:.4g}", res.finalTargetResidual);
-      for (const auto& s : out.writeContactSheet(rows, opt))
-        perView.push_back({{"view", s.viewName},
-                           {"weighted_relative_rms", s.weightedRelativeRms},
-                           {"original_weighted_relative_rms", s.originalWeightedRelativeRms},
-                           {"max_pixel_error", s.maxPixelError},
-                           {"masked_fraction", s.maskedFraction}});
-    }
-    out.writeConvergencePlot(convergence, fmt::format("job {} · {} · {} · {}", spec.jobId, unknowns,
-                                                      toString(sv.method), res.report.stopMessage));
-    if (!ring.cameras.empty()) {
-      progress.update(0.9, "novel views");
-      out.writeNovelViews(renderViews(ctx, res.medium, env, lights, ring.cameras, march, lightDirections),
-                          ring.cameras, ring.azimuthsDeg, "result");
-    }
-    if (spec.outputs.wants(RenderKind::Volume)) out.writeVolume(res.medium, unknowns);
-    metrics = {{"iterations", res.report.solution.iteration},
-               {"stop_reason", res.report.stopMessage},
-               {"converged", res.report.converged()},
-               {"objective", res.report.solution.objective.total()},
-               {"initial_relative_residual", res.initialRelativeResidual},
-               {"final_relative_residual", res.finalRelativeResidual},
-               {"initial_target_residual", res.initialTargetResidual},
-               {"final_target_residual", res.finalTargetResidual},
-               {"free_unknowns", res.freeUnknowns},
-               {"total_unknowns", res.totalUnknowns},
-               {"masked_pixels", res.maskedPixels},
-               {"qo_variation", res.qoVariation},
-               // The weights as given, how they were read, and what the solve used (DESIGN: scale-free weights).
-               {"regularization",
-                {{"scale", toString(sv.regularization.scale)},
-                 {"given", {{"laplacian", sv.regularization.laplacian},
-                            {"magnitude", sv.regularization.magnitude},
-                            {"prior", sv.regularization.prior}}},
-                 {"data_curvature", res.dataCurvature},
-                 {"effective", {{"laplacian", res.effectiveRegularisation.laplacian},
-                                {"magnitude", res.effectiveRegularisation.magnitude},
-                                {"prior", res.effectiveRegularisation.prior}}}}},
-               // Shares of the final squared residual that the unknowns' bounds make unreachable, by cause.
-               {"unreachable",
-                res.reach.measured
-                    ? nlohmann::json{{"darker_than_reachable", res.reach.share(res.reach.darkerThanReachable)},
-                                     {"brighter_without_density", res.reach.share(res.reach.brighterWithoutDensity)},
-                                     {"brighter_than_albedo_1", res.reach.share(res.reach.brighterThanAlbedoOne)},
-                                     {"channels", {{"darker", res.reach.darkerChannels},
-                                                   {"without_density", res.reach.emptyChannels},
-                                                   {"albedo_1", res.reach.albedoChannels}}}}
-                    : nlohmann::json(nullptr)},
-               {"seconds_inscatter", res.inscatterSeconds},
-               {"seconds_W", res.report.seconds.applyW},
-               {"seconds_Wt", res.report.seconds.applyWt},
-               {"seconds_vector", res.report.seconds.vector}};
-    {
-      const CoverageSummary& c = res.coverage;
-      nlohmann::json only = nlohmann::json::object();
-      for (size_t v = 0; v < c.seenOnlyBy.size() && v < viewNames.size(); ++v) only[viewNames[v]] = c.seenOnlyBy[v];
-      metrics["coverage"] = {{"voxels", c.voxels},
-                             {"seen_by_none", c.seenByNone},
-                             {"seen_by_one", c.seenByOne},
-                             {"seen_by_two_or_more", c.seenByTwoOrMore},
-                             {"hidden_by_optical_depth", c.hiddenByOpticalDepth},
-                             {"seen_only_by", only},
-                             {"unseen_held", res.unseenVoxelsHeld},
-                             {"seconds", res.coverageSeconds}};
-      if (sv.unknowns == Unknowns::Extinction) {
-        nlohmann::json rejected = nlohmann::json::array();
-        for (size_t v = 0; v < res.logDomainRejected.size() && v < viewNames.size(); ++v)
-          rejected.push_back({{"view", viewNames[v]},
-                              {"at_or_beyond_qo", res.logDomainRejected[v].atOrBeyondQo},
-                              {"beyond_background", res.logDomainRejected[v].beyondBackground},
-                              {"background_at_qo", res.logDomainRejected[v].backgroundAtQo}});
-        metrics["log_domain_rejected"] = rejected;
-        metrics["qo_mean_luminance"] = res.qoMeanLuminance;
-      }
-      nlohmann::json noise = nlohmann::json::array();
-      for (size_t v = 0; v < res.targetNoiseEstimate.size() && v < viewNames.size(); ++v)
-        noise.push_back({{"view", viewNames[v]}, {"sigma", res.targetNoiseEstimate[v]}});
-      metrics["target_noise_estimate"] = noise;
-      metrics["discrepancy_level"] = res.discrepancyLevel;
-      metrics["model_error_level"] = res.modelErrorLevel;
-      metrics["stopped_at_model_error"] = res.stoppedAtModelError;
-      metrics["matched_within_model_error"] = res.matchedWithinModelError;
-      metrics["solution_discarded"] = res.solutionDiscarded;
-      metrics["stop_reason_code"] = std::string(solve::name(res.report.stopReason));
-    }
-    report["views"] = perView;
-    report["solver_log"] = log;
+    report::ContactSheetOptions opt;
+    opt.unknowns = unknowns;
+    opt.iterations = std::to_string(res.report.solution.iteration);
+    opt.notes.push_back(fmt::format("solver {}: stopped on {}{}", toString(sv.method), res.report.stopMessage,
+                                    res.report.converged() ? " (converged)" : " (tolerance not reached)"));
+    opt.residualBefore = fmt::format("{:.4g}", res.initialTargetResidual);
+    opt.residualAfter = fmt::format("{:.4g}", res.finalTargetResidual);
+    for (const auto& s : out.writeContactSheet(rows, opt))
+      perView.push_back({{"view", s.viewName},
+                         {"weighted_relative_rms", s.weightedRelativeRms},
+                         {"original_weighted_relative_rms", s.originalWeightedRelativeRms},
+                         {"max_pixel_error", s.maxPixelError},
+                         {"masked_fraction", s.maskedFraction}});
   }
+  out.writeConvergencePlot(convergence, fmt::format("job {} · {} · {} · {}", spec.jobId, unknowns,
+                                                    toString(sv.method), res.report.stopMessage));
+  if (!ring.cameras.empty()) {
+    progress.update(0.9, "novel views");
+    out.writeNovelViews(renderViews(ctx, res.medium, env, lights, ring.cameras, march, lightDirections),
+                        ring.cameras, ring.azimuthsDeg, "result");
+  }
+  if (spec.outputs.wants(RenderKind::Volume)) out.writeVolume(res.medium, unknowns);
+  metrics = {{"iterations", res.report.solution.iteration},
+             {"stop_reason", res.report.stopMessage},
+             {"converged", res.report.converged()},
+             {"objective", res.report.solution.objective.total()},
+             {"initial_relative_residual", res.initialRelativeResidual},
+             {"final_relative_residual", res.finalRelativeResidual},
+             {"initial_target_residual", res.initialTargetResidual},
+             {"final_target_residual", res.finalTargetResidual},
+             {"free_unknowns", res.freeUnknowns},
+             {"total_unknowns", res.totalUnknowns},
+             {"masked_pixels", res.maskedPixels},
+             {"qo_variation", res.qoVariation},
+             // The weights as given, how they were read, and what the solve used (DESIGN: scale-free weights).
+             {"regularization",
+              {{"scale", toString(sv.regularization.scale)},
+               {"given", {{"laplacian", sv.regularization.laplacian},
+                          {"magnitude", sv.regularization.magnitude},
+                          {"prior", sv.regularization.prior}}},
+               {"data_curvature", res.dataCurvature},
+               {"effective", {{"laplacian", res.effectiveRegularisation.laplacian},
+                              {"magnitude", res.effectiveRegularisation.magnitude},
+                              {"prior", res.effectiveRegularisation.prior}}}}},
+             // Shares of the final squared residual that the unknowns' bounds make unreachable, by cause.
+             {"unreachable",
+              res.reach.measured
+                  ? nlohmann::json{{"darker_than_reachable", res.reach.share(res.reach.darkerThanReachable)},
+                                   {"brighter_without_density", res.reach.share(res.reach.brighterWithoutDensity)},
+                                   {"brighter_than_albedo_1", res.reach.share(res.reach.brighterThanAlbedoOne)},
+                                   {"channels", {{"darker", res.reach.darkerChannels},
+                                                 {"without_density", res.reach.emptyChannels},
+                                                 {"albedo_1", res.reach.albedoChannels}}}}
+                  : nlohmann::json(nullptr)},
+             {"seconds_inscatter", res.inscatterSeconds},
+             {"seconds_W", res.report.seconds.applyW},
+             {"seconds_Wt", res.report.seconds.applyWt},
+             {"seconds_vector", res.report.seconds.vector}};
+  {
+    const CoverageSummary& c = res.coverage;
+    nlohmann::json only = nlohmann::json::object();
+    for (size_t v = 0; v < c.seenOnlyBy.size() && v < viewNames.size(); ++v) only[viewNames[v]] = c.seenOnlyBy[v];
+    metrics["coverage"] = {{"voxels", c.voxels},
+                           {"seen_by_none", c.seenByNone},
+                           {"seen_by_one", c.seenByOne},
+                           {"seen_by_two_or_more", c.seenByTwoOrMore},
+                           {"hidden_by_optical_depth", c.hiddenByOpticalDepth},
+                           {"seen_only_by", only},
+                           {"unseen_held", res.unseenVoxelsHeld},
+                           {"seconds", res.coverageSeconds}};
+    if (sv.unknowns == Unknowns::Extinction) {
+      nlohmann::json rejected = nlohmann::json::array();
+      for (size_t v = 0; v < res.logDomainRejected.size() && v < viewNames.size(); ++v)
+        rejected.push_back({{"view", viewNames[v]},
+                            {"at_or_beyond_qo", res.logDomainRejected[v].atOrBeyondQo},
+                            {"beyond_background", res.logDomainRejected[v].beyondBackground},
+                            {"background_at_qo", res.logDomainRejected[v].backgroundAtQo}});
+      metrics["log_domain_rejected"] = rejected;
+      metrics["qo_mean_luminance"] = res.qoMeanLuminance;
+    }
+    nlohmann::json noise = nlohmann::json::array();
+    for (size_t v = 0; v < res.targetNoiseEstimate.size() && v < viewNames.size(); ++v)
+      noise.push_back({{"view", viewNames[v]}, {"sigma", res.targetNoiseEstimate[v]}});
+    metrics["target_noise_estimate"] = noise;
+    metrics["discrepancy_level"] = res.discrepancyLevel;
+    metrics["model_error_level"] = res.modelErrorLevel;
+    metrics["stopped_at_model_error"] = res.stoppedAtModelError;
+    metrics["matched_within_model_error"] = res.matchedWithinModelError;
+    metrics["solution_discarded"] = res.solutionDiscarded;
+    metrics["stop_reason_code"] = std::string(solve::name(res.report.stopReason));
+  }
+  report["views"] = perView;
+  report["solver_log"] = log;
+}
+
+// "done": report.json and the outcome the spool publishes.
+JobOutcome finishJob(JobRun& run, JobOutputs& out, const std::string& device) {
+  const JobSpec& spec = run.spec;
+  auto& warnings = run.warnings;
+  auto& report = run.report;
+  auto& metrics = run.metrics;
+  auto& progress = run.progress;
+  const auto started = run.started;
   const double seconds = secondsSince(started);
   metrics["seconds_total"] = seconds;
   metrics["settings"] = report["settings"];
@@ -443,6 +513,31 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
   o.outputs = out.written();
   o.device = device;
   return o;
+}
+
+JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& progress, const std::atomic<bool>& stop) {
+  JobRun run{spec, progress, stop};
+  run.report["job_id"] = spec.jobId;
+  if (spec.frame) run.report["frame"] = *spec.frame;  // one frame of a frame job (jobs/farm/frame_jobs.hpp)
+  run.report["software"] = softwareVersion();
+  const LoadedScene scene = loadScene(run);
+  vk::Context ctx({.deviceSelector = spec.device == "auto" ? "" : spec.device,
+                   .allowCpu = spec.allowCpuFallback,
+                   .validation = vk::validationRequestedByEnvironment()});
+  ctx.setStopFlag(&stop);  // long device phases stop between their submissions (core/errors.hpp Interrupted)
+  const std::string device = fmt::format("{} ({}, {})", ctx.selected().name, ctx.selected().type, ctx.selected().uuid);
+  spdlog::info("job {}: device {} — {}", spec.jobId, device, ctx.selectionReason());
+  if (ctx.selected().type == "cpu" && spec.device == "auto") spdlog::info("job {}: running on the CPU (lavapipe)", spec.jobId);
+  run.report["device"] = {{"name", ctx.selected().name}, {"type", ctx.selected().type}, {"uuid", ctx.selected().uuid},
+                      {"why", ctx.selectionReason()}};
+  const JobPlan plan = planJob(run, scene, ctx);
+  JobOutputs out(spec, outDir, scene.colour);
+  writeCameras(out, plan);
+  if (spec.task == Task::Render)
+    renderPhase(run, scene, plan, ctx, out);
+  else
+    stylizePhase(run, scene, plan, ctx, out);
+  return finishJob(run, out, device);
 }
 
 }  // namespace
