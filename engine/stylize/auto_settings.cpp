@@ -42,16 +42,15 @@ double voxelSizeWorld(const SparseGrid& g) {
   return std::cbrt(std::abs(glm::determinant(glm::dmat3(g.worldFromIndex()))));
 }
 
-// RMS of a − b over the RGB components of renders (4 per pixel).
-double rmsDifferenceRgb(const std::vector<double>& a, const std::vector<double>& b) {
-  double num = 0;
-  size_t n = 0;
+// Relative RMS of a − b over the RGB components of renders (4 per pixel), relative to b.
+double relativeRmsRgb(const std::vector<double>& a, const std::vector<double>& b) {
+  double num = 0, den = 0;
   for (size_t i = 0; i < a.size(); ++i) {
     if (i % kPixelComponents == 3) continue;
     num += (a[i] - b[i]) * (a[i] - b[i]);
-    ++n;
+    den += b[i] * b[i];
   }
-  return n ? std::sqrt(num / double(n)) : 0.0;
+  return den > 0 ? std::sqrt(num / den) : 0.0;
 }
 
 double rmsRgb(const std::vector<double>& a) {
@@ -251,42 +250,6 @@ AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const 
     return twin.render();
   };
 
-  const int probeLights = std::min(8, req.lightDirections);  // the same directions at every level: they cancel
-
-  // One small in-scatter field (coarse shadow rays) for the reference and the
-  // camera-step ladder: both only compare renders over the same field.
-  MarchSettings fieldMarch = req.march;
-  fieldMarch.minTransmittance = 0.0;
-  MarchSettings coarseShadow = fieldMarch;
-  coarseShadow.shadowStepsPerVoxel = 0.5;
-  const std::vector<double> probeField = inscatter(probeLights, coarseShadow);
-
-  // 0. The reference every estimate is relative to (AutoRequest::reference):
-  // the render less the same render without the medium's light (emission 0,
-  // no in-scatter) or without the medium (σt 0).
-  {
-    const std::vector<double> full = render(fieldMarch, probeField);
-    Medium without = medium;
-    std::vector<double> withoutField = probeField;
-    if (req.reference == ErrorReference::MediumLight) {
-      without.setConstantEmission(glm::vec3(0.0f));
-      std::fill(withoutField.begin(), withoutField.end(), 0.0);
-    } else {
-      std::fill(without.sigmaT.values.begin(), without.sigmaT.values.end(), 0.0f);
-    }
-    CpuTwin twin(without, env, probes, fieldMarch);
-    twin.setInscatter(withoutField);
-    out.chooserTwinSamples += countWork(medium, probes, fieldMarch, 0, req.probeSide).cameraSamplesPerPass;
-    out.renderRms = rmsRgb(full);
-    out.referenceRms = rmsDifferenceRgb(full, twin.render());
-    // No light of its own (albedo 0, no emission) or nothing hidden: the whole render.
-    if (!(out.referenceRms > 1e-6 * out.renderRms)) out.referenceRms = out.renderRms;
-  }
-  const double referenceRms = out.referenceRms;
-  auto relativeRmsRgb = [referenceRms](const std::vector<double>& a, const std::vector<double>& b) {
-    return referenceRms > 0 ? rmsDifferenceRgb(a, b) / referenceRms : 0.0;
-  };
-
   // Both step knobs estimate their error by Richardson extrapolation from
   // renders at s, 2s, 4s of the sample rays, cheapest candidate first.
   const double p0 = theoreticalOrder(req.march);
@@ -296,14 +259,21 @@ AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const 
     *order = measuredOrder(d1, d2, p0);
     return richardsonError(d1, *order);
   };
+  const int probeLights = std::min(8, req.lightDirections);  // the same directions at every level: they cancel
 
   // 1. Steps per voxel of the camera rays, over ONE in-scatter field (shadow
-  // rays coarse: the field is the same input at every level, so its own
-  // errors cancel, and the ladder costs one small field instead of one per
-  // level).
+  // rays at the requested step): only the camera march differs between the
+  // levels, so the field's own errors cancel, and the ladder costs one small
+  // field instead of one per level.
   {
     KnobChoice c{"steps_per_voxel", req.march.stepsPerVoxel, -1, budget.steps, req.pinSteps, ""};
-    const std::vector<double>& lscat = probeField;
+    MarchSettings fieldMarch = req.march;
+    fieldMarch.minTransmittance = 0.0;
+    // The field is the same input at every level, so its own accuracy cancels:
+    // coarse shadow rays keep it cheap.
+    MarchSettings coarseShadow = fieldMarch;
+    coarseShadow.shadowStepsPerVoxel = 0.5;
+    const std::vector<double> lscat = inscatter(probeLights, coarseShadow);
     std::map<double, std::vector<double>> renders;
     auto renderAt = [&](double s) -> const std::vector<double>& {
       auto it = renders.find(s);
@@ -516,7 +486,7 @@ AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const 
       for (const auto& p : env.pixels()) bgMax = std::max({bgMax, double(p.r), double(p.g), double(p.b)});
     }
     const double tailMax = std::max(qMax, bgMax);
-    const double rms = referenceRms;
+    const double rms = rmsRgb(full);
     KnobChoice c{"early_termination_transmittance", req.march.minTransmittance, -1, budget.termination,
                  req.pinTermination, ""};
     if (!req.pinTermination) c.value = terminationThreshold(budget.termination, rms, tailMax);
@@ -529,7 +499,7 @@ AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const 
     }
     c.reason = req.pinTermination
                    ? fmt::format("given in the spec (measured on the sample rays)")
-                   : fmt::format("tail bound T_cut · max(Le + ρ Lscat, background) = T_cut · {:.3g} ≤ budget · reference RMS "
+                   : fmt::format("tail bound T_cut · max(Le + ρ Lscat, background) = T_cut · {:.3g} ≤ budget · render RMS "
                                  "{:.3g}; measured {:.2g} on the sample rays",
                                  tailMax, rms, c.estimate);
     out.march.minTransmittance = c.value;

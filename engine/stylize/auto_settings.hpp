@@ -1,12 +1,8 @@
 // Automatic settings (render.auto): the cheapest ray-march settings that meet a
 // requested accuracy, chosen per job before the solve, and the reasons.
 //
-// The accuracy ε is the RMS error of the forward render (RGB over the target
-// views) against the converged model, relative to the RMS of what the job can
-// change (AutoRequest::reference): the medium's own light, or for extinction
-// its whole effect on the image. Relative to the whole render, the background
-// seen through and around the volume would dilute it: a volume covering 1/16
-// of the frame got 16x the error on what was solved. The knobs' errors are treated as
+// The accuracy ε is the relative RMS error of the forward render (RGB over the
+// target views) against the converged model. The knobs' errors are treated as
 // independent, so their squares add: ε² = Σ ε_k². The budget is split
 // explicitly (splitErrorBudget) and each knob is one small unit that takes its
 // share, measures or bounds its error and picks the cheapest value inside it:
@@ -112,16 +108,8 @@ struct KnobChoice {
   std::string reason;
 };
 
-// What the accuracy is relative to. MediumLight: the light the medium itself
-// sends (emission and scattering; the render less the background it
-// transmits), what emission and albedo unknowns change and what a render of a
-// volume is for. MediumEffect: the render less the background without the
-// medium (its light and what it hides), what extinction unknowns change.
-enum class ErrorReference { MediumLight, MediumEffect };
-
 struct AutoRequest {
   double accuracy = 0.01;
-  ErrorReference reference = ErrorReference::MediumLight;
   BudgetShares shares;
   MarchSettings march;  // basis and traversal are kept; the rest is the pinned value where pinned
   int lightDirections = 256;
@@ -149,10 +137,6 @@ struct AutoSettings {
   std::vector<KnobChoice> choices;
   double chooserInscatterSamples = 0;  // the work the chooser itself spent
   double chooserTwinSamples = 0;
-  // RMS (RGB, sample rays) of the reference and of the whole render: the
-  // estimates are relative to the first (the whole render where the medium
-  // sends or hides no light: then referenceRms = renderRms).
-  double referenceRms = 0, renderRms = 0;
 };
 
 AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,

@@ -391,6 +391,7 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   // The largest optical depth along any target pixel's ray (emission, albedo);
   // extinction solves change it, so there it is left unknown (infinite).
   double maxOpticalDepth = lin == Linearisation::Extinction ? std::numeric_limits<double>::infinity() : 0.0;
+  std::vector<float> startRender;  // RGB(A) of the start's render (emission, albedo): the model error's scale
   if (lin != Linearisation::Extinction) {
     auto a0v = space.unknownFrom(a0);
     auto wa0 = space.residual();
@@ -399,6 +400,7 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
     op.render(renderBuf);
     auto R = renderBuf.view<const float>();
     auto W0 = space.download(wa0);
+    if (settings.modelError > 0.0) startRender.assign(R.begin(), R.end());
     for (size_t k = 0; k < nRes; ++k)
       if (k % kPixelComponents != 3) obs[k] = target[k] - R[k] + W0[k];
       else if (R[k] > 0.0f) maxOpticalDepth = std::max(maxOpticalDepth, -std::log(double(R[k])));  // alpha holds T
@@ -588,14 +590,20 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
     result.discrepancyLevel = discrepancyLevel(settings, target, weight, nRes);
     ss.residualAbsoluteTolerance = result.discrepancyLevel;
   }
-  if (settings.modelError > 0.0) {
-    result.modelErrorLevel = settings.modelError * std::sqrt(observationNorm2);
+  if (settings.modelError > 0.0 && !startRender.empty()) {
+    // render.accuracy is relative to the whole render (RGB over the views):
+    // the model's error in the residual is at most that fraction of ‖D R‖.
+    double renderNorm2 = 0.0;
+    for (size_t k = 0; k < nRes; ++k)
+      if (k % kPixelComponents != 3) renderNorm2 += double(weight[k]) * startRender[k] * startRender[k];
+    result.modelErrorLevel = settings.modelError * std::sqrt(renderNorm2);
+    result.modelErrorRelative = observationNorm2 > 0.0 ? result.modelErrorLevel / std::sqrt(observationNorm2) : 0.0;
     if (result.modelErrorLevel > ss.residualAbsoluteTolerance) {
       ss.residualAbsoluteTolerance = result.modelErrorLevel;
       ss.residualAbsoluteToleranceMeaning = fmt::format(
-          "the forward model's own error ({:.3g} of what the unknowns change, render.accuracy): iterating further "
-          "would fit the model's error, not the painting",
-          settings.modelError);
+          "the forward model's own error (render.accuracy {:.3g} of the render, {:.3g} of what the unknowns "
+          "change): iterating further would fit the model's error, not the painting",
+          settings.modelError, result.modelErrorRelative);
     }
   }
   switch (settings.method) {
@@ -626,10 +634,13 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   }
   std::vector<float> sol = space.download(a);
   warnAboutSolverStop(result.report, result.warnings);
-  if (result.modelErrorLevel > 0.0 && result.report.stopReason == solve::StopReason::Residual &&
-      result.report.solution.residualNorm <= result.modelErrorLevel && result.modelErrorLevel >= result.discrepancyLevel) {
-    result.stoppedAtModelError = true;
+  if (result.modelErrorLevel > 0.0 && result.report.solution.residualNorm <= result.modelErrorLevel) {
+    // Before any step, whichever rule fired first (an exact match stops on
+    // the gradient): the targets already matched within the model's error.
     result.matchedWithinModelError = result.report.solution.iteration == 0;
+    result.stoppedAtModelError = result.matchedWithinModelError ||
+                                 (result.report.stopReason == solve::StopReason::Residual &&
+                                  result.modelErrorLevel >= result.discrepancyLevel);
   }
   if (!std::all_of(sol.begin(), sol.end(), [](float v) { return std::isfinite(v); })) {
     // The solver returns its last finite iterate, so this means a broken Space;

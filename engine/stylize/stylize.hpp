@@ -84,11 +84,13 @@ struct StylizeSettings {
   // otherwise improves and then fits the noise (semi-convergence).
   double targetNoise = 0.0;
   double discrepancyFactor = 1.1;
-  // The forward model's own relative error on what the unknowns change
-  // (render.auto's accuracy, measured against the medium's own light; 0 = not
-  // known). The solve stops once ‖D(W a − o)‖ <= modelError · ‖D o‖: below
-  // that the residual is the model's error, and iterating on would move a
-  // correct volume to fit it. Targets already within it leave the volume as it is.
+  // The forward model's own error relative to the whole render (render.auto's
+  // accuracy: RGB over the target views; 0 = not known). The solve stops once
+  // ‖D(W a − o)‖ <= modelError · ‖D R‖, R the start's render: below that the
+  // residual is the model's error, and iterating on would move a correct
+  // volume to fit it. Targets already within it leave the volume as it is.
+  // Emission and albedo only (the log-domain residual of extinction has no
+  // such bound).
   double modelError = 0.0;
   MarchSettings march;
   int lightDirections = 256;
@@ -145,7 +147,8 @@ struct StylizeResult {
   // upper bound, image edges add to it), scene-linear luminance.
   std::vector<double> targetNoiseEstimate;
   double discrepancyLevel = 0.0;  // the residual norm the solve stopped at or below (0 = not used)
-  double modelErrorLevel = 0.0;   // modelError · ‖D o‖, the residual norm of the model's own error (0 = not used)
+  double modelErrorLevel = 0.0;     // modelError · ‖D R‖, the residual norm of the model's own error (0 = not used)
+  double modelErrorRelative = 0.0;  // that relative to ‖D o‖, the part the unknowns must produce
   // The solve stopped at the model's error (before its first step: the
   // targets already matched the volume within it).
   bool stoppedAtModelError = false, matchedWithinModelError = false;

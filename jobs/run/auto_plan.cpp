@@ -50,11 +50,6 @@ AutoPlan planSettings(const JobSpec& spec, const vk::Context& ctx, const Medium&
   }
   autoset::AutoRequest req;
   req.accuracy = spec.render.accuracy;
-  // Relative to what the job changes: extinction unknowns change the medium's
-  // whole effect on the image, every other job the medium's own light.
-  const bool extinction = spec.task == Task::Stylize && spec.solve && spec.solve->unknowns == Unknowns::Extinction;
-  req.reference = extinction ? autoset::ErrorReference::MediumEffect : autoset::ErrorReference::MediumLight;
-  plan.accuracyRelativeTo = extinction ? "medium_effect" : "medium_light";
   req.march = plan.march;
   req.lightDirections = plan.lightDirections;
   req.pinSteps = spec.render.isPinned("/render/steps_per_voxel");
@@ -80,8 +75,6 @@ AutoPlan planSettings(const JobSpec& spec, const vk::Context& ctx, const Medium&
   plan.choices.push_back(coarsening);
   plan.chooserInscatterSamples = a.chooserInscatterSamples;
   plan.chooserTwinSamples = a.chooserTwinSamples;
-  plan.referenceRms = a.referenceRms;
-  plan.renderRms = a.renderRms;
   return plan;
 }
 
@@ -95,9 +88,6 @@ nlohmann::json AutoPlan::toJson() const {
                      {"reason", c.reason}};
   return {{"auto", automatic},
           {"accuracy", accuracy},
-          {"accuracy_relative_to", accuracyRelativeTo},
-          {"reference_rms", referenceRms},
-          {"render_rms", renderRms},
           {"steps_per_voxel", march.stepsPerVoxel},
           // 0: the shadow rays march at the camera rays' step
           {"shadow_steps_per_voxel", march.shadowStepsPerVoxel},

@@ -8,7 +8,6 @@
 
 #include <nlohmann/json.hpp>
 
-#include <string>
 #include <vector>
 
 namespace volstyle::jobs {
@@ -23,11 +22,6 @@ struct AutoPlan {
   nlohmann::json toJson() const;
   bool automatic = false;
   double accuracy = 0;
-  // What the accuracy is relative to (autoset::ErrorReference): "medium_light"
-  // or "medium_effect" ("" when nothing was chosen), and the sample rays' RMS
-  // of that reference and of the whole render.
-  std::string accuracyRelativeTo;
-  double referenceRms = 0, renderRms = 0;
 };
 
 // The resolution rule on the target views (stylize only; 1 for render jobs

@@ -358,14 +358,19 @@ void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan
   progress.update(0.05, "in-scatter and set-up");
   ss.march = march;
   ss.lightDirections = lightDirections;
-  // render.auto knows the model's own error (its accuracy, relative to what
-  // the unknowns change): the solve stops there instead of fitting it.
-  if (plan.automatic && !plan.accuracyRelativeTo.empty()) ss.modelError = plan.accuracy;
+  // render.auto chose settings whose render is within render.accuracy of the
+  // converged model: the solve stops at that error instead of fitting it.
+  if (plan.automatic && !plan.choices.empty() && plan.choices.front().knob != "all") ss.modelError = plan.accuracy;
   StylizeResult res = stylize(ctx, solveMedium, env, lights, targets, ss);
   if (res.matchedWithinModelError)
-    spdlog::info("job {}: the targets already match the volume within the model's own error (relative residual "
-                 "{:.3g} <= render.accuracy {:.3g}): the volume is returned unchanged",
-                 spec.jobId, res.initialRelativeResidual, ss.modelError);
+    spdlog::info("job {}: the targets already match the volume within the model's own error (render.accuracy {:.3g} "
+                 "of the render, {:.3g} of what the unknowns change): the volume is returned unchanged; lower "
+                 "render.accuracy to fit finer paint",
+                 spec.jobId, ss.modelError, res.modelErrorRelative);
+  else if (res.stoppedAtModelError)
+    spdlog::info("job {}: the solve stopped at the model's own error (render.accuracy {:.3g} of the render, {:.3g} of "
+                 "what the unknowns change); lower render.accuracy to fit finer paint",
+                 spec.jobId, ss.modelError, res.modelErrorRelative);
   if (solveFactor > 1)
     moveResultOntoInputGrid(res, medium, solveFactor, march.basis, ss.unknowns, ctx, env, lights, targets, march,
                             lightDirections);
@@ -478,6 +483,7 @@ void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan
     metrics["target_noise_estimate"] = noise;
     metrics["discrepancy_level"] = res.discrepancyLevel;
     metrics["model_error_level"] = res.modelErrorLevel;
+    metrics["model_error_relative"] = res.modelErrorRelative;
     metrics["stopped_at_model_error"] = res.stoppedAtModelError;
     metrics["matched_within_model_error"] = res.matchedWithinModelError;
     metrics["solution_discarded"] = res.solutionDiscarded;

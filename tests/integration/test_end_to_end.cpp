@@ -5,6 +5,7 @@
 //    SIGKILLed mid-job and restarted, a bad job fails without stopping anyone,
 //    and every job ends exactly once in done/ or failed/ with complete outputs.
 #include "io/image_io.hpp"
+#include "volume/vdb_io.hpp"
 #include "jobs/service/result.hpp"
 
 #include <gtest/gtest.h>
@@ -183,6 +184,82 @@ TEST(EndToEnd, WorkersOnOneSpoolSurviveAKillAndABadJob) {
     EXPECT_EQ(img.width, 48);
   }
   EXPECT_FALSE(fs::exists(base / "out/bad_volume/result.json"));
+}
+
+// A ground-truth start stays at the ground truth (the solve used to chase
+// its own model error). A render job with fine fixed settings (4 steps per
+// voxel, 1024 light directions: "the production render") renders two views
+// of the cloud with albedo 0.7; an albedo-only stylize job of those renders,
+// started from that same albedo with render.auto on, chooses cheaper
+// settings of its own, within render.accuracy of the whole render: the
+// targets match within that error, so it takes no step and writes the albedo
+// back unchanged. The same job with render.auto off (coarse fixed settings)
+// has no model error to stop at and moves the albedo to fit the settings'
+// difference.
+TEST(EndToEnd, AGroundTruthStartStaysAtTheTruthWithAutoOn) {
+  fs::path base = freshDir("truth");
+  ASSERT_EQ(run("demo --job " + (kRepo / "jobs/examples/render_cloud.json").string() + " --base " + base.string() +
+                " --resolution 24 >/dev/null"),
+            0);
+  nlohmann::json render = readJson(kRepo / "jobs/examples/render_cloud.json");
+  render["job_id"] = "truth_render";
+  render["medium"] = {{"albedo", {0.7, 0.7, 0.7}}};
+  render["render"] = {{"auto", false}, {"steps_per_voxel", 4}};
+  render["lighting"]["light_directions"] = 1024;
+  render["views"] = nlohmann::json::array(
+      {{{"name", "front"},
+        {"camera", {{"position", {0.0, 0.3, 2.5}}, {"look_at", {0, 0, 0}}, {"fov_y_deg", 40}, {"resolution", {48, 48}}}}},
+       {{"name", "side"},
+        {"camera", {{"position", {2.35, 0.45, 0.85}}, {"look_at", {0, 0, 0}}, {"fov_y_deg", 40}, {"resolution", {48, 48}}}}}});
+  render["outputs"] = {{"directory", "out/truth_render"}, {"renders", {"targets"}}};
+  std::ofstream(base / "render.json") << render.dump(2);
+  ASSERT_EQ(run("run " + (base / "render.json").string() + " --base " + base.string() + " >/dev/null 2>&1"), 0);
+
+  auto stylizeJob = [&](const std::string& id, bool automatic) {
+    nlohmann::json j = render;
+    j["job_id"] = id;
+    j["task"] = "stylize";
+    for (auto& v : j["views"]) {
+      v["target"] = {{"file", "out/truth_render/views/" + v["name"].get<std::string>() + ".exr"}};
+      v["weight"] = "none";
+    }
+    j["solve"] = {{"unknowns", "albedo"}, {"max_iterations", 30}};
+    if (automatic) {
+      j["render"] = nlohmann::json::object();  // render.auto chooses everything
+      j["lighting"].erase("light_directions");
+    } else {
+      j["render"] = {{"auto", false}, {"steps_per_voxel", 0.75}};
+      j["lighting"]["light_directions"] = 32;
+    }
+    j["outputs"] = {{"directory", "out/" + id}, {"renders", {"volume"}}};
+    std::ofstream(base / (id + ".json")) << j.dump(2);
+    EXPECT_EQ(run("run " + (base / (id + ".json")).string() + " --base " + base.string() + " >/dev/null 2>&1"), 0);
+    const nlohmann::json metrics = readJson(base / "out" / id / "result.json")["metrics"];
+    volstyle::VdbReadOptions o;
+    o.albedoGrid = "albedo";
+    const volstyle::Medium m = volstyle::readVdb(base / "out" / id / "volume.vdb", o);
+    // RMS of the albedo's change over the voxels with extinction, relative to 0.7.
+    double sum2 = 0;
+    size_t n = 0;
+    for (uint32_t i = 0; i < m.grid.slotCount(); ++i)
+      if (m.sigmaT.at(i) > 0)
+        for (int c = 0; c < 3; ++c, ++n) sum2 += std::pow(double(m.albedo.at(i, c)) - 0.7, 2);
+    return std::make_pair(metrics, n ? std::sqrt(sum2 / double(n)) / 0.7 : 0.0);
+  };
+  const double accuracy = 0.01;  // render.accuracy's default
+  const auto [autoMetrics, autoChange] = stylizeJob("truth_auto", true);
+  const auto [fixedMetrics, fixedChange] = stylizeJob("truth_fixed", false);
+  std::cout << "[  TRUTH   ] render.auto on: " << autoMetrics["iterations"] << " iterations, relative residual "
+            << autoMetrics["initial_relative_residual"] << " -> " << autoMetrics["final_relative_residual"]
+            << " (stop at " << autoMetrics["model_error_relative"] << " of the painted part, " << accuracy
+            << " of the render), RMS albedo change " << autoChange
+            << "; auto off (coarser fixed settings): " << fixedMetrics["iterations"] << " iterations, RMS albedo change "
+            << fixedChange << "\n";
+  EXPECT_EQ(autoMetrics["matched_within_model_error"], true);
+  EXPECT_EQ(autoMetrics["iterations"], 0);
+  EXPECT_LE(autoMetrics["initial_relative_residual"].get<double>(), autoMetrics["model_error_relative"].get<double>());
+  EXPECT_LT(autoChange, 1e-6);
+  EXPECT_GT(fixedChange, 2 * accuracy) << "without a model error to stop at, the solve fits the settings' difference";
 }
 
 // The engine-backed semantic checks of validate: image size vs camera

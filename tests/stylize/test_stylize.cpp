@@ -438,17 +438,18 @@ TEST_F(DeviceTest, SolveStopsAtTheModelsOwnError) {
     }
     return std::sqrt(num / den);
   };
-  const double modelError = 0.03;
+  const double modelError = 0.02;  // of the whole render
   StylizeSettings unstopped = s;
   auto fitted = stylize(context(), truth, sc.env, {}, targets, unstopped);
   s.modelError = modelError;
   auto kept = stylize(context(), truth, sc.env, {}, targets, s);
-  std::printf("  from the truth: relative residual %.4f (model error %.3g); albedo error without the stop %.4f "
-              "(%d iterations), with it %.4f (%d iterations)\n",
-              kept.initialRelativeResidual, modelError, albedoError(fitted.medium), fitted.report.solution.iteration,
+  std::printf("  from the truth: relative residual %.4f (model error %.3g of the render, %.4f of the painted part); "
+              "albedo error without the stop %.4f (%d iterations), with it %.4f (%d iterations)\n",
+              kept.initialRelativeResidual, modelError, kept.modelErrorRelative, albedoError(fitted.medium),
+              fitted.report.solution.iteration,
               albedoError(kept.medium), kept.report.solution.iteration);
   ASSERT_GT(kept.initialRelativeResidual, 1e-3) << "the two settings must differ measurably";
-  ASSERT_LT(kept.initialRelativeResidual, modelError) << "and by less than the model error given";
+  ASSERT_LT(kept.initialRelativeResidual, kept.modelErrorRelative) << "and by less than the model error given";
   EXPECT_GT(albedoError(fitted.medium), 1e-3) << "without the stop the solve fits the model's error";
   EXPECT_TRUE(kept.matchedWithinModelError);
   EXPECT_EQ(kept.report.solution.iteration, 0);
@@ -460,12 +461,13 @@ TEST_F(DeviceTest, SolveStopsAtTheModelsOwnError) {
   auto full = stylize(context(), start, sc.env, {}, targets, unstopped);
   auto stopped = stylize(context(), start, sc.env, {}, targets, s);
   std::printf("  from albedo 0.3: without the stop %d iterations to relative residual %.4f (albedo error %.4f); "
-              "with it %d iterations to %.4f (albedo error %.4f)\n",
+              "with it %d iterations to %.4f (albedo error %.4f; stop at %.4f)\n",
               full.report.solution.iteration, full.finalRelativeResidual, albedoError(full.medium),
-              stopped.report.solution.iteration, stopped.finalRelativeResidual, albedoError(stopped.medium));
+              stopped.report.solution.iteration, stopped.finalRelativeResidual, albedoError(stopped.medium),
+              stopped.modelErrorRelative);
   EXPECT_TRUE(stopped.stoppedAtModelError);
   EXPECT_FALSE(stopped.matchedWithinModelError);
-  EXPECT_LE(stopped.finalRelativeResidual, modelError * (1 + 1e-6));
+  EXPECT_LE(stopped.report.solution.residualNorm, stopped.modelErrorLevel * (1 + 1e-6));
   EXPECT_GT(stopped.report.solution.iteration, 0);
   EXPECT_LT(stopped.report.solution.iteration, full.report.solution.iteration);
 }
