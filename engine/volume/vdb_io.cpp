@@ -444,8 +444,13 @@ Medium buildMedium(const fs::path& file, const GridT& density, const VdbReadOpti
 
 // Resamples onto a uniform grid whose longest active-box side has at most
 // `maxResolution` voxels (no-op when the grid is already that coarse).
+// OpenVDB's resampler decomposes the source-to-target map and throws an
+// ArithmeticError for one it cannot decompose ("Inversion of singular 3x3
+// matrix"), which requireUsableTransform's determinant check lets through
+// (fuzz_vdb, regressions/vdb/uncaught_singular_resample_map-4decf3a9): an InputError
+// naming the file instead.
 template <class GridT>
-typename GridT::Ptr resampleToResolution(const GridT& src, int maxResolution) {
+typename GridT::Ptr resampleToResolution(const fs::path& file, const GridT& src, int maxResolution) {
   auto bbox = src.evalActiveVoxelBoundingBox();
   openvdb::BBoxd world = src.transform().indexToWorld(bbox);
   double longest = std::max({world.extents().x(), world.extents().y(), world.extents().z()});
@@ -455,14 +460,20 @@ typename GridT::Ptr resampleToResolution(const GridT& src, int maxResolution) {
   dst->setTransform(openvdb::math::Transform::createLinearTransform(voxel));
   dst->setName(src.getName());
   dst->setGridClass(src.getGridClass());
-  openvdb::tools::resampleToMatch<openvdb::tools::BoxSampler>(src, *dst);
+  try {
+    openvdb::tools::resampleToMatch<openvdb::tools::BoxSampler>(src, *dst);
+  } catch (const openvdb::Exception& e) {
+    throw InputError(file, fmt::format("grid '{}' cannot be resampled to {} voxels on its longest side: its transform "
+                                       "is not usable ({})",
+                                       src.getName(), maxResolution, e.what()));
+  }
   return dst;
 }
 
 template <class GridT>
 Medium readDensity(const fs::path& file, typename GridT::Ptr density, const VdbReadOptions& opt) {
   if (opt.maxResolution > 0)
-    if (auto coarse = resampleToResolution(*density, opt.maxResolution)) density = coarse;
+    if (auto coarse = resampleToResolution(file, *density, opt.maxResolution)) density = coarse;
   return buildMedium(file, *density, opt);
 }
 
