@@ -391,7 +391,7 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   // The largest optical depth along any target pixel's ray (emission, albedo);
   // extinction solves change it, so there it is left unknown (infinite).
   double maxOpticalDepth = lin == Linearisation::Extinction ? std::numeric_limits<double>::infinity() : 0.0;
-  std::vector<float> startRender;  // RGB(A) of the start's render (emission, albedo): the model error's scale
+  double startRenderNorm2 = 0.0;  // ‖D R‖² over RGB, R the start's render (emission, albedo): the model error's scale
   if (lin != Linearisation::Extinction) {
     auto a0v = space.unknownFrom(a0);
     auto wa0 = space.residual();
@@ -400,10 +400,11 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
     op.render(renderBuf);
     auto R = renderBuf.view<const float>();
     auto W0 = space.download(wa0);
-    if (settings.modelError > 0.0) startRender.assign(R.begin(), R.end());
     for (size_t k = 0; k < nRes; ++k)
-      if (k % kPixelComponents != 3) obs[k] = target[k] - R[k] + W0[k];
-      else if (R[k] > 0.0f) maxOpticalDepth = std::max(maxOpticalDepth, -std::log(double(R[k])));  // alpha holds T
+      if (k % kPixelComponents != 3) {
+        obs[k] = target[k] - R[k] + W0[k];
+        startRenderNorm2 += double(weight[k]) * R[k] * R[k];  // weights are final here (only extinction masks later)
+      } else if (R[k] > 0.0f) maxOpticalDepth = std::max(maxOpticalDepth, -std::log(double(R[k])));  // alpha holds T
       else maxOpticalDepth = std::numeric_limits<double>::infinity();
     auto matters = voxelsThatMatter(medium, settings.march.basis);
     for (int b = 0; b < unknownBlocks(lin); ++b)
@@ -590,13 +591,10 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
     result.discrepancyLevel = discrepancyLevel(settings, target, weight, nRes);
     ss.residualAbsoluteTolerance = result.discrepancyLevel;
   }
-  if (settings.modelError > 0.0 && !startRender.empty()) {
+  if (settings.modelError > 0.0 && lin != Linearisation::Extinction) {
     // render.accuracy is relative to the whole render (RGB over the views):
     // the model's error in the residual is at most that fraction of ‖D R‖.
-    double renderNorm2 = 0.0;
-    for (size_t k = 0; k < nRes; ++k)
-      if (k % kPixelComponents != 3) renderNorm2 += double(weight[k]) * startRender[k] * startRender[k];
-    result.modelErrorLevel = settings.modelError * std::sqrt(renderNorm2);
+    result.modelErrorLevel = settings.modelError * std::sqrt(startRenderNorm2);
     result.modelErrorRelative = observationNorm2 > 0.0 ? result.modelErrorLevel / std::sqrt(observationNorm2) : 0.0;
     if (result.modelErrorLevel > ss.residualAbsoluteTolerance) {
       ss.residualAbsoluteTolerance = result.modelErrorLevel;

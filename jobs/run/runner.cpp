@@ -360,7 +360,7 @@ void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan
   ss.lightDirections = lightDirections;
   // render.auto chose settings whose render is within render.accuracy of the
   // converged model: the solve stops at that error instead of fitting it.
-  if (plan.automatic && !plan.choices.empty() && plan.choices.front().knob != "all") ss.modelError = plan.accuracy;
+  if (plan.automatic) ss.modelError = plan.accuracy;  // a stylize job always has views, so the chooser ran
   StylizeResult res = stylize(ctx, solveMedium, env, lights, targets, ss);
   if (res.matchedWithinModelError)
     spdlog::info("job {}: the targets already match the volume within the model's own error (render.accuracy {:.3g} "

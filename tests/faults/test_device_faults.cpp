@@ -162,6 +162,18 @@ TEST(DeviceFaults, ServeSurvivesDeviceLossAndRetries) {
 
 // Out of device memory on every attempt: the ticket fails after --max-attempts
 // with exit 4 and the reason; the worker goes on to the next job.
+// The spool after two tickets of which one failed: exactly one in failed/,
+// one in done/; `failedResult` is the failed one's result.json.
+namespace {
+void oneFailedOneDone(const fs::path& spool, const std::string& log, json& failedResult) {
+  const auto failed = ticketsIn(spool / "failed");
+  const auto done = ticketsIn(spool / "done");
+  ASSERT_EQ(failed.size(), 1u) << log;
+  ASSERT_EQ(done.size(), 1u) << log;
+  failedResult = json::parse(readFile(failed[0] / "result.json"));
+}
+}  // namespace
+
 TEST(DeviceFaults, ServeFailsATicketThatRunsOutOfMemoryOnEveryAttempt) {
   ScratchDir dir("faults_serve_oom");
   const fs::path spool = dir / "spool";
@@ -173,11 +185,8 @@ TEST(DeviceFaults, ServeFailsATicketThatRunsOutOfMemoryOnEveryAttempt) {
                           spool.string() + " --once --poll 0.1 --max-attempts 1 --retry-backoff 0 >" + log.string() + " 2>&1");
   const std::string text = readFile(log);
   EXPECT_EQ(rc, 0) << text;
-  const auto failed = ticketsIn(spool / "failed");
-  const auto done = ticketsIn(spool / "done");
-  ASSERT_EQ(failed.size(), 1u) << text;
-  ASSERT_EQ(done.size(), 1u) << text;
-  const json m = json::parse(readFile(failed[0] / "result.json"));
+  json m;
+  ASSERT_NO_FATAL_FAILURE(oneFailedOneDone(spool, text, m));
   EXPECT_EQ(m["status"], "failed");
   EXPECT_EQ(m["exit_code"], 4);
   EXPECT_NE(m.value("message", "").find("out of device memory"), std::string::npos) << m.dump(2);
@@ -203,11 +212,8 @@ TEST(DeviceFaults, ATicketThatKillsItsWorkerFailsNamingTheSignalAndIsNotRetried)
                            log2.string() + " 2>&1");
   const std::string text = readFile(log2);
   EXPECT_EQ(rc2, 0) << text;
-  const auto failed = ticketsIn(spool / "failed");
-  const auto done = ticketsIn(spool / "done");
-  ASSERT_EQ(failed.size(), 1u) << text;
-  ASSERT_EQ(done.size(), 1u) << text;
-  const json m = json::parse(readFile(failed[0] / "result.json"));
+  json m;
+  ASSERT_NO_FATAL_FAILURE(oneFailedOneDone(spool, text, m));
   EXPECT_EQ(m["status"], "failed");
   EXPECT_EQ(m["exit_code"], 1);
   const std::string message = m.value("message", "");
