@@ -59,6 +59,7 @@ add_library(volstyle_engine STATIC
   linalg/device_vectors.cpp
   solve/device_space.cpp
   stylize/stylize.cpp
+  stylize/residual_causes.cpp
   stylize/failure_checks.cpp
   stylize/auto_settings.cpp
   volume/resample.cpp

@@ -20,7 +20,12 @@ constexpr int kSmallSize = 13;
 constexpr int kLine = 20;  // line pitch for kTextSize
 
 const std::array<const char*, ContactSheetLayout::kColumns> kColumnTitles = {
-    "original render", "target (painted)", "result", "error |result \u2212 target|"};
+    "original render", "target (painted)", "result", "error |result \u2212 target|", "why (residual cause)"};
+
+// The "why" column's palette: distinct hues, readable on the dark sheet.
+constexpr std::array<Rgb, 6> kCausePalette = {Rgb{0.35f, 0.65f, 1.0f}, Rgb{0.40f, 0.85f, 0.40f},
+                                              Rgb{1.0f, 0.80f, 0.20f}, Rgb{1.0f, 0.35f, 0.35f},
+                                              Rgb{0.80f, 0.45f, 1.0f}, Rgb{0.30f, 0.90f, 0.90f}};
 
 // 1, 2, 2.5 or 5 × 10^k, the smallest such value >= v (v > 0).
 double niceCeil(double v) {
@@ -146,7 +151,55 @@ void drawErrorMap(Canvas& canvas, const ContactSheetRow& row, const Rect& dst, d
   }
 }
 
+// The "why" map: each sheet pixel shows the cause most of its covered source
+// pixels' residual belongs to, brighter where that error is larger (a quarter
+// of full brightness at no error, full at the scale's top): where the error is,
+// and why.
+void drawCauseMap(Canvas& canvas, const ContactSheetRow& row, const Rect& dst, double scaleMax, size_t causes) {
+  const ImageRGBA& T = row.targetLinear;
+  const ImageRGBA& R = row.resultLinear;
+  for (int dy = 0; dy < dst.h; ++dy) {
+    SourceSpan sy = sourceSpan(dy, dst.h, T.height);
+    for (int dx = 0; dx < dst.w; ++dx) {
+      SourceSpan sx = sourceSpan(dx, dst.w, T.width);
+      std::array<double, kCausePalette.size() + 1> weightOf{};
+      double acc = 0;
+      int n = 0;
+      for (int y = sy.first; y < sy.last; ++y)
+        for (int x = sx.first; x < sx.last; ++x) {
+          size_t p = size_t(y) * T.width + x;
+          if (!(weightAt(row, p) > 0)) continue;
+          float e = pixelError(&R.rgba[p * 4], &T.rgba[p * 4]);
+          e = std::isfinite(e) ? e : float(scaleMax);
+          const size_t c = p < row.cause.size() && row.cause[p] <= causes ? row.cause[p] : 0;
+          weightOf[c] += double(e) * e;
+          acc += e;
+          ++n;
+        }
+      const int cx = dst.x + dx, cy = dst.y + dy;
+      if (n == 0) {
+        canvas.set(cx, cy, Canvas::checkerColour(cx, cy));
+        continue;
+      }
+      size_t best = 0;
+      for (size_t c = 1; c < weightOf.size(); ++c)
+        if (weightOf[c] > weightOf[best]) best = c;
+      if (best == 0) {
+        canvas.set(cx, cy, kBackground);
+        continue;
+      }
+      const float level = 0.25f + 0.75f * std::clamp(float(acc / n / scaleMax), 0.0f, 1.0f);
+      const Rgb col = causeColour(int(best));
+      canvas.set(cx, cy, {col.r * level, col.g * level, col.b * level});
+    }
+  }
+}
+
 }  // namespace
+
+Rgb causeColour(int cause) {
+  return cause >= 1 && cause <= int(kCausePalette.size()) ? kCausePalette[size_t(cause - 1)] : kBackground;
+}
 
 float pixelError(const float* r, const float* t) {
   return std::max({std::abs(r[0] - t[0]), std::abs(r[1] - t[1]), std::abs(r[2] - t[2])});
@@ -172,22 +225,27 @@ ContactSheet renderContactSheet(const std::vector<ContactSheetRow>& rows, const 
   const ErrorScale scale = chooseScale(rows, options);
 
   // ---- layout
-  const int maxWidth = std::max(options.maxWidth, 2 * kMargin + kLabelWidth + 4 * 64 + 3 * kGap);
-  const int available = (maxWidth - 2 * kMargin - kLabelWidth - 4 * kGap) / 4;
+  const bool showsCauses =
+      !options.causeNames.empty() && std::any_of(rows.begin(), rows.end(), [](const auto& r) { return !r.cause.empty(); });
+  const int columns = showsCauses ? 5 : 4;
+  const size_t causeCount = std::min(options.causeNames.size(), kCausePalette.size());
+  const int maxWidth = std::max(options.maxWidth, 2 * kMargin + kLabelWidth + columns * 64 + (columns - 1) * kGap);
+  const int available = (maxWidth - 2 * kMargin - kLabelWidth - columns * kGap) / columns;
   // Pictures fill their cells: small renders grow by the largest whole factor
   // that fits (pixels stay square blocks), large ones shrink to the space.
   const int cellW = maxSrcW <= available ? maxSrcW * std::max(1, available / maxSrcW) : available;
-  const int sheetW = 2 * kMargin + kLabelWidth + kGap + 4 * cellW + 3 * kGap;
+  const int sheetW = 2 * kMargin + kLabelWidth + kGap + columns * cellW + (columns - 1) * kGap;
 
   ContactSheet sheet;
   ContactSheetLayout& L = sheet.layout;
+  L.columns = columns;
   L.errorScaleMax = float(scale.max);
   int y = kMargin;
   const int headerLines = 1 + 1 + int(options.notes.size());
   L.header = {kMargin, y, sheetW - 2 * kMargin, kTitleSize + 8 + (headerLines - 1) * kLine};
   y = L.header.bottom() + kGap;
   const int gridX = kMargin + kLabelWidth + kGap;
-  for (int c = 0; c < 4; ++c) L.columnHeaders[c] = {gridX + c * (cellW + kGap), y, cellW, kLine + 4};
+  for (int c = 0; c < columns; ++c) L.columnHeaders[c] = {gridX + c * (cellW + kGap), y, cellW, kLine + 4};
   y += kLine + 4 + 4;
   for (const auto& row : rows) {
     ContactSheetLayout::Row r;
@@ -197,7 +255,7 @@ ContactSheet renderContactSheet(const std::vector<ContactSheetRow>& rows, const 
     // Fitting the widest image to cellW: a narrower one keeps its own scale factor.
     cellH = std::max(cellH, 6 * kLine);  // room for the row's figures
     r.label = {kMargin, y, kLabelWidth, cellH};
-    for (int c = 0; c < 4; ++c) {
+    for (int c = 0; c < columns; ++c) {
       r.cells[c] = {gridX + c * (cellW + kGap), y, cellW, cellH};
       r.pictures[c] = fitInside(r.sourceWidth, r.sourceHeight, r.cells[c]);
     }
@@ -208,7 +266,13 @@ ContactSheet renderContactSheet(const std::vector<ContactSheetRow>& rows, const 
   const int barW = std::min(sheetW - 2 * kMargin - 260, 640);
   L.scaleBar = {kMargin + 200, footerY + 4, std::max(barW, 200), 18};
   L.maskSwatch = {kMargin, footerY + 4 + 18 + 64, 36, 18};
-  const int sheetH = L.maskSwatch.bottom() + 3 * kLine + kMargin;
+  int sheetH = L.maskSwatch.bottom() + 3 * kLine + kMargin;
+  if (showsCauses) {  // the legend: one swatch per cause, in a line below the notes
+    const int ly = L.maskSwatch.bottom() + 3 * kLine;
+    const int step = std::max(120, (sheetW - 2 * kMargin - 140) / int(causeCount));
+    for (size_t c = 0; c < causeCount; ++c) L.causeSwatches.push_back({kMargin + 140 + int(c) * step, ly, 24, 16});
+    sheetH += 16 + kLine;
+  }
 
   // ---- drawing
   sheet.canvas = Canvas(sheetW, sheetH, kBackground);
@@ -234,7 +298,7 @@ ContactSheet renderContactSheet(const std::vector<ContactSheetRow>& rows, const 
     font.draw(cv, kMargin, base, font.elide(note, kTextSize, innerW), kTextSize, kDimText);
   }
 
-  for (int c = 0; c < 4; ++c) {
+  for (int c = 0; c < columns; ++c) {
     const Rect& h = L.columnHeaders[c];
     font.draw(cv, h.x + h.w / 2, h.y + font.ascent(kTextSize), font.elide(kColumnTitles[c], kTextSize, h.w), kTextSize,
               kText, Align::Centre);
@@ -247,7 +311,8 @@ ContactSheet renderContactSheet(const std::vector<ContactSheetRow>& rows, const 
     const std::array<const ImageRGBA*, 3> pictures = {&row.originalDisplay, &row.targetDisplay, &row.resultDisplay};
     for (int c = 0; c < 3; ++c) cv.blit(*pictures[c], r.pictures[c]);
     drawErrorMap(cv, row, r.pictures[3], scale.max);
-    for (int c = 0; c < 4; ++c) {
+    if (showsCauses) drawCauseMap(cv, row, r.pictures[4], scale.max, causeCount);
+    for (int c = 0; c < columns; ++c) {
       const Rect& p = r.pictures[c];
       cv.strokeRect({p.x - 1, p.y - 1, p.w + 2, p.h + 2}, kFrame);
     }
@@ -321,6 +386,19 @@ ContactSheet renderContactSheet(const std::vector<ContactSheetRow>& rows, const 
                        "w\u00b7|target|\u00b2) over RGB, original \u2192 result",
                        kSmallSize, innerW),
             kSmallSize, kDimText);
+  if (showsCauses) {
+    const int ly = L.causeSwatches.front().y;
+    font.draw(cv, kMargin, ly + font.ascent(kSmallSize), "why: residual cause", kSmallSize, kText);
+    for (size_t c = 0; c < L.causeSwatches.size(); ++c) {
+      const Rect& sw = L.causeSwatches[c];
+      cv.fillRect(sw, causeColour(int(c + 1)));
+      cv.strokeRect({sw.x - 1, sw.y - 1, sw.w + 2, sw.h + 2}, kFrame);
+      const int nextX = c + 1 < L.causeSwatches.size() ? L.causeSwatches[c + 1].x : sheetW - kMargin;
+      font.draw(cv, sw.right() + 6, ly + font.ascent(kSmallSize),
+                font.elide(options.causeNames[c], kSmallSize, std::max(10, nextX - sw.right() - 12)), kSmallSize,
+                kDimText);
+    }
+  }
   return sheet;
 }
 

@@ -1,7 +1,8 @@
 // The contact sheet: one image that tells a TD how a stylization job went.
-// One row per target view: original render | target | result | error heat map,
-// with the view's weighted relative RMS error, one error scale for all views and
-// a labelled scale bar, and a header with the job's figures.
+// One row per target view: original render | target | result | error heat map
+// [| why: the residual's cause per pixel, when the job measured it], with the
+// view's weighted relative RMS error, one error scale for all views and a
+// labelled scale bar, and a header with the job's figures.
 #pragma once
 
 #include "io/image_io.hpp"
@@ -23,6 +24,9 @@ struct ContactSheetRow {
   ImageRGBA targetLinear, resultLinear;
   ImageRGBA originalLinear;   // optional: gives the "before" error; empty = not shown
   std::vector<float> weight;  // per pixel D² (row-major, top row first); empty = 1; 0 = masked
+  // Optional, per pixel: 0 = no cause, i > 0 = ContactSheetOptions::causeNames[i - 1]
+  // (the cause holding most of that pixel's residual). Any row with one adds the "why" column.
+  std::vector<uint8_t> cause;
 };
 
 struct ContactSheetOptions {
@@ -38,6 +42,8 @@ struct ContactSheetOptions {
   // <= 0: automatic, the 99th percentile of unmasked pixel errors over all views,
   // rounded up to 1, 2, 2.5 or 5 × 10^k.
   float errorScaleMax = 0.0f;
+  // Names of the causes in ContactSheetRow::cause, for the "why" column's legend (at most 6).
+  std::vector<std::string> causeNames;
 };
 
 // Figures per view, in scene-linear radiance over the pixels with weight > 0.
@@ -53,7 +59,8 @@ struct ViewErrorSummary {
 
 // Where things are on the sheet (for tests and for anyone compositing it).
 struct ContactSheetLayout {
-  static constexpr int kColumns = 4;  // original, target, result, error
+  static constexpr int kColumns = 5;  // original, target, result, error [, why]
+  int columns = 4;                    // 5 when a row carries causes
   struct Row {
     Rect label;                           // view name and figures
     std::array<Rect, kColumns> cells;     // the cell of each column
@@ -65,6 +72,7 @@ struct ContactSheetLayout {
   std::vector<Row> rows;
   Rect scaleBar;      // the colour ramp alone: left column = 0, right column = errorScaleMax
   Rect maskSwatch;    // the checker sample explaining masked pixels
+  std::vector<Rect> causeSwatches;  // the "why" column's legend, one per cause name (empty without it)
   float errorScaleMax = 0;
 };
 
@@ -77,6 +85,9 @@ struct ContactSheet {
 // Per-pixel error shown on the sheet: the largest absolute difference over R, G, B
 // (scene-linear), so a shift in one channel is not averaged away.
 float pixelError(const float* resultRgba, const float* targetRgba);
+
+// The colour of cause i (1-based) in the "why" column.
+Rgb causeColour(int cause);
 
 // Builds the sheet. Throws SettingError naming the view and the image when
 // sizes disagree or a row has no pictures.

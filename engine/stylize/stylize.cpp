@@ -70,6 +70,9 @@ constexpr double kWorseViewFactor = 1.05;
 constexpr double kWorseViewMinimum = 0.005;
 // A cause of unreachable paint is named once it holds 5 % of the final squared residual.
 constexpr double kUnreachableWarnShare = 0.05;
+// The painting counts as not reached (and its residual is explained by cause,
+// StylizeSettings::explainResidual Auto) above 2 % RMS of the painted radiance.
+constexpr double kNotReachedRelative = 0.02;
 
 const char* quantityOf(Linearisation lin) {
   switch (lin) {
@@ -219,6 +222,47 @@ void warnAboutUnreachablePaint(Linearisation lin, const ReachReport& r, std::vec
         "{:.0f}% of the remaining residual is in {} pixel channels painted brighter than albedo 1 can scatter: solve "
         "for emission too (solve.unknowns \"emission+albedo\"), or raise the lighting",
         100.0 * r.share(r.brighterThanAlbedoOne), r.albedoChannels));
+}
+
+// One plain sentence per measured cause (residual_causes.hpp) that holds a
+// noticeable share of the residual, with its action. Beyond reach is said by
+// warnAboutUnreachablePaint, split by what would reach it.
+void warnAboutResidualCauses(const std::vector<TargetView>& targets, const StylizeSettings& settings,
+                             StylizeResult& result) {
+  const ResidualCauses& c = result.causes;
+  auto& warnings = result.warnings;
+  if (c.share(c.moreIterations) >= kUnreachableWarnShare)
+    warnings.push_back(fmt::format(
+        "{:.0f}% of the remaining residual goes with more iterations ({} more steps removed it): raise "
+        "solve.max_iterations (now {})",
+        100.0 * c.share(c.moreIterations), c.stageIterations, settings.maxIterations));
+  if (c.share(c.regularisation) >= kUnreachableWarnShare) {
+    const auto& reg = settings.regularisation;
+    warnings.push_back(fmt::format(
+        "{:.0f}% of the remaining residual is what the regularisation holds back (the same solve without it removes "
+        "it): lower solve.regularization (now laplacian {:.3g}, magnitude {:.3g}, prior {:.3g}) if the painted detail "
+        "matters more than a smooth volume from unpainted angles",
+        100.0 * c.share(c.regularisation), reg.laplacian, reg.magnitude, reg.prior));
+  }
+  if (c.share(c.conflictingViews) >= kUnreachableWarnShare && !c.viewConflict.empty()) {
+    size_t most = 0;
+    for (size_t v = 1; v < c.viewConflict.size(); ++v)
+      if (c.viewConflict[v] > c.viewConflict[most]) most = v;
+    warnings.push_back(fmt::format(
+        "{:.0f}% of the remaining residual is the views asking the same voxels for different changes (each view "
+        "solved alone reaches it), most of it in view '{}' ({:.0f}%): paint the views consistently with each other, "
+        "or give the view that must match more weight (views.weight)",
+        100.0 * c.share(c.conflictingViews), targets[most].name, 100.0 * c.share(c.viewConflict[most])));
+  }
+  if (c.share(c.finerThanGrid) >= kUnreachableWarnShare)
+    warnings.push_back(fmt::format(
+        "{:.0f}% of the remaining residual is paint that even one view solved alone does not reach within the "
+        "bounds: it changes faster from pixel to pixel than the unknowns' footprint in the image{}: paint at the "
+        "volume's detail, or resample the volume finer before solving",
+        100.0 * c.share(c.finerThanGrid),
+        c.stagesConverged ? ""
+                          : fmt::format(" (or needs more iterations: the measuring solves stopped at their {} steps)",
+                                        c.stageIterations)));
 }
 
 // Immerkær noise estimates per view; an unregularised solve without a noise
@@ -630,6 +674,58 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
     reachAlbedo = applied(albedoOnes);
     reachEmission = applied(emissionOnes);
   }
+  // Each weighted channel's distance² to its reachable interval, by cause.
+  std::vector<float> beyondReachSquared(nRes, 0.0f);
+  if (!reachLo.empty()) {
+    ReachReport& reach = result.reach;
+    reach.measured = true;
+    for (size_t k = 0; k < nRes; ++k) {
+      if (k % kPixelComponents == 3 || !(weight[k] > 0.0f)) continue;
+      const double t = target[k];
+      const double lo = reachLo[k], tol = 1e-6 * std::max(1.0, std::abs(t));
+      const bool emissionShows = reachEmission[k] > 0.0f;
+      const double hi = emissionShows ? std::numeric_limits<double>::infinity() : lo + reachAlbedo[k];
+      double d2 = 0.0;
+      if (t < lo - tol) {
+        d2 = weight[k] * (lo - t) * (lo - t);
+        reach.darkerThanReachable += d2;
+        ++reach.darkerChannels;
+      } else if (t > hi + tol) {
+        d2 = weight[k] * (t - hi) * (t - hi);
+        if (reachAlbedo[k] > 0.0f) {
+          reach.brighterThanAlbedoOne += d2;
+          ++reach.albedoChannels;
+        } else {
+          reach.brighterWithoutDensity += d2;
+          ++reach.emptyChannels;
+        }
+      }
+      beyondReachSquared[k] = float(d2);
+    }
+  }
+  if (lin != Linearisation::Extinction && settings.explainResidual != StylizeSettings::ExplainResidual::Never) {
+    const bool reachedLevel = result.report.stopReason == solve::StopReason::Residual &&
+                              ss.residualAbsoluteTolerance > 0.0 &&
+                              result.report.solution.residualNorm <= ss.residualAbsoluteTolerance;
+    double target2 = 0.0;  // ‖D t‖²: W a − o is the render minus the target
+    for (size_t k = 0; k < nRes; ++k) target2 += double(weight[k]) * target[k] * target[k];
+    const double relative = result.report.solution.residualNorm / std::sqrt(std::max(target2, 1e-300));
+    if (settings.explainResidual == StylizeSettings::ExplainResidual::Always ||
+        (!reachedLevel && relative > kNotReachedRelative)) {
+      ResidualCausesInput in{space, problem, a};
+      in.stoppedAtIterationCap = result.report.stopReason == solve::StopReason::MaxIterations;
+      in.stopRules = ss;
+      in.stageIterations = settings.explainIterations;
+      in.observations = obs;
+      in.weights = weight;
+      in.beyondReachSquared = beyondReachSquared;
+      for (size_t v = 0; v < targets.size(); ++v)
+        in.viewEntries.push_back({op.pixelOffset(v) * kPixelComponents,
+                                  (op.pixelOffset(v) + cams[v].pixelCount()) * kPixelComponents});
+      if (settings.precondition) in.dataRowSums = rowSums;
+      result.causes = explainResidual(in);
+    }
+  }
   std::vector<float> sol = space.download(a);
   warnAboutSolverStop(result.report, result.warnings);
   if (result.modelErrorLevel > 0.0 && result.report.solution.residualNorm <= result.modelErrorLevel) {
@@ -706,35 +802,11 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
     result.finalViewResiduals.push_back(relative(resultSums[v].residual2, resultSums[v].target2));
   }
   warnAboutViewsMadeWorse(targets, result);
-  if (!reachLo.empty()) {
-    ReachReport& reach = result.reach;
-    reach.measured = true;
-    for (const Sums& s : resultSums) reach.finalSquared += s.residual2;
-    for (size_t v = 0; v < targets.size(); ++v)
-      for (size_t p = 0; p < cams[v].pixelCount(); ++p)
-        for (int c = 0; c < 3; ++c) {
-          const size_t k = (op.pixelOffset(v) + p) * kPixelComponents + c;
-          if (!(weight[k] > 0.0f)) continue;
-          const double t = target[k];
-          const double lo = reachLo[k], tol = 1e-6 * std::max(1.0, std::abs(t));
-          const bool emissionShows = reachEmission[k] > 0.0f;
-          const double hi = emissionShows ? std::numeric_limits<double>::infinity() : lo + reachAlbedo[k];
-          if (t < lo - tol) {
-            reach.darkerThanReachable += weight[k] * (lo - t) * (lo - t);
-            ++reach.darkerChannels;
-          } else if (t > hi + tol) {
-            const double d2 = weight[k] * (t - hi) * (t - hi);
-            if (reachAlbedo[k] > 0.0f) {
-              reach.brighterThanAlbedoOne += d2;
-              ++reach.albedoChannels;
-            } else {
-              reach.brighterWithoutDensity += d2;
-              ++reach.emptyChannels;
-            }
-          }
-        }
-    warnAboutUnreachablePaint(lin, reach, result.warnings);
+  if (result.reach.measured) {
+    for (const Sums& s : resultSums) result.reach.finalSquared += s.residual2;
+    warnAboutUnreachablePaint(lin, result.reach, result.warnings);
   }
+  if (result.causes.measured) warnAboutResidualCauses(targets, settings, result);
   return result;
 }
 

@@ -10,6 +10,7 @@
 #include "scene/lighting.hpp"
 #include "solve/bounded_lsq.hpp"
 #include "stylize/failure_checks.hpp"
+#include "stylize/residual_causes.hpp"
 #include "vk/context.hpp"
 #include "volume/medium.hpp"
 
@@ -92,6 +93,20 @@ struct StylizeSettings {
   // Emission and albedo only (the log-domain residual of extinction has no
   // such bound).
   double modelError = 0.0;
+  // Measure why the residual is what it is (residual_causes.hpp): Auto when
+  // the painting is not reached (the relative target residual stays above
+  // kNotReachedRelative and no noise or model-error level stopped the solve),
+  // Always, or Never. It costs about explainIterations × (views + 2) solver
+  // steps; the volume written is the solve's answer either way. Jobs use
+  // Auto (solve.explain_residual); the engine's default is Never, so that a
+  // caller pays for it only when asked.
+  enum class ExplainResidual { Auto, Always, Never };
+  ExplainResidual explainResidual = ExplainResidual::Never;
+  // K, the steps of each continuation. On the demo the shares moved by a few
+  // points between K = 5, 10, 20 and 60 (more iterations grows with K: it is
+  // what K more steps remove); at 10 the demo's measuring took 40 steps,
+  // 10.2 s, beside its own 20-step solve's ~5 s.
+  int explainIterations = 10;
   MarchSettings march;
   int lightDirections = 256;
   uint64_t lightSeed = kJobLightSeed;
@@ -139,6 +154,9 @@ struct StylizeResult {
   // How many target views see each voxel the solve could change (failure_checks.hpp).
   CoverageSummary coverage;
   ReachReport reach;
+  // Why the residual is not zero, by cause (measured only when asked for or
+  // when the painting is not reached; StylizeSettings::explainResidual).
+  ResidualCauses causes;
   // Voxels seen by no view that were held at their start values (all of them
   // when the Laplacian weight is 0: nothing couples them to the data; none
   // otherwise: the Laplacian fills them from their seen neighbours).

@@ -131,6 +131,36 @@ std::vector<MaskView> loadMasks(const SolveSpec& sv) {
   return masks;
 }
 
+// metrics.residual_causes: shares of the final squared residual by cause, per
+// view, and what measuring them cost; null when not measured.
+nlohmann::json residualCausesJson(const ResidualCauses& c, const std::vector<std::string>& viewNames) {
+  if (!c.measured) return nullptr;
+  nlohmann::json views = nlohmann::json::array();
+  for (size_t v = 0; v < c.viewFinal.size() && v < viewNames.size(); ++v)
+    views.push_back({{"view", viewNames[v]},
+                     {"share", c.share(c.viewFinal[v])},
+                     {"conflict_share", c.share(c.viewConflict[v])}});
+  return {{"more_iterations", c.share(c.moreIterations)},
+          {"regularization", c.share(c.regularisation)},
+          {"conflicting_views", c.share(c.conflictingViews)},
+          {"beyond_reach", c.share(c.beyondReach)},
+          {"finer_than_grid", c.share(c.finerThanGrid)},
+          {"views", views},
+          {"stage_iterations", c.stageIterations},
+          {"stages_converged", c.stagesConverged},
+          {"steps", c.stepsTaken},
+          {"seconds", c.seconds}};
+}
+
+// One line: the causes' shares, as the log and the contact sheet show them.
+std::string residualCausesLine(const ResidualCauses& c) {
+  return fmt::format("residual by cause: more iterations {:.0f}%, regularisation {:.0f}%, conflicting views {:.0f}%, "
+                     "beyond reach {:.0f}%, finer than the grid {:.0f}% ({} measuring steps, {:.1f} s)",
+                     100 * c.share(c.moreIterations), 100 * c.share(c.regularisation),
+                     100 * c.share(c.conflictingViews), 100 * c.share(c.beyondReach),
+                     100 * c.share(c.finerThanGrid), c.stepsTaken, c.seconds);
+}
+
 StylizeSettings stylizeSettingsFor(const JobSpec& spec) {
   const SolveSpec& sv = *spec.solve;
   StylizeSettings ss;
@@ -144,6 +174,9 @@ StylizeSettings stylizeSettingsFor(const JobSpec& spec) {
   ss.maxIterations = sv.maxIterations;
   ss.tolerance = sv.tolerance;
   ss.targetNoise = sv.targetNoise;
+  ss.explainResidual = sv.explainResidual == jobs::ExplainResidual::Always  ? StylizeSettings::ExplainResidual::Always
+                       : sv.explainResidual == jobs::ExplainResidual::Never ? StylizeSettings::ExplainResidual::Never
+                                                                            : StylizeSettings::ExplainResidual::Auto;
   ss.regularisation = {sv.regularization.laplacian, sv.regularization.magnitude, sv.regularization.prior};
   ss.regularisationScale = sv.regularization.scale == RegularizationScale::Data
                                ? StylizeSettings::RegularisationScale::Data
@@ -371,6 +404,7 @@ void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan
     spdlog::info("job {}: the solve stopped at the model's own error (render.accuracy {:.3g} of the render, {:.3g} of "
                  "what the unknowns change); lower render.accuracy to fit finer paint",
                  spec.jobId, ss.modelError, res.modelErrorRelative);
+  if (res.causes.measured) spdlog::info("job {}: {}", spec.jobId, residualCausesLine(res.causes));
   if (solveFactor > 1)
     moveResultOntoInputGrid(res, medium, solveFactor, march.basis, ss.unknowns, ctx, env, lights, targets, march,
                             lightDirections);
@@ -395,6 +429,8 @@ void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan
       row.resultLinear = res.resultRenders[i];
       row.originalLinear = res.originalRenders[i];
       row.weight = targets[i].weight;
+      if (res.causes.measured && i < res.causes.pixelCause.size())
+        for (ResidualCause c : res.causes.pixelCause[i]) row.cause.push_back(uint8_t(c));
       rows.push_back(std::move(row));
     }
     report::ContactSheetOptions opt;
@@ -402,6 +438,12 @@ void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan
     opt.iterations = std::to_string(res.report.solution.iteration);
     opt.notes.push_back(fmt::format("solver {}: stopped on {}{}", toString(sv.method), res.report.stopMessage,
                                     res.report.converged() ? " (converged)" : " (tolerance not reached)"));
+    if (res.causes.measured) {
+      opt.notes.push_back(residualCausesLine(res.causes));
+      // In ResidualCause's order (1 = more iterations ... 5 = finer than the grid).
+      opt.causeNames = {"more iterations", "regularisation", "conflicting views", "beyond reach",
+                        "finer than the grid"};
+    }
     opt.residualBefore = fmt::format("{:.4g}", res.initialTargetResidual);
     opt.residualAfter = fmt::format("{:.4g}", res.finalTargetResidual);
     for (const auto& s : out.writeContactSheet(rows, opt))
@@ -451,6 +493,8 @@ void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan
                                                  {"without_density", res.reach.emptyChannels},
                                                  {"albedo_1", res.reach.albedoChannels}}}}
                   : nlohmann::json(nullptr)},
+             // Why the residual is not zero, each cause measured by solving again without it (residual_causes.hpp).
+             {"residual_causes", residualCausesJson(res.causes, viewNames)},
              {"seconds_inscatter", res.inscatterSeconds},
              {"seconds_W", res.report.seconds.applyW},
              {"seconds_Wt", res.report.seconds.applyWt},

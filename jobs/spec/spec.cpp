@@ -50,6 +50,14 @@ std::string_view toString(SolveMethod m) {
   }
   return "bounded";
 }
+std::string_view toString(ExplainResidual e) {
+  switch (e) {
+    case ExplainResidual::Auto: return "auto";
+    case ExplainResidual::Always: return "always";
+    case ExplainResidual::Never: return "never";
+  }
+  return "auto";
+}
 std::string_view toString(Basis b) { return b == Basis::Trilinear ? "trilinear" : "box"; }
 std::string_view toString(Precision p) { return p == Precision::Fp32 ? "fp32" : "fp16"; }
 std::string_view toString(Traversal t) { return t == Traversal::March ? "march" : "exact"; }
@@ -78,6 +86,8 @@ constexpr std::array<UpAxis, 2> kAxes{UpAxis::Y, UpAxis::Z};
 constexpr std::array<Unknowns, 4> kUnknowns{Unknowns::Emission, Unknowns::Albedo, Unknowns::EmissionAlbedo,
                                             Unknowns::Extinction};
 constexpr std::array<SolveMethod, 3> kMethods{SolveMethod::Bounded, SolveMethod::Cgls, SolveMethod::CglsClamp};
+constexpr std::array<ExplainResidual, 3> kExplainResidual{ExplainResidual::Auto, ExplainResidual::Always,
+                                                          ExplainResidual::Never};
 constexpr std::array<Basis, 2> kBases{Basis::Trilinear, Basis::Box};
 constexpr std::array<Precision, 2> kPrecisions{Precision::Fp32, Precision::Fp16};
 constexpr std::array<Traversal, 2> kTraversals{Traversal::March, Traversal::Exact};
@@ -810,6 +820,7 @@ class Checker {
     readInt(s, "max_iterations", solve.maxIterations);
     readNumber(s, "tolerance", solve.tolerance);
     readNumber(s, "target_noise", solve.targetNoise);
+    readEnum(s, "explain_residual", solve.explainResidual, kExplainResidual);
     if (auto r = member(s, "regularization"); r && r->is_object()) {
       readNumber(*r, "laplacian", solve.regularization.laplacian);
       readNumber(*r, "magnitude", solve.regularization.magnitude);
@@ -1193,6 +1204,7 @@ json toJson(const JobSpec& s) {
                   {"max_iterations", sv.maxIterations},
                   {"tolerance", sv.tolerance},
                   {"target_noise", sv.targetNoise},
+                  {"explain_residual", toString(sv.explainResidual)},
                   {"regularization", reg},
                   {"masks", masks},
                   {"qo", vec(sv.qo)}};

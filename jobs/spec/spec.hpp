@@ -186,6 +186,8 @@ struct ViewSpec {
 
 enum class Unknowns { Emission, Albedo, EmissionAlbedo, Extinction };
 enum class SolveMethod { Bounded, Cgls, CglsClamp };
+/// When report.json and the log say why the residual is not zero (engine/stylize/residual_causes.hpp).
+enum class ExplainResidual { Auto, Always, Never };
 
 /// How regularisation weights are read (engine/stylize/stylize.hpp
 /// StylizeSettings::RegularisationScale): relative to the data term's
@@ -224,6 +226,7 @@ struct SolveSpec {
   int maxIterations = 200;
   double tolerance = 1e-3;
   double targetNoise = 0.0;  ///< noise σ per pixel channel of the paintings; > 0 stops at the noise level
+  ExplainResidual explainResidual = ExplainResidual::Auto;  ///< auto = when the painting is not reached
   RegularizationSpec regularization;
   std::vector<MaskSpec> masks;
   Rgb qo{0.0, 0.0, 0.0};  ///< constant medium radiance for Unknowns::Extinction
@@ -406,6 +409,7 @@ std::string_view toString(Task);
 std::string_view toString(UpAxis);
 std::string_view toString(Unknowns);
 std::string_view toString(SolveMethod);
+std::string_view toString(ExplainResidual);
 std::string_view toString(Basis);
 std::string_view toString(Precision);
 std::string_view toString(Traversal);

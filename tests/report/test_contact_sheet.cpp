@@ -184,3 +184,32 @@ TEST(ContactSheet, WritesAPng) {
   EXPECT_EQ(back.width, s.canvas.width());
   EXPECT_EQ(back.height, s.canvas.height());
 }
+
+// The "why" column: present only when a row carries causes, coloured by the
+// cause of the error's pixels (full brightness at the top of the scale),
+// background where nothing is left, the checker where masked; one legend
+// swatch per cause name.
+TEST(ContactSheet, WhyColumnShowsEachPixelsCauseWhereTheErrorIs) {
+  ContactSheetOptions o;
+  o.errorScaleMax = 0.25f;
+  ContactSheetRow row = knownRow("front", 0.25f);
+  EXPECT_EQ(renderContactSheet({row}, o).layout.columns, 4) << "no causes: four columns";
+  row.cause.assign(size_t(kW) * kH, 0);
+  for (int y = 16; y < 32; ++y)
+    for (int x = 16; x < 32; ++x) row.cause[size_t(y) * kW + x] = 3;
+  o.causeNames = {"more iterations", "regularisation", "conflicting views"};
+  ContactSheet s = renderContactSheet({row}, o);
+  ASSERT_EQ(s.layout.columns, 5);
+  ASSERT_EQ(s.layout.causeSwatches.size(), 3u);
+  const Rect& why = s.layout.rows[0].pictures[4];
+  EXPECT_GT(why.x, s.layout.rows[0].pictures[3].right());
+  EXPECT_LE(why.right(), s.canvas.width());
+  auto [ex, ey] = sheetPixel(why, 24, 24);
+  EXPECT_EQ(s.canvas.at(ex, ey), causeColour(3)) << "the error block, at the scale's top: cause 3 at full brightness";
+  auto [cx, cy] = sheetPixel(why, 4, 40);
+  EXPECT_EQ(s.canvas.at(cx, cy), sheet::kBackground) << "no residual, no cause";
+  auto [mx, my] = sheetPixel(why, 48, 16);
+  EXPECT_EQ(s.canvas.at(mx, my), Canvas::checkerColour(mx, my)) << "masked pixels show the checker";
+  const Rect& swatch = s.layout.causeSwatches[2];
+  EXPECT_EQ(s.canvas.at(swatch.x + swatch.w / 2, swatch.y + swatch.h / 2), causeColour(3));
+}

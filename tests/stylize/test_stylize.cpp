@@ -413,6 +413,136 @@ TEST_F(DeviceTest, UnreachablePaintIsExplainedByCause) {
   }
 }
 
+// Why the residual is not zero (residual_causes.hpp): each cause planted on
+// its own in a scene where the others are absent, and the measurement must
+// give it most of the residual. A share that went to the wrong cause (or a
+// stage that explained nothing) fails the case.
+double causeShare(const StylizeResult& r, ResidualCause cause) {
+  const ResidualCauses& c = r.causes;
+  switch (cause) {
+    case ResidualCause::MoreIterations: return c.share(c.moreIterations);
+    case ResidualCause::Regularisation: return c.share(c.regularisation);
+    case ResidualCause::ConflictingViews: return c.share(c.conflictingViews);
+    case ResidualCause::BeyondReach: return c.share(c.beyondReach);
+    case ResidualCause::FinerThanGrid: return c.share(c.finerThanGrid);
+    case ResidualCause::None: break;
+  }
+  return 0.0;
+}
+
+void expectCause(const StylizeResult& r, ResidualCause cause, double atLeast, const std::string& warning) {
+  ASSERT_TRUE(r.causes.measured);
+  const ResidualCauses& c = r.causes;
+  std::printf("  planted %-18s: more iterations %.3f, regularisation %.3f, conflict %.3f, beyond reach %.3f, finer "
+              "%.3f (%d steps)\n",
+              std::string(name(cause)).c_str(), c.share(c.moreIterations), c.share(c.regularisation),
+              c.share(c.conflictingViews), c.share(c.beyondReach), c.share(c.finerThanGrid), c.stepsTaken);
+  EXPECT_GE(causeShare(r, cause), atLeast);
+  bool warned = false;
+  for (const auto& w : r.warnings) warned = warned || w.find(warning) != std::string::npos;
+  EXPECT_TRUE(warned) << ::testing::PrintToString(r.warnings);
+  // The per-pixel map names the same cause for most of the residual's pixels.
+  size_t named = 0, withCause = 0;
+  for (const auto& view : c.pixelCause)
+    for (ResidualCause p : view) {
+      withCause += p != ResidualCause::None;
+      named += p == cause;
+    }
+  EXPECT_GT(withCause, 0u);
+  EXPECT_GE(double(named), 0.5 * double(withCause)) << named << " of " << withCause << " pixels";
+}
+
+TEST_F(DeviceTest, ResidualCausesAreFoundWhereTheyArePlanted) {
+  Scene2 sc;
+  auto brighter = [&](const StylizeSettings& s, float by) {
+    auto imgs = renderViews(context(), sc.m, sc.env, {}, sc.cams, s.march, s.lightDirections);
+    for (auto& img : imgs)
+      for (size_t i = 0; i < img.rgba.size(); i += 4)
+        for (int c = 0; c < 3; ++c) img.rgba[i + c] *= 1.0f + by * img.rgba[i + 3];  // only where the cloud is
+    return imgs;
+  };
+  {  // Stopped after 1 step of a reachable painting: more iterations.
+    StylizeSettings s = quickSettings(Linearisation::Emission);
+    s.explainResidual = StylizeSettings::ExplainResidual::Always;  // 0.6 % left: Auto counts it reached
+    s.maxIterations = 1;
+    auto r = stylize(context(), sc.m, sc.env, {}, targetsFrom(brighter(s, 0.8f), sc.cams), s);
+    expectCause(r, ResidualCause::MoreIterations, 0.6, "goes with more iterations");
+  }
+  {  // A heavy prior toward the start: the regularisation holds the change back.
+    StylizeSettings s = quickSettings(Linearisation::Emission);
+    s.explainResidual = StylizeSettings::ExplainResidual::Always;
+    s.regularisationScale = StylizeSettings::RegularisationScale::Data;
+    s.regularisation = {0.0, 0.0, 4.0};
+    s.maxIterations = 40;
+    auto r = stylize(context(), sc.m, sc.env, {}, targetsFrom(brighter(s, 0.8f), sc.cams), s);
+    expectCause(r, ResidualCause::Regularisation, 0.6, "what the regularisation holds back");
+  }
+  {  // One camera painted twice, warmer and cooler: each alone is reachable, together they conflict.
+    StylizeSettings s = quickSettings(Linearisation::Joint);
+    s.explainResidual = StylizeSettings::ExplainResidual::Auto;  // not reached: measured without being asked
+    s.maxIterations = 40;
+    std::vector<Camera> cams = {sc.cams[0], sc.cams[0]};
+    auto base = renderViews(context(), sc.m, sc.env, {}, {sc.cams[0]}, s.march, s.lightDirections);
+    auto tint = [](ImageRGBA img, glm::vec3 f) {
+      for (size_t i = 0; i < img.rgba.size(); i += 4)
+        for (int c = 0; c < 3; ++c) img.rgba[i + c] *= 1.0f + (f[c] - 1.0f) * img.rgba[i + 3];
+      return img;
+    };
+    auto r = stylize(context(), sc.m, sc.env, {},
+                     targetsFrom({tint(base[0], {1.3f, 1.1f, 0.9f}), tint(base[0], {0.9f, 1.1f, 1.3f})}, cams), s);
+    expectCause(r, ResidualCause::ConflictingViews, 0.6, "asking the same voxels for different changes");
+  }
+  {  // One view, a pixel checkerboard over a grid whose voxels cover several pixels: finer than the grid.
+    Medium coarse = proceduralCloud(8, 5.0, 9);
+    std::vector<Camera> cams = {views(1, 48, 10.0)[0]};
+    StylizeSettings s = quickSettings(Linearisation::Emission);
+    s.explainResidual = StylizeSettings::ExplainResidual::Always;
+    s.maxIterations = 40;
+    auto imgs = renderViews(context(), coarse, sc.env, {}, cams, s.march, s.lightDirections);
+    for (int y = 0; y < imgs[0].height; ++y)
+      for (int x = 0; x < imgs[0].width; ++x) {
+        float* px = &imgs[0].rgba[(size_t(y) * imgs[0].width + x) * 4];
+        for (int c = 0; c < 3; ++c) px[c] += ((x + y) % 2 ? 0.3f : 0.0f) * px[3];  // brighter only: emission reaches it
+      }
+    auto r = stylize(context(), coarse, sc.env, {}, targetsFrom(imgs, cams), s);
+    expectCause(r, ResidualCause::FinerThanGrid, 0.6, "changes faster from pixel to pixel");
+  }
+  {  // An albedo-only solve asked for more light than albedo 1 scatters: beyond reach.
+    StylizeSettings s = quickSettings(Linearisation::Albedo);
+    s.explainResidual = StylizeSettings::ExplainResidual::Always;
+    auto r = stylize(context(), sc.m, sc.env, {}, targetsFrom(brighter(s, 3.0f), sc.cams), s);
+    expectCause(r, ResidualCause::BeyondReach, 0.6, "brighter than albedo 1");
+  }
+  {  // A TD's fire job: a bright stripe over empty space in one view, the background darkened in the other.
+    StylizeSettings s = quickSettings(Linearisation::Emission);
+    s.explainResidual = StylizeSettings::ExplainResidual::Auto;
+    s.regularisationScale = StylizeSettings::RegularisationScale::Data;
+    s.regularisation = {0.015625, 0.0, 0.0};  // the jobs' default
+    s.maxIterations = 40;
+    auto imgs = renderViews(context(), sc.m, sc.env, {}, sc.cams, s.march, s.lightDirections);
+    for (int y = 0; y < imgs[0].height; ++y)
+      for (int x = 0; x < imgs[0].width; ++x) {
+        float* a = &imgs[0].rgba[(size_t(y) * imgs[0].width + x) * 4];
+        float* b = &imgs[1].rgba[(size_t(y) * imgs[1].width + x) * 4];
+        if (y < 4 && a[3] == 0.0f) a[0] += 1.0f, a[1] += 0.6f, a[2] += 0.2f;  // stripe where no ray meets the cloud
+        for (int c = 0; c < 3; ++c) b[c] *= 1.0f - 0.5f * (1.0f - b[3]);      // background darkened by half
+      }
+    auto r = stylize(context(), sc.m, sc.env, {}, targetsFrom(imgs, sc.cams), s);
+    expectCause(r, ResidualCause::BeyondReach, 0.8, "paint over empty space");
+    bool darker = false;
+    for (const auto& w : r.warnings) darker = darker || w.find("painted darker than any emission") != std::string::npos;
+    EXPECT_TRUE(darker) << ::testing::PrintToString(r.warnings);
+  }
+  {  // Reached: consistent targets, converged, nothing measured under Auto.
+    StylizeSettings s = quickSettings(Linearisation::Emission);
+    s.explainResidual = StylizeSettings::ExplainResidual::Auto;
+    s.maxIterations = 60;
+    auto imgs = renderViews(context(), sc.m, sc.env, {}, sc.cams, s.march, s.lightDirections);
+    auto r = stylize(context(), sc.m, sc.env, {}, targetsFrom(imgs, sc.cams), s);
+    EXPECT_FALSE(r.causes.measured) << "target residual " << r.finalTargetResidual;
+  }
+}
+
 // The model's own error as a stop (StylizeSettings::modelError): targets
 // rendered from the true albedo by another job's settings (finer steps, other
 // light directions) differ from this job's model of them by its error. From
