@@ -466,6 +466,78 @@ TEST_F(DeviceTest, NoisyUnregularisedSolveSemiConvergesAndTheNoiseLevelStopsItIn
   EXPECT_FALSE(anyWarningContains(quiet, "looks noisy"));
 }
 
+// target_noise on a regularised solve (the jobs' default Laplacian): the
+// discrepancy stop ends it before the regularised optimum. Issue 24 saw that
+// stop (after 1 iteration) leave a held-out error of 0.110 where the defaults
+// reached 0.062. Measured here against every fixed weight from 2^-8 to 4
+// (each converged, the level computed but never reached) and against Morozov's
+// choice of the weight (the one whose residual is nearest the level): on
+// noisy emission targets the early stop is within 1.2x of the best fixed
+// weight on the held-out views and on the field.
+TEST_F(DeviceTest, TheNoiseLevelStopOnARegularisedSolveIsAsGoodAsTheBestFixedWeight) {
+  Medium start = proceduralCloud(16, 5.0, 5);
+  Medium truth = start;
+  for (uint32_t i = 0; i < truth.grid.slotCount(); ++i) {
+    const glm::dvec3 v(truth.grid.voxelOfSlot(i));
+    for (int c = 0; c < 3; ++c)
+      truth.emission.at(i, c) = float(0.3 + 0.2 * std::sin(0.4 * v.x + c) * std::cos(0.28 * v.y - c));
+  }
+  const EnvironmentMap env = skyMap();
+  const auto cams = ring(3, 24);
+  const auto heldOut = ring(2, 24, 40.0);
+  StylizeSettings s = quickSettings(Linearisation::Emission);
+  s.regularisationScale = StylizeSettings::RegularisationScale::Data;
+  s.regularisation = {0.015625, 0.0, 0.0};  // the jobs' default
+  s.maxIterations = 60;
+  s.tolerance = 1e-3;
+  auto noisy = renderViews(context(), truth, env, {}, cams, s.march, s.lightDirections);
+  const auto heldOutTruth = renderViews(context(), truth, env, {}, heldOut, s.march, s.lightDirections);
+  const double sigma = 0.01;
+  std::mt19937_64 rng(20261);
+  std::normal_distribution<float> noise(0.0f, float(sigma));
+  for (auto& img : noisy)
+    for (size_t i = 0; i < img.rgba.size(); ++i)
+      if (i % 4 != 3) img.rgba[i] += noise(rng);
+  const auto targets = targetsFrom(noisy, cams);
+  auto heldOutError = [&](const Medium& m) {
+    const auto r = renderViews(context(), m, env, {}, heldOut, s.march, s.lightDirections);
+    double num = 0.0, den = 0.0;
+    for (size_t v = 0; v < r.size(); ++v)
+      for (size_t i = 0; i < r[v].rgba.size(); ++i)
+        if (i % 4 != 3) {
+          const double d = r[v].rgba[i] - heldOutTruth[v].rgba[i];
+          num += d * d, den += double(heldOutTruth[v].rgba[i]) * heldOutTruth[v].rgba[i];
+        }
+    return std::sqrt(num / den);
+  };
+  double bestField = 1e30, bestHeldOut = 1e30, morozovGap = 1e30, morozovField = 0.0, morozovHeldOut = 0.0;
+  for (double lambda : {4.0, 1.0, 0.25, 0.0625, 0.015625, 0.00390625}) {
+    StylizeSettings fixed = s;
+    fixed.regularisation = {lambda, 0.0, 0.0};
+    fixed.targetNoise = sigma;
+    fixed.discrepancyFactor = 1e-9;  // the level measured, never reached
+    const StylizeResult r = stylize(context(), start, env, {}, targets, fixed);
+    const double level = r.discrepancyLevel / fixed.discrepancyFactor * s.discrepancyFactor;
+    const double field = emissionError(r.medium, truth), held = heldOutError(r.medium);
+    std::printf("  laplacian %-10.4g %2d iterations, residual %.4f (noise level %.4f), field %.4f, held-out %.4f\n",
+                lambda, r.report.solution.iteration, r.report.solution.residualNorm, level, field, held);
+    bestField = std::min(bestField, field);
+    bestHeldOut = std::min(bestHeldOut, held);
+    if (std::abs(r.report.solution.residualNorm - level) < morozovGap)
+      morozovGap = std::abs(r.report.solution.residualNorm - level), morozovField = field, morozovHeldOut = held;
+  }
+  s.targetNoise = sigma;
+  const StylizeResult told = stylize(context(), start, env, {}, targets, s);
+  const double field = emissionError(told.medium, truth), held = heldOutError(told.medium);
+  std::printf("  default laplacian + target_noise %.3f: stopped after %d (%s), field %.4f, held-out %.4f\n", sigma,
+              told.report.solution.iteration, told.report.stopMessage.c_str(), field, held);
+  std::printf("  vs the best fixed weight: field x%.2f, held-out x%.2f; Morozov's weight: field %.4f, held-out %.4f\n",
+              field / bestField, held / bestHeldOut, morozovField, morozovHeldOut);
+  EXPECT_EQ(told.report.stopReason, solve::StopReason::Residual);
+  EXPECT_LE(field, 1.2 * bestField);
+  EXPECT_LE(held, 1.2 * bestHeldOut);
+}
+
 // ----- Run-to-run variation from the order of atomic additions.
 
 TEST_F(DeviceTest, RunToRunVariationOfWAndWtIsBounded) {
