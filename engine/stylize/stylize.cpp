@@ -368,6 +368,7 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
                                      t.target.height, t.camera.width, t.camera.height));
 
   StylizeResult result;
+  PhaseTimer phases;  // result.phases: where the time goes
   result.medium = medium;
   const Linearisation lin = settings.unknowns;
   const SparseGrid& grid = medium.grid;
@@ -377,6 +378,7 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   auto t0 = std::chrono::steady_clock::now();
   scene.computeInscatter(sampleLightDirections(env, lights, settings.lightDirections, settings.lightSeed), settings.march);
   result.inscatterSeconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  phases.mark("upload and in-scatter");
 
   std::vector<Camera> cams;
   for (const auto& t : targets) cams.push_back(t.camera);
@@ -387,6 +389,7 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
     op.prepareAdjoint();
     result.adjointSetupSeconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   }
+  phases.mark("ray operator and Wt set-up");
 
   // Targets and weights in residual layout (RGB + an unused 4th component).
   std::vector<float> target(nRes, 0.0f), weight(nRes, 0.0f);
@@ -558,9 +561,11 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
           for (int c = 0; c < 3; ++c) freeMask[b * slots * 3 + s * 3 + c] = 0.0f;
     }
   }
+  phases.mark("observations and masks");
   const auto coverageStart = std::chrono::steady_clock::now();
   measureCoverage(op, lin, settings, maxOpticalDepth, targets, weight, slots, freeMask, result);
   result.coverageSeconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - coverageStart).count();
+  phases.mark("coverage");
   result.totalUnknowns = nUnk;
   for (float f : freeMask) result.freeUnknowns += f > 0 ? 1 : 0;
   // Extinction: a voxel carved away by the visual hull or a mask is one some
@@ -648,12 +653,14 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
           settings.modelError, result.modelErrorRelative);
     }
   }
+  phases.mark("preconditioner and stop levels");
   switch (settings.method) {
     case SolveMethod::Bounded: result.report = solve::solveBounded(space, problem, a, ss); break;
     case SolveMethod::Cgls: result.report = solve::solveCgls(space, problem, a, ss); break;
     case SolveMethod::CglsClamp: result.report = solve::solveCglsClampingEachStep(space, problem, a, ss); break;
   }
   if (settings.method == SolveMethod::Cgls) space.project(a);  // unconstrained-then-clamp: outputs must obey the bounds
+  phases.mark("solve");
   // The reachable interval of every pixel channel (ReachReport): three W.
   std::vector<float> reachLo, reachAlbedo, reachEmission;
   if (lin != Linearisation::Extinction) {
@@ -703,6 +710,7 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
       beyondReachSquared[k] = float(d2);
     }
   }
+  phases.mark("reach");
   if (lin != Linearisation::Extinction && settings.explainResidual != StylizeSettings::ExplainResidual::Never) {
     const bool reachedLevel = result.report.stopReason == solve::StopReason::Residual &&
                               ss.residualAbsoluteTolerance > 0.0 &&
@@ -724,6 +732,7 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
                                   (op.pixelOffset(v) + cams[v].pixelCount()) * kPixelComponents});
       if (settings.precondition) in.dataRowSums = rowSums;
       result.causes = explainResidual(in);
+      phases.mark("residual causes");
     }
   }
   std::vector<float> sol = space.download(a);
@@ -801,12 +810,14 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
     result.initialViewResiduals.push_back(relative(originalSums[v].residual2, originalSums[v].target2));
     result.finalViewResiduals.push_back(relative(resultSums[v].residual2, resultSums[v].target2));
   }
+  phases.mark("renders of the views, before and after");
   warnAboutViewsMadeWorse(targets, result);
   if (result.reach.measured) {
     for (const Sums& s : resultSums) result.reach.finalSquared += s.residual2;
     warnAboutUnreachablePaint(lin, result.reach, result.warnings);
   }
   if (result.causes.measured) warnAboutResidualCauses(targets, settings, result);
+  result.phases = phases.phases();
   return result;
 }
 

@@ -4,6 +4,7 @@
 // (DESIGN.md "The model"), with bounds, on the device.
 #pragma once
 
+#include "core/phase_timer.hpp"
 #include "io/image_io.hpp"
 #include "operators/march_settings.hpp"
 #include "scene/camera.hpp"
@@ -182,6 +183,7 @@ struct StylizeResult {
   // The fast Wᵀ's set-up (RayOperator::prepareAdjoint: every camera sample's
   // weight, once per extinction field); 0 where Wᵀ scatters.
   double adjointSetupSeconds = 0.0;
+  std::vector<PhaseTime> phases;  // wall time of stylize's phases, in order
   double coverageSeconds = 0.0;  // the coverage measurement: 2 ceil(views / 3) Wᵀ (half for extinction)
 };
 

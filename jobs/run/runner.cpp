@@ -199,6 +199,7 @@ struct JobRun {
   ProgressSink& progress;
   const std::atomic<bool>& stop;
   Clock::time_point started = Clock::now();
+  PhaseTimer phases;  // report.json "phases" and the log's phase line
   nlohmann::json report, metrics;
   std::vector<std::string> warnings;
   // A stop (SIGTERM, the wall-clock limit) is honoured at every solver
@@ -317,14 +318,18 @@ void renderPhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan,
       progress.update(from + (to - from) * double(i) / double(cams.size()), fmt::format("{} {}/{}", what, i + 1, cams.size()));
     });
   };
+  run.phases.mark("in-scatter");
   const auto imgs = renderEach(viewCams, 0.1, 0.5, "rendering view");
   for (size_t i = 0; i < imgs.size(); ++i) {
     out.writeRender("views", viewNames[i], imgs[i], viewCams[i]);
     out.writePreview("views", viewNames[i], imgs[i]);
   }
-  if (!ring.cameras.empty())
+  run.phases.mark("views");
+  if (!ring.cameras.empty()) {
     out.writeNovelViews(renderEach(ring.cameras, 0.5, 0.9, "novel view"), ring.cameras, ring.azimuthsDeg,
                         "input volume");
+    run.phases.mark("novel views and turntable");
+  }
 }
 
 // A stylize job: the targets, "in-scatter and set-up", the solve, then
@@ -394,7 +399,9 @@ void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan
   // render.auto chose settings whose render is within render.accuracy of the
   // converged model: the solve stops at that error instead of fitting it.
   if (plan.automatic) ss.modelError = plan.accuracy;  // a stylize job always has views, so the chooser ran
+  run.phases.mark("targets and storage precision");
   StylizeResult res = stylize(ctx, solveMedium, env, lights, targets, ss);
+  run.phases.nest("stylize", res.phases);
   if (res.matchedWithinModelError)
     spdlog::info("job {}: the targets already match the volume within the model's own error (render.accuracy {:.3g} "
                  "of the render, {:.3g} of what the unknowns change): the volume is returned unchanged; lower "
@@ -410,6 +417,7 @@ void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan
                             lightDirections);
   warnings.insert(warnings.end(), res.warnings.begin(), res.warnings.end());
   for (const auto& w : res.warnings) spdlog::warn("job {}: {}", spec.jobId, w);
+  run.phases.mark("stylize");
   progress.update(0.8, "writing renders and reports");
 
   const std::string unknowns(toString(sv.unknowns));
@@ -455,12 +463,15 @@ void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan
   }
   out.writeConvergencePlot(convergence, fmt::format("job {} · {} · {} · {}", spec.jobId, unknowns,
                                                     toString(sv.method), res.report.stopMessage));
+  run.phases.mark("target views, contact sheet, convergence plot");
   if (!ring.cameras.empty()) {
     progress.update(0.9, "novel views");
     out.writeNovelViews(renderViews(ctx, res.medium, env, lights, ring.cameras, march, lightDirections),
                         ring.cameras, ring.azimuthsDeg, "result");
+    run.phases.mark("novel views and turntable");
   }
   if (spec.outputs.wants(RenderKind::Volume)) out.writeVolume(res.medium, unknowns);
+  run.phases.mark("volume");
   metrics = {{"iterations", res.report.solution.iteration},
              {"stop_reason", res.report.stopMessage},
              {"converged", res.report.converged()},
@@ -550,6 +561,17 @@ JobOutcome finishJob(JobRun& run, JobOutputs& out, const std::string& device) {
   metrics["settings"] = report["settings"];
   // Measured peak of Vulkan buffers, beside the estimate (jobs/guards/resource_limits.hpp).
   metrics["memory_measured"]["device_peak_bytes"] = vk::DeviceBuffer::peakBytes();
+  // Where the time went: the job's phases in order (their sum is seconds_total
+  // up to writing this report), and stylize's own phases inside "stylize".
+  nlohmann::json phaseTable = nlohmann::json::array(), inner = nlohmann::json::array();
+  std::string line;
+  for (const PhaseTime& p : run.phases.phases()) {
+    phaseTable.push_back({{"phase", p.phase}, {"seconds", p.seconds}});
+    line += fmt::format("{}{} {:.2f}", line.empty() ? "" : ", ", p.phase, p.seconds);
+  }
+  for (const PhaseTime& p : run.phases.nested()) inner.push_back({{"phase", p.phase}, {"seconds", p.seconds}});
+  report["phases"] = {{"job", phaseTable}, {"within", inner}};
+  spdlog::info("job {}: phases [s]: {}; total {:.2f}", spec.jobId, line, seconds);
   report["metrics"] = metrics;
   report["warnings"] = warnings;
   out.writeJson("report.json", report);
@@ -571,6 +593,7 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
   if (spec.frame) run.report["frame"] = *spec.frame;  // one frame of a frame job (jobs/farm/frame_jobs.hpp)
   run.report["software"] = softwareVersion();
   const LoadedScene scene = loadScene(run);
+  run.phases.mark("read volume, lighting, colour config");
   vk::Context ctx({.deviceSelector = spec.device == "auto" ? "" : spec.device,
                    .allowCpu = spec.allowCpuFallback,
                    .validation = vk::validationRequestedByEnvironment()});
@@ -580,9 +603,11 @@ JobOutcome execute(const JobSpec& spec, const fs::path& outDir, ProgressSink& pr
   if (ctx.selected().type == "cpu" && spec.device == "auto") spdlog::info("job {}: running on the CPU (lavapipe)", spec.jobId);
   run.report["device"] = {{"name", ctx.selected().name}, {"type", ctx.selected().type}, {"uuid", ctx.selected().uuid},
                       {"why", ctx.selectionReason()}};
+  run.phases.mark("device start");
   const JobPlan plan = planJob(run, scene, ctx);
   JobOutputs out(spec, outDir, scene.colour);
   writeCameras(out, plan);
+  run.phases.mark("settings (render.auto) and cameras");
   if (spec.task == Task::Render)
     renderPhase(run, scene, plan, ctx, out);
   else

@@ -8,6 +8,7 @@
 #include "volume/vdb_io.hpp"
 #include "jobs/service/result.hpp"
 
+#include <algorithm>
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
@@ -87,6 +88,26 @@ TEST(EndToEnd, BundledExampleProducesTheDocumentedOutputs) {
   EXPECT_LT(report["views"][0]["weighted_relative_rms"].get<double>(),
             report["views"][0]["original_weighted_relative_rms"].get<double>());
   EXPECT_GT(report["solver_log"].back()["seconds_elapsed"].get<double>(), 0.0);
+  // The phase table: every phase named and timed, in order, adding up to the
+  // job's time (less writing the report itself); stylize's own inside it.
+  double phaseSum = 0.0, stylizeSeconds = 0.0, innerSum = 0.0;
+  std::vector<std::string> names;
+  for (const auto& p : report["phases"]["job"]) {
+    names.push_back(p["phase"].get<std::string>());
+    EXPECT_GE(p["seconds"].get<double>(), 0.0) << names.back();
+    phaseSum += p["seconds"].get<double>();
+    if (names.back() == "stylize") stylizeSeconds = p["seconds"].get<double>();
+  }
+  for (const char* phase : {"read volume, lighting, colour config", "device start",
+                            "settings (render.auto) and cameras", "stylize", "novel views and turntable", "volume"})
+    EXPECT_NE(std::find(names.begin(), names.end(), phase), names.end()) << phase;
+  const double total = report["metrics"]["seconds_total"].get<double>();
+  EXPECT_LE(phaseSum, total * 1.0001);
+  EXPECT_GE(phaseSum, 0.9 * total);
+  for (const auto& p : report["phases"]["within"]) innerSum += p["seconds"].get<double>();
+  EXPECT_GT(innerSum, 0.0);
+  EXPECT_LE(innerSum, stylizeSeconds * 1.0001);
+  EXPECT_GE(innerSum, 0.9 * stylizeSeconds);
 
   // The same job with DCC cameras: "front" from the painted EXR's own
   // worldToCamera/worldToNDC (the demo writes them, as a DCC render would), "side"
