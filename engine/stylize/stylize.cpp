@@ -804,13 +804,15 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
     scene.uploadAlbedo(out.albedo);
   }
   result.resultRenders = renderViews(scene, cams, settings.march);
+  if (!settings.alsoRender.empty()) result.alsoRendered = renderViews(scene, settings.alsoRender, settings.march);
   const std::vector<Sums> resultSums = viewSums(result.resultRenders);
   result.finalTargetResidual = targetResidual(resultSums);
   for (size_t v = 0; v < targets.size(); ++v) {
     result.initialViewResiduals.push_back(relative(originalSums[v].residual2, originalSums[v].target2));
     result.finalViewResiduals.push_back(relative(resultSums[v].residual2, resultSums[v].target2));
   }
-  phases.mark("renders of the views, before and after");
+  phases.mark(settings.alsoRender.empty() ? "renders of the views, before and after"
+                                           : "renders of the views, before and after, and of the extra cameras");
   warnAboutViewsMadeWorse(targets, result);
   if (result.reach.measured) {
     for (const Sums& s : resultSums) result.reach.finalSquared += s.residual2;

@@ -108,6 +108,10 @@ struct StylizeSettings {
   // what K more steps remove); at 10 the demo's measuring took 40 steps,
   // 10.2 s, beside its own 20-step solve's ~5 s.
   int explainIterations = 10;
+  // More cameras to render the result from (a job's novel views), in the
+  // solve's own scene: the in-scatter field depends on extinction only, so
+  // an emission or albedo result needs no second one (StylizeResult::alsoRendered).
+  std::vector<Camera> alsoRender;
   MarchSettings march;
   int lightDirections = 256;
   uint64_t lightSeed = kJobLightSeed;
@@ -145,6 +149,8 @@ struct StylizeResult {
   // The renders those residuals were measured on, per target view (RGBA, alpha =
   // 1 - T): callers write these instead of rendering the same views again.
   std::vector<ImageRGBA> originalRenders, resultRenders;
+  // The result from StylizeSettings::alsoRender's cameras (RGBA, alpha = 1 - T).
+  std::vector<ImageRGBA> alsoRendered;
   size_t freeUnknowns = 0, totalUnknowns = 0;
   size_t maskedPixels = 0;       // pixels given weight 0 (non-finite or invalid log-domain values)
   double qoVariation = 0.0;      // extinction: (max - min) / mean of the medium's radiance

@@ -400,6 +400,10 @@ void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan
   // converged model: the solve stops at that error instead of fitting it.
   if (plan.automatic) ss.modelError = plan.accuracy;  // a stylize job always has views, so the chooser ran
   run.phases.mark("targets and storage precision");
+  // The novel views from the solve's own scene when it is the input's grid
+  // (one in-scatter field fewer); a coarser solve grid renders them on the
+  // input grid after moving the result there.
+  if (solveFactor == 1) ss.alsoRender = ring.cameras;
   StylizeResult res = stylize(ctx, solveMedium, env, lights, targets, ss);
   run.phases.nest("stylize", res.phases);
   if (res.matchedWithinModelError)
@@ -466,7 +470,9 @@ void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan
   run.phases.mark("target views, contact sheet, convergence plot");
   if (!ring.cameras.empty()) {
     progress.update(0.9, "novel views");
-    out.writeNovelViews(renderViews(ctx, res.medium, env, lights, ring.cameras, march, lightDirections),
+    out.writeNovelViews(res.alsoRendered.size() == ring.cameras.size()
+                            ? res.alsoRendered
+                            : renderViews(ctx, res.medium, env, lights, ring.cameras, march, lightDirections),
                         ring.cameras, ring.azimuthsDeg, "result");
     run.phases.mark("novel views and turntable");
   }

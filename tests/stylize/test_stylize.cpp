@@ -413,6 +413,41 @@ TEST_F(DeviceTest, UnreachablePaintIsExplainedByCause) {
   }
 }
 
+// The extra cameras (a job's novel views) rendered in the solve's own scene
+// are the renders a fresh scene of the result gives: same in-scatter (it
+// depends on extinction only; an extinction result recomputes it), same fields.
+TEST_F(DeviceTest, ExtraCamerasRenderTheResultAsAFreshSceneWould) {
+  Scene2 sc;
+  const std::vector<Camera> extra = views(3, 20, 35.0);
+  for (Linearisation lin : {Linearisation::Joint, Linearisation::Extinction}) {
+    StylizeSettings s = quickSettings(lin);
+    s.maxIterations = 3;
+    s.alsoRender = extra;
+    Medium start = sc.m;
+    EnvironmentMap env = sc.env;
+    if (lin == Linearisation::Extinction) {
+      env = EnvironmentMap::constant(glm::vec3(1.0f, 0.9f, 0.8f));
+      start.setConstantAlbedo(glm::vec3(0.0f));
+      start.setConstantEmission(glm::vec3(0.4f));
+      s.qo = glm::vec3(0.4f);
+    }
+    auto imgs = renderViews(context(), start, env, {}, sc.cams, s.march, s.lightDirections);
+    for (auto& img : imgs)
+      for (size_t i = 0; i < img.rgba.size(); i += 4) img.rgba[i] *= 1.2f;
+    auto r = stylize(context(), start, env, {}, targetsFrom(imgs, sc.cams), s);
+    ASSERT_EQ(r.alsoRendered.size(), extra.size());
+    auto fresh = renderViews(context(), r.medium, env, {}, extra, s.march, s.lightDirections, s.lightSeed);
+    for (size_t v = 0; v < extra.size(); ++v) {
+      double d = 0.0, n = 0.0;
+      for (size_t i = 0; i < fresh[v].rgba.size(); ++i) {
+        d = std::max(d, double(std::abs(fresh[v].rgba[i] - r.alsoRendered[v].rgba[i])));
+        n = std::max(n, double(std::abs(fresh[v].rgba[i])));
+      }
+      EXPECT_LE(d, 1e-6 * n) << "view " << v << (lin == Linearisation::Joint ? " joint" : " extinction");
+    }
+  }
+}
+
 // Why the residual is not zero (residual_causes.hpp): each cause planted on
 // its own in a scene where the others are absent, and the measurement must
 // give it most of the residual. A share that went to the wrong cause (or a
