@@ -2,6 +2,7 @@
 
 #include <glm/gtc/matrix_transform.hpp>
 
+#include <array>
 #include <cmath>
 #include <stdexcept>
 
@@ -93,6 +94,66 @@ VoxelField upsampleField(const SparseGrid& coarse, const VoxelField& cf, const S
       for (int c = 0; c < cf.components; ++c) out.at(s, c) = float(acc[c] / wsum);
   }
   return out;
+}
+
+Medium refineMedium(const Medium& coarse, int f) {
+  if (f < 1) throw std::invalid_argument("refinement factor must be >= 1");
+  if (f == 1) return coarse;
+  const SparseGrid& g = coarse.grid;
+  const glm::dmat4 worldFromFineIndex = g.worldFromGrid() *
+                                        glm::translate(glm::dmat4(1.0), glm::dvec3(0.5 / f - 0.5)) *
+                                        glm::scale(glm::dmat4(1.0), glm::dvec3(1.0 / f));
+  // The input's fields at a grid-local point, trilinear, unstored taps 0.
+  auto sampleAt = [&](glm::dvec3 p, float out[7]) {
+    const glm::dvec3 fl = glm::floor(p);
+    const glm::ivec3 v0(fl);
+    const glm::dvec3 t = p - fl;
+    for (int c = 0; c < 7; ++c) out[c] = 0.0f;
+    double acc[7] = {0, 0, 0, 0, 0, 0, 0};
+    for (int corner = 0; corner < 8; ++corner) {
+      const glm::ivec3 o(corner & 1, (corner >> 1) & 1, (corner >> 2) & 1);
+      const double w = (o.x ? t.x : 1 - t.x) * (o.y ? t.y : 1 - t.y) * (o.z ? t.z : 1 - t.z);
+      if (w <= 0) continue;
+      const uint32_t s = g.slot(v0 + o);
+      if (s == kInvalidSlot) continue;
+      acc[0] += w * coarse.sigmaT.at(s);
+      for (int c = 0; c < 3; ++c) {
+        acc[1 + c] += w * coarse.albedo.at(s, c);
+        acc[4 + c] += w * coarse.emission.at(s, c);
+      }
+    }
+    for (int c = 0; c < 7; ++c) out[c] = float(acc[c]);
+  };
+  std::vector<glm::ivec3> active;
+  std::vector<std::array<float, 7>> values;
+  for (uint32_t s = 0; s < g.slotCount(); ++s) {
+    const glm::ivec3 J = g.voxelOfSlot(s);
+    for (int kz = 0; kz < f; ++kz)
+      for (int ky = 0; ky < f; ++ky)
+        for (int kx = 0; kx < f; ++kx) {
+          const glm::ivec3 i = J * f + glm::ivec3(kx, ky, kz);
+          std::array<float, 7> v;
+          sampleAt((glm::dvec3(i) + 0.5) / double(f) - 0.5, v.data());
+          if (!(v[0] > 0.0f)) continue;
+          active.push_back(i);
+          values.push_back(v);
+        }
+  }
+  Medium m;
+  m.grid = SparseGrid::fromActiveVoxels(glm::ivec3(0), g.dims() * f, worldFromFineIndex, active);
+  m.sigmaT = VoxelField(m.grid, 1, 0.0f);
+  m.albedo = VoxelField(m.grid, 3, 0.0f);
+  m.emission = VoxelField(m.grid, 3, 0.0f);
+  for (size_t n = 0; n < active.size(); ++n) {
+    const uint32_t s = m.grid.slot(active[n]);
+    m.sigmaT.at(s) = values[n][0];
+    for (int c = 0; c < 3; ++c) {
+      m.albedo.at(s, c) = values[n][1 + c];
+      m.emission.at(s, c) = values[n][4 + c];
+    }
+  }
+  m.warnings = coarse.warnings;
+  return m;
 }
 
 }  // namespace volstyle

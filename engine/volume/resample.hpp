@@ -27,4 +27,12 @@ Medium coarsenMedium(const Medium& fine, int factor);
 VoxelField upsampleField(const SparseGrid& coarse, const VoxelField& coarseField, const SparseGrid& fine, int factor,
                          Basis basis);
 
+// The other way (solve.grid_refinement): every stored voxel split into f³
+// children, each field sampled at the child's centre from the input's
+// trilinear basis (unstored taps count 0, as the renderer reads them), so the
+// refined medium renders as the input does up to the basis' own
+// interpolation error; children where σt is 0 are not stored. Fine voxel i
+// (grid-local) is centred on the input grid-local point (i + ½)/f − ½.
+Medium refineMedium(const Medium& coarse, int factor);
+
 }  // namespace volstyle

@@ -249,11 +249,30 @@ std::string MemoryEstimate::describe() const {
                      formatBytes(deviceBytes), parts(breakdown.value("device", nlohmann::json::object())));
 }
 
-MemoryEstimate estimateMemory(const JobSpec& spec, const VolumeFootprint& volume) {
-  const Terms h = hostTerms(spec, volume), d = deviceTerms(spec, volume);
+// The grid a job computes on: render.solve_refinement f splits every stored
+// voxel into f³ (an upper bound: children without extinction are not stored)
+// and lengthens rays by f voxels per input voxel. The input medium is held
+// beside it (its fields are counted as one more set of volume fields).
+VolumeFootprint computeFootprint(const JobSpec& spec, VolumeFootprint v) {
+  const int f = spec.task == Task::Stylize ? spec.render.solveRefinement : 1;
+  if (f <= 1) return v;
+  const u64 f3 = u64(f) * u64(f) * u64(f);
+  v.bricks = mul(v.bricks, f3);
+  v.boxBricks = mul(v.boxBricks, f3);
+  v.activeVoxels = mul(v.activeVoxels, f3);
+  v.meanChordVoxels *= double(f);
+  return v;
+}
+
+MemoryEstimate estimateMemory(const JobSpec& spec, const VolumeFootprint& input) {
+  const VolumeFootprint volume = computeFootprint(spec, input);
+  Terms h = hostTerms(spec, volume);
+  const Terms d = deviceTerms(spec, volume);
+  if (volume.bricks != input.bricks) h.add("input volume fields", mul(mul(input.bricks, kBrickVoxels), 7 * kFloat));
   MemoryEstimate e;
   e.hostBytes = h.total;
   e.deviceBytes = d.total;
+  // (the breakdown's "volume" is the grid computed on)
   e.breakdown = {{"host", h.json()},
                  {"device", d.json()},
                  {"volume", {{"bricks", volume.bricks},

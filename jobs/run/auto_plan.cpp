@@ -18,6 +18,12 @@ autoset::KnobChoice solveCoarseningFor(const JobSpec& spec, const std::vector<Ca
     c.reason = "render job: rendered on the input grid";
     return c;
   }
+  if (spec.render.solveRefinement > 1) {
+    c.value = 1;
+    c.reason = fmt::format("render.solve_refinement {}: the solve grid is finer than the input, not coarser",
+                           spec.render.solveRefinement);
+    return c;
+  }
   if (!spec.render.automatic || spec.render.isPinned("/render/solve_coarsening")) {
     c.reason = spec.render.automatic ? "given in the spec" : "render.auto is off";
     return c;

@@ -251,9 +251,13 @@ struct JobPlan {
   std::vector<std::string> viewNames;
   int solveFactor = 1;  // the solve grid is this many times coarser than the input
   Medium coarseMedium;  // that grid, when solveFactor > 1
+  int refinement = 1;   // or this many times finer (render.solve_refinement)
+  Medium fineMedium;    // that grid, when refinement > 1: the solve's and the result's
   AutoPlan settings;
   NovelRing ring;
-  const Medium& solveMedium(const Medium& input) const { return solveFactor > 1 ? coarseMedium : input; }
+  const Medium& solveMedium(const Medium& input) const {
+    return solveFactor > 1 ? coarseMedium : refinement > 1 ? fineMedium : input;
+  }
 };
 
 JobPlan planJob(JobRun& run, const LoadedScene& scene, const vk::Context& ctx) {
@@ -268,6 +272,12 @@ JobPlan planJob(JobRun& run, const LoadedScene& scene, const vk::Context& ctx) {
   const autoset::KnobChoice coarsening = solveCoarseningFor(spec, plan.viewCams, scene.medium.grid);
   plan.solveFactor = int(coarsening.value);
   if (plan.solveFactor > 1) plan.coarseMedium = coarsenMedium(scene.medium, plan.solveFactor);
+  plan.refinement = spec.task == Task::Stylize ? spec.render.solveRefinement : 1;
+  if (plan.refinement > 1) {
+    plan.fineMedium = refineMedium(scene.medium, plan.refinement);
+    spdlog::info("job {}: solving on a grid {}x finer per axis (render.solve_refinement): {} stored voxels, {} in the "
+                 "input", spec.jobId, plan.refinement, plan.fineMedium.grid.slotCount(), scene.medium.grid.slotCount());
+  }
   plan.settings = planSettings(spec, ctx, plan.solveMedium(scene.medium), scene.env, scene.lights, plan.viewCams,
                                coarsening);
   for (const auto& c : plan.settings.choices) spdlog::info("job {}: auto: {}", spec.jobId, autoset::describe(c));

@@ -707,6 +707,7 @@ class Checker {
       readBool(*r, "auto", spec_.render.automatic);
       readNumber(*r, "accuracy", spec_.render.accuracy);
       readInt(*r, "solve_coarsening", spec_.render.solveCoarsening);
+      readInt(*r, "solve_refinement", spec_.render.solveRefinement);
     }
     // render.auto: which of the fields it would choose the spec gives (those
     // win). A `pinned` list (what resolved specs carry) says it explicitly.
@@ -726,6 +727,18 @@ class Checker {
         }
         if (at) spec_.render.pinned.emplace_back(field);
       }
+    }
+    // A finer solve grid: 1, 2 or 4 per axis, on its own (a coarser one is the other way).
+    if (spec_.render.solveRefinement != 1 && clean("/render/solve_refinement")) {
+      if (spec_.render.solveRefinement != 2 && spec_.render.solveRefinement != 4)
+        error("/render/solve_refinement", fmt::format("must be 1, 2 or 4, got {}", spec_.render.solveRefinement));
+      else if (spec_.task != Task::Stylize)
+        error("/render/solve_refinement", "refines the grid a stylize job solves on; a render job renders the input");
+      else if (spec_.render.isPinned("/render/solve_coarsening") && spec_.render.solveCoarsening > 1)
+        error("/render/solve_refinement", "cannot be combined with /render/solve_coarsening above 1: give one of them");
+      else if (spec_.volume.refractiveIndexGrid)
+        error("/render/solve_refinement", "is not available with /volume/refractive_index_grid (the index field keeps "
+                                          "the input grid)");
     }
     // Curved rays follow the ray equation step by step; the exact traversal walks straight cells.
     if (spec_.volume.refractiveIndexGrid && spec_.render.traversal == Traversal::Exact && clean("/render/traversal"))
@@ -1217,7 +1230,8 @@ json toJson(const JobSpec& s) {
                  {"early_termination_transmittance", s.render.earlyTerminationTransmittance},
                  {"auto", s.render.automatic},
                  {"accuracy", s.render.accuracy},
-                 {"solve_coarsening", s.render.solveCoarsening}};
+                 {"solve_coarsening", s.render.solveCoarsening},
+                 {"solve_refinement", s.render.solveRefinement}};
   // Every value is written (defaults filled in); with auto on, `pinned` says
   // which of them auto keeps, so the resolved spec parses back to the same pins.
   if (s.render.automatic) j["render"]["pinned"] = s.render.pinned;

@@ -251,6 +251,9 @@ struct RenderSettings {
   bool automatic = true;
   double accuracy = 0.01;   ///< requested relative RMS error of the forward render
   int solveCoarsening = 1;  ///< solve on a grid this many times coarser (1 = the input grid)
+  /// Solve on a grid this many times finer per axis (1, 2 or 4; not chosen by
+  /// auto): for paint finer than a voxel; the result volume is that grid.
+  int solveRefinement = 1;
   /// With `automatic`: JSON pointers of the auto-chosen fields (kAutoFields)
   /// kept as given: render.pinned when the spec has it (resolved specs do),
   /// else the ones the spec gives; empty when `automatic` is off.

@@ -142,6 +142,51 @@ TEST(Resample, TrilinearUpsamplingIsExactForTheBasis) {
   }
 }
 
+TEST(Resample, RefinementSamplesTheInputsTrilinearBasisAtTheChildCentres) {
+  // A linear field is the trilinear basis' own: every child whose taps are all
+  // stored holds the function at its centre; a voxel's children are centred on it.
+  Medium coarse = homogeneousBox(12, 1.0, 0.05);
+  auto lin = [](glm::dvec3 w) { return 2.0 + 0.5 * w.x - 0.25 * w.y + 0.75 * w.z; };
+  for (uint32_t s = 0; s < coarse.grid.slotCount(); ++s) {
+    const glm::dvec3 w(coarse.grid.worldFromGrid() * glm::dvec4(glm::dvec3(coarse.grid.voxelOfSlot(s)), 1));
+    if (coarse.sigmaT.at(s) > 0) coarse.sigmaT.at(s) = float(lin(w));
+    for (int c = 0; c < 3; ++c) coarse.emission.at(s, c) = float(lin(w) + c);
+  }
+  for (int f : {2, 3}) {
+    const Medium fine = refineMedium(coarse, f);
+    size_t exact = 0, stored = 0;
+    for (uint32_t s = 0; s < fine.grid.slotCount(); ++s) {
+      if (!(fine.sigmaT.at(s) > 0)) continue;
+      ++stored;
+      const glm::dvec3 local = (glm::dvec3(fine.grid.voxelOfSlot(s)) + 0.5) / double(f) - 0.5;
+      bool allTaps = true;
+      for (int corner = 0; corner < 8; ++corner) {
+        const glm::ivec3 tap = glm::ivec3(glm::floor(local)) + glm::ivec3(corner & 1, (corner >> 1) & 1, corner >> 2);
+        const uint32_t cs = coarse.grid.slot(tap);
+        allTaps = allTaps && cs != kInvalidSlot && coarse.sigmaT.at(cs) > 0;
+      }
+      if (!allTaps) continue;
+      const glm::dvec3 w(fine.grid.worldFromGrid() * glm::dvec4(glm::dvec3(fine.grid.voxelOfSlot(s)), 1));
+      ASSERT_NEAR(fine.sigmaT.at(s), lin(w), 2e-5) << "factor " << f;
+      ASSERT_NEAR(fine.emission.at(s, 2), lin(w) + 2, 2e-5) << "factor " << f;
+      ++exact;
+    }
+    size_t coarseStored = 0;
+    for (float v : coarse.sigmaT.values) coarseStored += v > 0;
+    EXPECT_GT(exact, 1000u);
+    EXPECT_GE(stored, coarseStored * f * f * f) << "every child of a voxel with extinction keeps it";
+    // The f^3 children of grid-local voxel J are centred on J.
+    const glm::ivec3 J(5, 6, 7);
+    glm::dvec3 mean(0.0);
+    for (int k = 0; k < f * f * f; ++k)
+      mean += glm::dvec3(fine.grid.worldFromGrid() *
+                         glm::dvec4(glm::dvec3(J * f + glm::ivec3(k % f, (k / f) % f, k / (f * f))), 1));
+    mean /= double(f * f * f);
+    const glm::dvec3 centre(coarse.grid.worldFromGrid() * glm::dvec4(glm::dvec3(J), 1));
+    EXPECT_NEAR(glm::length(mean - centre), 0.0, 1e-12);
+  }
+}
+
 }  // namespace
 
 namespace jobs {
@@ -217,6 +262,29 @@ TEST(AutoSpec, OffWritesEverySettingAndPinsNothing) {
   EXPECT_EQ(*back.spec, *r.spec);
 }
 
+TEST(AutoSpec, SolveRefinementIsCheckedAndRoundTrips) {
+  // A stylize job (the base spec renders: refinement is refused there).
+  auto stylize = [](const std::string& render) {
+    std::string text = kSpec;
+    text.replace(text.find("RENDER"), 6, render);
+    text.replace(text.find("\"render\", \"volume\""), 8, "\"stylize\"");
+    text.replace(text.find("\"resolution\": [8, 8]}"), 21, "\"resolution\": [8, 8]}, \"target\": {\"file\": \"t.exr\"}");
+    return parseJobText(text, "a.json", ParseOptions{.checkFiles = false});
+  };
+  const ParseResult r = stylize(R"(, "render": {"solve_refinement": 2})");
+  ASSERT_TRUE(r.spec) << r.report.format();
+  EXPECT_EQ(r.spec->render.solveRefinement, 2);
+  const ParseResult back = parseJobJson(toJson(*r.spec), "resolved.json", ParseOptions{.checkFiles = false});
+  ASSERT_TRUE(back.spec) << back.report.format();
+  EXPECT_EQ(*back.spec, *r.spec);
+  for (const ParseResult& b : {stylize(R"(, "render": {"solve_refinement": 3})"),
+                               stylize(R"(, "render": {"solve_refinement": 2, "solve_coarsening": 2})"),
+                               parse(R"(, "render": {"solve_refinement": 2})")}) {
+    ASSERT_FALSE(b.spec);
+    EXPECT_NE(b.report.format().find("/render/solve_refinement"), std::string::npos) << b.report.format();
+  }
+}
+
 TEST(AutoSpec, OutOfRangeValuesNameTheField) {
   const ParseResult r = parse(R"(, "render": {"accuracy": 0, "solve_coarsening": 0})");
   ASSERT_FALSE(r.spec);
@@ -224,6 +292,7 @@ TEST(AutoSpec, OutOfRangeValuesNameTheField) {
   EXPECT_NE(text.find("/render/accuracy"), std::string::npos) << text;
   EXPECT_NE(text.find("/render/solve_coarsening"), std::string::npos) << text;
 }
+
 
 }  // namespace
 }  // namespace jobs

@@ -131,4 +131,25 @@ TEST(ResourceLimits, EstimateGrowsWithTheJobAndSaturates) {
   EXPECT_FALSE(exceededLimit(a, ResourceLimits{}));
 }
 
+// render.solve_refinement f solves on up to f^3 the stored voxels: the
+// estimate counts that grid (at least the f^3 volume's device fields) and the
+// input beside it, so a refined job is refused before it can exhaust a node.
+TEST(ResourceLimits, EstimateCountsTheRefinedSolveGrid) {
+  JobSpec s;
+  s.task = Task::Stylize;
+  s.solve = SolveSpec{};
+  ViewSpec v;
+  v.camera.width = v.camera.height = 256;
+  s.views = {v};
+  const VolumeFootprint input{.bricks = 64, .boxBricks = 64, .activeVoxels = 64 * 512, .vdbTreeBytes = 64 * 2148};
+  VolumeFootprint eightTimes = input;
+  eightTimes.bricks *= 8, eightTimes.boxBricks *= 8, eightTimes.activeVoxels *= 8;
+  const MemoryEstimate plain = estimateMemory(s, input), asIfEight = estimateMemory(s, eightTimes);
+  s.render.solveRefinement = 2;
+  const MemoryEstimate refined = estimateMemory(s, input);
+  EXPECT_GE(refined.deviceBytes, asIfEight.deviceBytes);
+  EXPECT_GT(refined.hostBytes, asIfEight.hostBytes) << "the input's fields are held beside the refined grid's";
+  EXPECT_GT(refined.deviceBytes, plain.deviceBytes);
+}
+
 }  // namespace

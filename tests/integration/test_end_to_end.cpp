@@ -129,6 +129,32 @@ TEST(EndToEnd, BundledExampleProducesTheDocumentedOutputs) {
   auto dcc = readJson(base / "out/dcc_cameras/report.json");
   const double r0 = report["solver_log"][0]["residual_norm"].get<double>();
   EXPECT_NEAR(dcc["solver_log"][0]["residual_norm"].get<double>(), r0, 1e-4 * r0);
+
+  // render.solve_refinement 2: the solve and the result volume on a grid half
+  // the voxel size, over the same box, with more voxels than the input.
+  auto refined = readJson(kRepo / "jobs/examples/stylize_cloud.json");
+  refined["job_id"] = "demo_cloud_refined";
+  refined["outputs"]["directory"] = "out/refined";
+  refined["outputs"]["renders"] = {"targets", "volume"};
+  refined["solve"]["max_iterations"] = 2;
+  refined["solve"]["explain_residual"] = "never";
+  refined["render"]["solve_refinement"] = 2;
+  std::ofstream(base / "refined.json") << refined.dump(2);
+  ASSERT_EQ(run("run " + (base / "refined.json").string() + " --base " + base.string() + " >/dev/null 2>" +
+                (base / "log_refined.txt").string()),
+            0);
+  const volstyle::Medium input = volstyle::readVdb(base / "demo/cloud.vdb", {});
+  const volstyle::Medium result = volstyle::readVdb(base / "out/refined/volume.vdb", {});
+  auto voxelSize = [](const volstyle::Medium& m) { return glm::length(glm::dvec3(m.grid.worldFromIndex()[0])); };
+  EXPECT_NEAR(voxelSize(result), 0.5 * voxelSize(input), 1e-6 * voxelSize(input));
+  size_t inputVoxels = 0, resultVoxels = 0;
+  for (float v : input.sigmaT.values) inputVoxels += v > 0;
+  for (float v : result.sigmaT.values) resultVoxels += v > 0;
+  EXPECT_GT(resultVoxels, 4 * inputVoxels);
+  auto refinedReport = readJson(base / "out/refined/report.json");
+  EXPECT_EQ(refinedReport["settings"]["knobs"]["solve_coarsening"]["value"], 1);
+  EXPECT_LT(refinedReport["metrics"]["final_target_residual"].get<double>(),
+            refinedReport["metrics"]["initial_target_residual"].get<double>());
 }
 
 TEST(EndToEnd, WorkersOnOneSpoolSurviveAKillAndABadJob) {
