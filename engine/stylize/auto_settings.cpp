@@ -225,47 +225,30 @@ WorkCount countWork(const Medium& medium, const std::vector<Camera>& views, cons
 
 // ----- the chooser ----------------------------------------------------------------
 
-AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
-                            const std::vector<DirectionalLight>& lights, const std::vector<Camera>& views,
-                            const AutoRequest& req) {
+namespace {
+
+// One chooser run: the scene, the sample rays and the budget shared by its
+// knobs, each chosen by one member below in the order chooseSettings calls
+// them (each knob is measured at the ones chosen before it).
+class Chooser {
+ public:
+  Chooser(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
+          const std::vector<DirectionalLight>& lights, const std::vector<Camera>& views, const AutoRequest& req)
+      : ctx(ctx), medium(medium), env(env), lights(lights), req(req), budget(splitErrorBudget(req.accuracy, req.shares)),
+        footprint(smallestPixelFootprintVoxels(views, medium.grid)), scene(ctx, medium, env),
+        p0(theoreticalOrder(req.march)), probeLights(std::min(8, req.lightDirections)) {
+    out.march = req.march;
+    out.lightDirections = req.lightDirections;
+    for (const auto& v : views) probes.push_back(probeCamera(v, req.probeSide));
+  }
+
   AutoSettings out;
-  out.march = req.march;
-  out.lightDirections = req.lightDirections;
-  const ErrorBudget budget = splitErrorBudget(req.accuracy, req.shares);
-  std::vector<Camera> probes;
-  for (const auto& v : views) probes.push_back(probeCamera(v, req.probeSide));
-  const double footprint = smallestPixelFootprintVoxels(views, medium.grid);
-  DeviceScene scene(ctx, medium, env);
-
-  auto inscatter = [&](int n, const MarchSettings& m) {
-    scene.computeInscatter(sampleLightDirections(env, lights, n, req.lightSeed), m);
-    out.chooserInscatterSamples += shadowSamplesPerSlotAndDirection(medium, m) * double(medium.grid.slotCount()) * n;
-    const std::vector<float> f = scene.downloadInscatter();
-    return std::vector<double>(f.begin(), f.end());
-  };
-  auto render = [&](const MarchSettings& m, const std::vector<double>& lscat) {
-    CpuTwin twin(medium, env, probes, m);
-    twin.setInscatter(lscat);
-    out.chooserTwinSamples += countWork(medium, probes, m, 0, req.probeSide).cameraSamplesPerPass;
-    return twin.render();
-  };
-
-  // Both step knobs estimate their error by Richardson extrapolation from
-  // renders at s, 2s, 4s of the sample rays, cheapest candidate first.
-  const double p0 = theoreticalOrder(req.march);
-  auto richardsonAt = [&](const std::function<const std::vector<double>&(double)>& renderAt, double s, double* order) {
-    const double d1 = relativeRmsRgb(renderAt(s), renderAt(2 * s));
-    const double d2 = relativeRmsRgb(renderAt(2 * s), renderAt(4 * s));
-    *order = measuredOrder(d1, d2, p0);
-    return richardsonError(d1, *order);
-  };
-  const int probeLights = std::min(8, req.lightDirections);  // the same directions at every level: they cancel
 
   // 1. Steps per voxel of the camera rays, over ONE in-scatter field (shadow
   // rays at the requested step): only the camera march differs between the
   // levels, so the field's own errors cancel, and the ladder costs one small
   // field instead of one per level.
-  {
+  void cameraSteps() {
     KnobChoice c{"steps_per_voxel", req.march.stepsPerVoxel, -1, budget.steps, req.pinSteps, ""};
     MarchSettings fieldMarch = req.march;
     fieldMarch.minTransmittance = 0.0;
@@ -317,14 +300,11 @@ AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const 
     out.choices.push_back(c);
   }
 
-  // The shadow ladder's fields (probeLights directions), by shadow step; the
-  // one at the chosen step serves steps 3 and 4 too.
-  std::map<double, std::vector<double>> shadowFields;
   // 1b. Steps per voxel of the shadow rays (the in-scatter field), with the
   // chosen camera step: fields at σ, 2σ, 4σ from the same few directions.
   // Candidates below the camera step only; none within budget keeps the
   // camera's step (what every job did before this knob).
-  {
+  void shadowSteps() {
     KnobChoice c{"shadow_steps_per_voxel", req.march.shadowStepsPerVoxel, -1, budget.shadowSteps, req.pinShadowSteps,
                  ""};
     MarchSettings cam = out.march;
@@ -399,7 +379,7 @@ AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const 
   // usd_smoke_000003). Sampling error is set by the light's angular
   // structure and the shadowing, which a 2x coarser medium keeps; measured
   // there, the ladder costs 1/16 of the same directions on the input grid.
-  {
+  void lightDirections() {
     MarchSettings m = out.march;
     m.minTransmittance = 0.0;
     KnobChoice c{"light_directions", double(req.lightDirections), -1, budget.lights, req.pinLights, ""};
@@ -451,20 +431,21 @@ AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const 
     out.choices.push_back(c);
   }
 
-  // A small field at the chosen steps for steps 3 and 4 (the shadow ladder's
-  // when it made one at that step).
-  const std::vector<double> fieldAtChosen = [&] {
+  // A small field at the chosen steps for the termination and precision knobs
+  // (the shadow ladder's when it made one at that step).
+  std::vector<double> fieldAtChosenSteps() {
     auto it = shadowFields.find(out.march.shadowStepsPerVoxel);
     if (it != shadowFields.end()) return it->second;
     MarchSettings m = out.march;
     m.minTransmittance = 0.0;
     return inscatter(probeLights, m);
-  }();
+  }
+
   // 3. Early termination from the tail bound: a ray stopped at T < T_cut
   // loses at most T_cut times the largest radiance behind it, Le + ρ Lscat
   // or the background. Lscat ≤ Σ_k w_k (the unshadowed in-scatter of the
   // light samples), so the bound needs no field.
-  {
+  void earlyTermination(const std::vector<double>& fieldAtChosen) {
     MarchSettings m = out.march;
     m.minTransmittance = 0.0;
     const std::vector<double>& lscat = fieldAtChosen;
@@ -509,7 +490,7 @@ AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const 
   // 4. Precision: the volume fields in 16 bits where the scene allows it and
   // the rounding's effect on the sample rays (twin, the small field at the
   // chosen settings) is within the share.
-  {
+  void precision(const std::vector<double>& fieldAtChosen) {
     KnobChoice c{"precision", 32, -1, budget.precision, false, ""};
     StoragePrecision candidate;
     if (req.fp16Candidate) {
@@ -536,7 +517,58 @@ AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const 
     }
     out.choices.push_back(c);
   }
-  return out;
+
+ private:
+  std::vector<double> inscatter(int n, const MarchSettings& m) {
+    scene.computeInscatter(sampleLightDirections(env, lights, n, req.lightSeed), m);
+    out.chooserInscatterSamples += shadowSamplesPerSlotAndDirection(medium, m) * double(medium.grid.slotCount()) * n;
+    const std::vector<float> f = scene.downloadInscatter();
+    return std::vector<double>(f.begin(), f.end());
+  }
+  std::vector<double> render(const MarchSettings& m, const std::vector<double>& lscat) {
+    CpuTwin twin(medium, env, probes, m);
+    twin.setInscatter(lscat);
+    out.chooserTwinSamples += countWork(medium, probes, m, 0, req.probeSide).cameraSamplesPerPass;
+    return twin.render();
+  }
+  // Both step knobs estimate their error by Richardson extrapolation from
+  // renders at s, 2s, 4s of the sample rays, cheapest candidate first.
+  double richardsonAt(const std::function<const std::vector<double>&(double)>& renderAt, double s, double* order) {
+    const double d1 = relativeRmsRgb(renderAt(s), renderAt(2 * s));
+    const double d2 = relativeRmsRgb(renderAt(2 * s), renderAt(4 * s));
+    *order = measuredOrder(d1, d2, p0);
+    return richardsonError(d1, *order);
+  }
+
+  const vk::Context& ctx;
+  const Medium& medium;
+  const EnvironmentMap& env;
+  const std::vector<DirectionalLight>& lights;
+  const AutoRequest& req;
+  const ErrorBudget budget;
+  const double footprint;
+  std::vector<Camera> probes;
+  DeviceScene scene;
+  const double p0;
+  const int probeLights;  // the same directions at every level: they cancel
+  // The shadow ladder's fields (probeLights directions), by shadow step; the
+  // one at the chosen step serves the termination and precision knobs too.
+  std::map<double, std::vector<double>> shadowFields;
+};
+
+}  // namespace
+
+AutoSettings chooseSettings(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
+                            const std::vector<DirectionalLight>& lights, const std::vector<Camera>& views,
+                            const AutoRequest& req) {
+  Chooser chooser(ctx, medium, env, lights, views, req);
+  chooser.cameraSteps();
+  chooser.shadowSteps();
+  chooser.lightDirections();
+  const std::vector<double> field = chooser.fieldAtChosenSteps();
+  chooser.earlyTermination(field);
+  chooser.precision(field);
+  return chooser.out;
 }
 
 }  // namespace volstyle::autoset
