@@ -612,8 +612,22 @@ class Checker {
     }
   }
 
+  // The spec from the document, section by section (each reads its own part
+  // of doc_ and reports at its own pointers).
   void extract() {
     const json& d = doc_;
+    readHeader(d);
+    readVolumeSection(d);
+    readMediumSection(d);
+    readLightingSection(d);
+    readViewsSection(d);
+    readSolveSection(d);
+    readRenderSection(d);
+    readOutputsSection(d);
+  }
+
+  // job_id, task, frames, device.
+  void readHeader(const json& d) {
     // The resolved spec conforms to the schema version this build knows (any
     // field of a newer minor version was reported as unknown).
     spec_.schemaVersion = std::string(kSchemaVersion);
@@ -631,8 +645,10 @@ class Checker {
       if (dev->is_number_integer()) spec_.device = std::to_string(dev->get<long long>());
     }
     readBool(d, "allow_cpu_fallback", spec_.allowCpuFallback);
+  }
 
-    // volume
+  // "volume": the file and the grids it names.
+  void readVolumeSection(const json& d) {
     if (auto v = member(d, "volume"); v && v->is_object()) {
       VolumeSpec& vol = spec_.volume;
       if (auto f = readPath(*v, "file", "/volume/file", true)) vol.file = *f;
@@ -646,14 +662,18 @@ class Checker {
       if (!vol.file.empty() && ext != ".vdb" && ext != ".nvdb" && clean("/volume/file"))
         warning("/volume/file", "expected an OpenVDB file (.vdb), found extension \"" + ext + "\"");
     }
+  }
 
-    // medium
+  // "medium": constant albedo and emission where the volume has no grids for them.
+  void readMediumSection(const json& d) {
     if (auto m = member(d, "medium"); m && m->is_object()) {
       readVec3(*m, "albedo", spec_.medium.albedo);
       readVec3(*m, "emission", spec_.medium.emission);
     }
+  }
 
-    // lighting
+  // "lighting": environment map, constant radiance, directional lights, light directions.
+  void readLightingSection(const json& d) {
     if (auto l = member(d, "lighting"); l && l->is_object()) {
       LightingSpec& L = spec_.lighting;
       if (auto e = member(*l, "environment"); e && e->is_object()) {
@@ -682,13 +702,17 @@ class Checker {
       }
       readInt(*l, "light_directions", L.lightDirections);
     }
+  }
 
-    // views
+  // "views": cameras and, for stylize, their painted targets.
+  void readViewsSection(const json& d) {
     if (auto views = member(d, "views"); views && views->is_array()) {
       for (std::size_t i = 0; i < views->size(); ++i) spec_.views.push_back(readView((*views)[i], ptr("/views", i)));
     }
+  }
 
-    // solve
+  // "solve" (stylize only; its defaults follow the schema version).
+  void readSolveSection(const json& d) {
     if (auto s = member(d, "solve"); s && s->is_object()) {
       if (!stylize_) warning("/solve", "ignored for task \"render\"");
       SolveSpec solve = readSolve(*s);
@@ -696,8 +720,11 @@ class Checker {
     } else if (stylize_) {
       spec_.solve = defaultSolve();
     }
+  }
 
-    // render
+  // "render": march settings, render.auto and what it keeps as given, and the
+  // checks that tie the render settings to the volume and the task.
+  void readRenderSection(const json& d) {
     if (auto r = member(d, "render"); r && r->is_object()) {
       readNumber(*r, "steps_per_voxel", spec_.render.stepsPerVoxel);
       readEnum(*r, "basis", spec_.render.basis, kBases);
@@ -744,8 +771,10 @@ class Checker {
     if (spec_.volume.refractiveIndexGrid && spec_.render.traversal == Traversal::Exact && clean("/render/traversal"))
       error("/render/traversal",
             "\"exact\" cannot follow curved rays; with /volume/refractive_index_grid use \"march\" (the default)");
+  }
 
-    // outputs
+  // "outputs": where and what a job writes.
+  void readOutputsSection(const json& d) {
     spec_.outputs.directory = base_ / "out" / (spec_.jobId.empty() ? "job" : spec_.jobId);
     if (auto o = member(d, "outputs"); o && o->is_object()) {
       if (auto dir = readPath(*o, "directory", "/outputs/directory", false)) spec_.outputs.directory = *dir;
