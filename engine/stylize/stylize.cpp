@@ -266,6 +266,59 @@ void warnAboutResidualCauses(const std::vector<TargetView>& targets, const Styli
                                         c.stageIterations)));
 }
 
+// The reach report (stylize.hpp ReachReport) and, per residual entry, the
+// weighted distance² of the target beyond its reachable interval: lo = the
+// render with the free unknowns at 0 (one W of the frozen ones, plus the part
+// no unknown changes, t − o), hi = lo + W·1 over the free albedo unknowns, or
+// unbounded where a free emission unknown shows. Emission, albedo, joint.
+ReachReport measureReach(solve::DeviceSpace& space, Linearisation lin, const std::vector<float>& freeMask,
+                         const std::vector<float>& a0, size_t slots, const std::vector<float>& target,
+                         const std::vector<float>& obs, const std::vector<float>& weight,
+                         std::vector<float>& beyondReachSquared) {
+  const size_t nUnk = a0.size(), nRes = target.size();
+  std::vector<float> frozen(nUnk), albedoOnes(nUnk, 0.0f), emissionOnes(nUnk, 0.0f);
+  const size_t albedoStart = lin == Linearisation::Joint ? slots * 3 : (lin == Linearisation::Albedo ? 0 : nUnk);
+  for (size_t i = 0; i < nUnk; ++i) {
+    frozen[i] = freeMask[i] > 0.0f ? 0.0f : a0[i];
+    (i >= albedoStart ? albedoOnes : emissionOnes)[i] = freeMask[i] > 0.0f ? 1.0f : 0.0f;
+  }
+  auto applied = [&](const std::vector<float>& x) {
+    auto xv = space.unknownFrom(x);
+    auto y = space.residual();
+    space.applyW(xv, y);
+    return space.download(y);
+  };
+  std::vector<float> reachLo = applied(frozen);
+  for (size_t k = 0; k < nRes; ++k) reachLo[k] += target[k] - obs[k];
+  const std::vector<float> reachAlbedo = applied(albedoOnes), reachEmission = applied(emissionOnes);
+  ReachReport reach;
+  reach.measured = true;
+  for (size_t k = 0; k < nRes; ++k) {
+    if (k % kPixelComponents == 3 || !(weight[k] > 0.0f)) continue;
+    const double t = target[k];
+    const double lo = reachLo[k], tol = 1e-6 * std::max(1.0, std::abs(t));
+    const bool emissionShows = reachEmission[k] > 0.0f;
+    const double hi = emissionShows ? std::numeric_limits<double>::infinity() : lo + reachAlbedo[k];
+    double d2 = 0.0;
+    if (t < lo - tol) {
+      d2 = weight[k] * (lo - t) * (lo - t);
+      reach.darkerThanReachable += d2;
+      ++reach.darkerChannels;
+    } else if (t > hi + tol) {
+      d2 = weight[k] * (t - hi) * (t - hi);
+      if (reachAlbedo[k] > 0.0f) {
+        reach.brighterThanAlbedoOne += d2;
+        ++reach.albedoChannels;
+      } else {
+        reach.brighterWithoutDensity += d2;
+        ++reach.emptyChannels;
+      }
+    }
+    beyondReachSquared[k] = float(d2);
+  }
+  return reach;
+}
+
 // Immerkær noise estimates per view; an unregularised solve without a noise
 // level will fit noise it sees (semi-convergence).
 void warnAboutNoise(const std::vector<TargetView>& targets, const StylizeSettings& settings, StylizeResult& result) {
@@ -662,55 +715,11 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   }
   if (settings.method == SolveMethod::Cgls) space.project(a);  // unconstrained-then-clamp: outputs must obey the bounds
   phases.mark("solve");
-  // The reachable interval of every pixel channel (ReachReport): three W.
-  std::vector<float> reachLo, reachAlbedo, reachEmission;
-  if (lin != Linearisation::Extinction) {
-    std::vector<float> frozen(nUnk), albedoOnes(nUnk, 0.0f), emissionOnes(nUnk, 0.0f);
-    const size_t albedoStart = lin == Linearisation::Joint ? slots * 3 : (lin == Linearisation::Albedo ? 0 : nUnk);
-    for (size_t i = 0; i < nUnk; ++i) {
-      frozen[i] = freeMask[i] > 0.0f ? 0.0f : a0[i];
-      (i >= albedoStart ? albedoOnes : emissionOnes)[i] = freeMask[i] > 0.0f ? 1.0f : 0.0f;
-    }
-    auto applied = [&](const std::vector<float>& x) {
-      auto xv = space.unknownFrom(x);
-      auto y = space.residual();
-      space.applyW(xv, y);
-      return space.download(y);
-    };
-    reachLo = applied(frozen);
-    for (size_t k = 0; k < nRes; ++k) reachLo[k] += target[k] - obs[k];  // + the part no unknown changes
-    reachAlbedo = applied(albedoOnes);
-    reachEmission = applied(emissionOnes);
-  }
-  // Each weighted channel's distance² to its reachable interval, by cause.
+  // The reachable interval of every pixel channel and each channel's
+  // distance² beyond it (ReachReport): three W.
   std::vector<float> beyondReachSquared(nRes, 0.0f);
-  if (!reachLo.empty()) {
-    ReachReport& reach = result.reach;
-    reach.measured = true;
-    for (size_t k = 0; k < nRes; ++k) {
-      if (k % kPixelComponents == 3 || !(weight[k] > 0.0f)) continue;
-      const double t = target[k];
-      const double lo = reachLo[k], tol = 1e-6 * std::max(1.0, std::abs(t));
-      const bool emissionShows = reachEmission[k] > 0.0f;
-      const double hi = emissionShows ? std::numeric_limits<double>::infinity() : lo + reachAlbedo[k];
-      double d2 = 0.0;
-      if (t < lo - tol) {
-        d2 = weight[k] * (lo - t) * (lo - t);
-        reach.darkerThanReachable += d2;
-        ++reach.darkerChannels;
-      } else if (t > hi + tol) {
-        d2 = weight[k] * (t - hi) * (t - hi);
-        if (reachAlbedo[k] > 0.0f) {
-          reach.brighterThanAlbedoOne += d2;
-          ++reach.albedoChannels;
-        } else {
-          reach.brighterWithoutDensity += d2;
-          ++reach.emptyChannels;
-        }
-      }
-      beyondReachSquared[k] = float(d2);
-    }
-  }
+  if (lin != Linearisation::Extinction)
+    result.reach = measureReach(space, lin, freeMask, a0, slots, target, obs, weight, beyondReachSquared);
   phases.mark("reach");
   if (lin != Linearisation::Extinction && settings.explainResidual != StylizeSettings::ExplainResidual::Never) {
     const bool reachedLevel = result.report.stopReason == solve::StopReason::Residual &&
