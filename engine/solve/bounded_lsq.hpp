@@ -49,23 +49,10 @@
 //   always decreases f. CG restarts on the smaller face. f decreases
 //   monotonically. Where no bound binds, ρ = 0 and the iteration is CGLS's.
 //   Γ = 1 (SolveSettings::releaseRatio), as Dostál recommends, was also the
-//   best of 0.25–8 on ill-conditioned test problems here.
+//   best of 0.25–8 on ill-conditioned test problems here. Why this and not
+//   Moré–Toraldo as published or projected Barzilai–Borwein (with the
+//   iteration counts measured): docs/DESIGN.md, "The bounded solver".
 //
-//   Why not Moré–Toraldo as published: its CG phase ignores the bounds and
-//   projects only the aggregate CG step, and it reconsiders the face on a
-//   progress ratio; checking every CG step with maxStep loses no CG work, and
-//   MPRGP's test ‖ρ‖ <= Γ‖φ‖ releases variables only when that pays, which
-//   avoids the zig-zag of a variable leaving and re-hitting its bound on
-//   ill-conditioned W (releasing on every sign change of a bound variable's
-//   gradient took 1.2× to over 9× more iterations). Why not projected
-//   Barzilai–Borwein / SPG: W is a ray march, so the figure of merit is
-//   applications of W and Wᵀ. Both cost one W and one Wᵀ per iteration (SPG's
-//   nonmonotone search runs along a segment, linear in W), but on a fixed face
-//   this method is CG, converging like CGLS (the paper: 3–5 iterations), while
-//   SPG converges like a gradient method. Measured on 40 unknowns in [0, 1],
-//   κ(W) = 10 .. 1e6: this method 61, 167, 437, 568, 701 iterations to
-//   ‖P g‖ <= 1e-10 ‖P g_0‖; SPG2 (Birgin–Martínez–Raydan, memory 10) 135,
-//   24007 and more than 1e5 for the rest.
 //
 // Diagonal (Jacobi) preconditioning, LeastSquaresProblem::preconditioner
 //
@@ -92,39 +79,12 @@
 //     the release step goes along d = −M⁻¹ ρ; the release test compares the
 //     M⁻¹-norms, ρᵀM⁻¹ρ > Γ² φᵀM⁻¹φ. Everything else (maxStep, the projected
 //     search, the step to the first breakpoint, the restarts) is unchanged.
-//   Why this is sound: M is diagonal, so M⁻¹ maps the face onto itself
-//   (M⁻¹φ is zero off the face) and M⁻¹ restricted to the face is exactly
-//   (M_FF)⁻¹: the face CG is PCG for the reduced problem on the face with an
-//   SPD preconditioner, no coupling to the variables at a bound (this is what
-//   goes wrong with a general M, which is why P-MPRGP needs its restriction).
-//   M⁻¹ρ has the signs of ρ, so the release step still moves only variables
-//   at a bound, and only inward. Every direction stays a descent direction
-//   (gᵀd = −φᵀM⁻¹φ or −ρᵀM⁻¹ρ < 0 at a restart, and φᵀd = −φᵀz after an exact
-//   line minimum), each step is an exact line minimum, a projected step with
-//   sufficient decrease, or a step to the first bound along a descent
-//   direction, so f decreases monotonically for any M > 0; M only chooses the
-//   directions. Measuring ρ and φ in the same M⁻¹-norm makes the release
-//   test invariant under the diagonal rescaling too (the Euclidean test would
-//   be dominated by the large-column variables). The stopping rules stay in
-//   the Euclidean ‖P g‖ and ‖D(W a − o)‖, so tolerances mean the same with or
-//   without M. M⁻¹ > 0 is the caller's duty (an unknown no ray sees has a zero
-//   row sum: give it λ > 0 or M⁻¹ = 1); a bad M⁻¹ that shows as φᵀM⁻¹φ <= 0
-//   or ρᵀM⁻¹ρ <= 0 with φ, ρ != 0 stops the solve (ZeroCurvature, with a
-//   message), one that does not show is not detected (the steps remain exact
-//   line minima or sufficient-decrease steps, so f still cannot rise).
+//   Why that is sound for any diagonal M > 0, and what a bad M⁻¹ does:
+//   docs/DESIGN.md, "The bounded solver".
 //
-// Cost of one solveBounded iteration: 1 W (of d), 1 Wᵀ (the gradient), 3
-// Laplacians (L a, L L a, L d; none when λ_L = 0), ~25 elementwise ops and 3
-// host/device synchronisations: one dots batch at the iterate (f's terms,
-// ‖φ‖², ‖ρ‖², the free count: 4–7 dots), one for the direction (gᵀd, ‖D W d‖²,
-// ‖L d‖², ‖d‖²: 2–4 dots) and maxStep. A projected-search trial adds 1 W, 1
-// Laplacian and a batch of 2–4 dots. CGLS: the same without maxStep, ‖ρ‖² and
-// the free count (2 synchronisations).
-// With a preconditioner: no extra W, Wᵀ, Laplacian or synchronisation; per
-// iterate + 2 copies and 2 muls (z = M⁻¹φ, M⁻¹ρ) and 2 dots in the iterate's
-// batch (φᵀz, ρᵀM⁻¹ρ) for solveBounded, + 1 copy, 1 mul and 1 dot (φᵀz) for
-// solveCgls; one allFinite on M⁻¹ at the start; 1 (CGLS) or 2 extra unknown
-// vectors of storage.
+//
+// Cost: one W and one Wᵀ per iteration, plus one W per projected-search
+// trial; the operation and synchronisation counts are in docs/DESIGN.md.
 //
 // Stopping rules, checked at every iterate in this order:
 //   projected gradient  ‖P g‖ <= max(rel · ‖P g_0‖, abs), P g = g on the
