@@ -258,8 +258,7 @@ void warnAboutResidualCauses(const std::vector<TargetView>& targets, const Styli
     warnings.push_back(fmt::format(
         "{:.0f}% of the remaining residual is paint that even one view solved alone does not reach within the "
         "bounds: it changes faster from pixel to pixel than the unknowns' footprint in the image{}: solve on a finer "
-        "grid (render.solve_refinement 2: 8x the voxels; on the demo it took the residual from 0.093 to 0.071 in "
-        "2.5x the time), or paint at the volume's detail",
+        "grid (render.solve_refinement 2: up to 8x the voxels and the time), or paint at the volume's detail",
         100.0 * c.share(c.finerThanGrid),
         c.stagesConverged ? ""
                           : fmt::format(" (or needs more iterations: the measuring solves stopped at their {} steps)",

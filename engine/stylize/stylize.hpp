@@ -105,8 +105,8 @@ struct StylizeSettings {
   ExplainResidual explainResidual = ExplainResidual::Never;
   // K, the steps of each continuation. On the demo the shares moved by a few
   // points between K = 5, 10, 20 and 60 (more iterations grows with K: it is
-  // what K more steps remove); at 10 the demo's measuring took 40 steps,
-  // 10.2 s, beside its own 20-step solve's ~5 s.
+  // what K more steps remove); the table of shares and seconds per K, from the
+  // job's own log line, is in docs/ACCURACY.md.
   int explainIterations = 10;
   // More cameras to render the result from (a job's novel views), in the
   // solve's own scene: the in-scatter field depends on extinction only, so
