@@ -106,13 +106,19 @@ TEST(ResourceLimits, ByteSizes) {
   EXPECT_EQ(formatBytes(3ull << 30), "3.0 GiB");
 }
 
-TEST(ResourceLimits, EstimateGrowsWithTheJobAndSaturates) {
+// A stylize job with one 256² view and the solve's defaults, for the estimates.
+JobSpec stylizeJobWithOneView() {
   JobSpec s;
   s.task = Task::Stylize;
   s.solve = SolveSpec{};
   ViewSpec v;
   v.camera.width = v.camera.height = 256;
   s.views = {v};
+  return s;
+}
+
+TEST(ResourceLimits, EstimateGrowsWithTheJobAndSaturates) {
+  JobSpec s = stylizeJobWithOneView();
   VolumeFootprint small{.bricks = 64, .boxBricks = 64, .activeVoxels = 64 * 512, .vdbTreeBytes = 64 * 2148};
   VolumeFootprint big = small;
   big.bricks *= 8;
@@ -135,12 +141,7 @@ TEST(ResourceLimits, EstimateGrowsWithTheJobAndSaturates) {
 // estimate counts that grid (at least the f^3 volume's device fields) and the
 // input beside it, so a refined job is refused before it can exhaust a node.
 TEST(ResourceLimits, EstimateCountsTheRefinedSolveGrid) {
-  JobSpec s;
-  s.task = Task::Stylize;
-  s.solve = SolveSpec{};
-  ViewSpec v;
-  v.camera.width = v.camera.height = 256;
-  s.views = {v};
+  JobSpec s = stylizeJobWithOneView();
   const VolumeFootprint input{.bricks = 64, .boxBricks = 64, .activeVoxels = 64 * 512, .vdbTreeBytes = 64 * 2148};
   VolumeFootprint eightTimes = input;
   eightTimes.bricks *= 8, eightTimes.boxBricks *= 8, eightTimes.activeVoxels *= 8;

@@ -403,14 +403,19 @@ TEST_F(DeviceTest, FaintVoxelsInAThinVolumeAreNotBlamedOnOpticalDepth) {
 
 // ----- No regularisation on noisy targets: semi-convergence.
 
-TEST_F(DeviceTest, NoisyUnregularisedSolveSemiConvergesAndTheNoiseLevelStopsItInTime) {
-  Medium start = proceduralCloud(16, 5.0, 5);
-  Medium truth = start;
-  for (uint32_t i = 0; i < truth.grid.slotCount(); ++i) {
-    const glm::dvec3 v(truth.grid.voxelOfSlot(i));
+// The noisy-target cases' truth: `start` with a smooth coloured emission field.
+Medium withSmoothEmission(Medium m) {
+  for (uint32_t i = 0; i < m.grid.slotCount(); ++i) {
+    const glm::dvec3 v(m.grid.voxelOfSlot(i));
     for (int c = 0; c < 3; ++c)
-      truth.emission.at(i, c) = float(0.3 + 0.2 * std::sin(0.4 * v.x + c) * std::cos(0.28 * v.y - c));
+      m.emission.at(i, c) = float(0.3 + 0.2 * std::sin(0.4 * v.x + c) * std::cos(0.28 * v.y - c));
   }
+  return m;
+}
+
+TEST_F(DeviceTest, NoisyUnregularisedSolveSemiConvergesAndTheNoiseLevelStopsItInTime) {
+  const Medium start = proceduralCloud(16, 5.0, 5);
+  const Medium truth = withSmoothEmission(start);
   const EnvironmentMap env = skyMap();
   const auto cams = ring(3, 24);
   StylizeSettings s = quickSettings(Linearisation::Emission);
@@ -475,13 +480,8 @@ TEST_F(DeviceTest, NoisyUnregularisedSolveSemiConvergesAndTheNoiseLevelStopsItIn
 // noisy emission targets the early stop is within 1.2x of the best fixed
 // weight on the held-out views and on the field.
 TEST_F(DeviceTest, TheNoiseLevelStopOnARegularisedSolveIsAsGoodAsTheBestFixedWeight) {
-  Medium start = proceduralCloud(16, 5.0, 5);
-  Medium truth = start;
-  for (uint32_t i = 0; i < truth.grid.slotCount(); ++i) {
-    const glm::dvec3 v(truth.grid.voxelOfSlot(i));
-    for (int c = 0; c < 3; ++c)
-      truth.emission.at(i, c) = float(0.3 + 0.2 * std::sin(0.4 * v.x + c) * std::cos(0.28 * v.y - c));
-  }
+  const Medium start = proceduralCloud(16, 5.0, 5);
+  const Medium truth = withSmoothEmission(start);
   const EnvironmentMap env = skyMap();
   const auto cams = ring(3, 24);
   const auto heldOut = ring(2, 24, 40.0);
