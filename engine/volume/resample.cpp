@@ -11,6 +11,22 @@ namespace volstyle {
 namespace {
 // Coarse grid-local position of a fine grid-local point (coarse local = J + 1).
 glm::dvec3 coarseLocalOf(glm::dvec3 fineLocal, int f) { return (fineLocal - 0.5 * (f - 1)) / double(f) + 1.0; }
+
+// visit(slot, w) for each stored corner of the trilinear cell around the
+// grid-local point p that has a positive weight.
+template <class Visit>
+void forEachTrilinearTap(const SparseGrid& g, glm::dvec3 p, Visit&& visit) {
+  const glm::dvec3 fl = glm::floor(p);
+  const glm::ivec3 v0(fl);
+  const glm::dvec3 t = p - fl;
+  for (int corner = 0; corner < 8; ++corner) {
+    const glm::ivec3 o(corner & 1, (corner >> 1) & 1, (corner >> 2) & 1);
+    const double w = (o.x ? t.x : 1 - t.x) * (o.y ? t.y : 1 - t.y) * (o.z ? t.z : 1 - t.z);
+    if (w <= 0) continue;
+    const uint32_t s = g.slot(v0 + o);
+    if (s != kInvalidSlot) visit(s, w);
+  }
+}
 }  // namespace
 
 Medium coarsenMedium(const Medium& fine, int f) {
@@ -76,20 +92,12 @@ VoxelField upsampleField(const SparseGrid& coarse, const VoxelField& cf, const S
         for (int c = 0; c < cf.components; ++c) out.at(s, c) = cf.at(cs, c);
       continue;
     }
-    const glm::dvec3 fl = glm::floor(p);
-    const glm::ivec3 v0(fl);
-    const glm::dvec3 t = p - fl;
     double wsum = 0;
     std::vector<double> acc(cf.components, 0.0);
-    for (int corner = 0; corner < 8; ++corner) {
-      const glm::ivec3 o(corner & 1, (corner >> 1) & 1, (corner >> 2) & 1);
-      const double w = (o.x ? t.x : 1 - t.x) * (o.y ? t.y : 1 - t.y) * (o.z ? t.z : 1 - t.z);
-      if (w <= 0) continue;
-      const uint32_t cs = coarse.slot(v0 + o);
-      if (cs == kInvalidSlot) continue;
+    forEachTrilinearTap(coarse, p, [&](uint32_t cs, double w) {
       wsum += w;
       for (int c = 0; c < cf.components; ++c) acc[c] += w * cf.at(cs, c);
-    }
+    });
     if (wsum > 0)
       for (int c = 0; c < cf.components; ++c) out.at(s, c) = float(acc[c] / wsum);
   }
@@ -105,23 +113,14 @@ Medium refineMedium(const Medium& coarse, int f) {
                                         glm::scale(glm::dmat4(1.0), glm::dvec3(1.0 / f));
   // The input's fields at a grid-local point, trilinear, unstored taps 0.
   auto sampleAt = [&](glm::dvec3 p, float out[7]) {
-    const glm::dvec3 fl = glm::floor(p);
-    const glm::ivec3 v0(fl);
-    const glm::dvec3 t = p - fl;
-    for (int c = 0; c < 7; ++c) out[c] = 0.0f;
     double acc[7] = {0, 0, 0, 0, 0, 0, 0};
-    for (int corner = 0; corner < 8; ++corner) {
-      const glm::ivec3 o(corner & 1, (corner >> 1) & 1, (corner >> 2) & 1);
-      const double w = (o.x ? t.x : 1 - t.x) * (o.y ? t.y : 1 - t.y) * (o.z ? t.z : 1 - t.z);
-      if (w <= 0) continue;
-      const uint32_t s = g.slot(v0 + o);
-      if (s == kInvalidSlot) continue;
+    forEachTrilinearTap(g, p, [&](uint32_t s, double w) {
       acc[0] += w * coarse.sigmaT.at(s);
       for (int c = 0; c < 3; ++c) {
         acc[1 + c] += w * coarse.albedo.at(s, c);
         acc[4 + c] += w * coarse.emission.at(s, c);
       }
-    }
+    });
     for (int c = 0; c < 7; ++c) out[c] = float(acc[c]);
   };
   std::vector<glm::ivec3> active;
