@@ -1,7 +1,9 @@
 #version 460
 #extension GL_GOOGLE_include_directive : require
-// Single-scattering in-scatter field, isotropic phase: for every stored voxel
-// centre x, Lscat(x) = sum_l weight_l * Tr(x -> out of the grid, along omega_l).
+// Single-scattering in-scatter field: for every stored voxel centre x,
+// Lscat(x) = sum_l weight_l * Tr(x -> out of the grid, along omega_l), isotropic;
+// with a Henyey-Greenstein phase (push viewCount > 0) one field per viewer v,
+// each term times 4pi p_HG(dot(omega_l, direction from v to x)).
 // The light samples (importance-sampled environment directions and directional
 // lights, with the 1/4pi phase folded into their weights) come from the host, so
 // the CPU twin (engine/operators/cpu_twin.cpp) integrates exactly the same set.
@@ -36,7 +38,17 @@ void main() {
   UintRef occupancy = UintRef(P.occupancy);
   ivec3 occDims = gridDims >> VS_OCC_SHIFT;
 
-  vec3 L = vec3(0.0);
+  // Per viewer (view-dependent phase): the unit world direction of its ray through x.
+  const bool perView = pc.viewCount > 0u;
+  mat3 worldFromIndex = transpose(mat3(P.worldFromIndex[0].xyz, P.worldFromIndex[1].xyz, P.worldFromIndex[2].xyz));
+  vec3 rayDir[VS_INSCATTER_VIEWS];
+  vec3 L[VS_INSCATTER_VIEWS];
+  for (uint v = 0u; v < VS_INSCATTER_VIEWS; ++v) {
+    L[v] = vec3(0.0);
+    rayDir[v] = vec3(0.0, 0.0, 1.0);
+    if (v < pc.viewCount)
+      rayDir[v] = normalize(worldFromIndex * (x - Vec4Ref(P.viewers).v[pc.firstView + v].xyz));
+  }
   for (uint l = pc.firstLight; l < pc.firstLight + pc.lightCount; ++l) {
     LightSample ls = lights.v[l];
     vec3 dir = ls.dirIndex.xyz;
@@ -69,11 +81,21 @@ void main() {
         tau += sampleSigma(P.sigmaT, taps, HALF_SIGMA) * ds;
       }
     }
-    L += ls.weight.rgb * exp(-tau);
+    vec3 lit = ls.weight.rgb * exp(-tau);
+    if (!perView) {
+      L[0] += lit;
+      continue;
+    }
+    vec3 towardLight = normalize(worldFromIndex * dir);
+    for (uint v = 0u; v < pc.viewCount; ++v) L[v] += lit * hgOverIsotropic(P.anisotropy, dot(towardLight, rayDir[v]));
   }
   FloatRef out3 = FloatRef(P.lscatOut);
-  if (pc.accumulate != 0u) L += vec3(out3.v[slot * 3u], out3.v[slot * 3u + 1u], out3.v[slot * 3u + 2u]);
-  out3.v[slot * 3u] = L.x;
-  out3.v[slot * 3u + 1u] = L.y;
-  out3.v[slot * 3u + 2u] = L.z;
+  for (uint v = 0u; v < max(pc.viewCount, 1u); ++v) {
+    uint i = (pc.firstView + v) * P.fieldStride + slot * 3u;
+    vec3 sum = L[v];
+    if (pc.accumulate != 0u) sum += vec3(out3.v[i], out3.v[i + 1u], out3.v[i + 2u]);
+    out3.v[i] = sum.x;
+    out3.v[i + 1u] = sum.y;
+    out3.v[i + 2u] = sum.z;
+  }
 }

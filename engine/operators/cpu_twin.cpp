@@ -2,6 +2,7 @@
 
 #include "operators/refraction_setup.hpp"
 #include "operators/traversal.hpp"
+#include "scene/phase.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -15,7 +16,7 @@ CpuTwin::CpuTwin(const Medium& medium, const EnvironmentMap& env, std::vector<Ca
     pixelOffset_.push_back(pixelCount_);
     pixelCount_ += v.pixelCount();
   }
-  lscat_.assign(medium_.grid.slotCount() * 3, 0.0);
+  lscat_.assign(medium_.grid.slotCount() * 3 * (viewDependent() ? views_.size() : 1), 0.0);
   const StoragePrecision& st = settings_.storage;
   if (st.sigmaT == Precision::Fp16 || st.emission == Precision::Fp16 || st.albedo == Precision::Fp16) {
     stored_ = std::make_unique<Medium>(medium_);
@@ -136,13 +137,19 @@ double CpuTwin::marchPixel(size_t view, int px, int py, bool needsTransmittance,
 const std::vector<double>& CpuTwin::computeInscatter(const std::vector<LightDirection>& lights) {
   const auto& g = medium_.grid;
   glm::dmat3 gridFromWorldLin(g.gridFromWorld());
-  lscat_.assign(g.slotCount() * 3, 0.0);
+  const size_t fieldCount = viewDependent() ? views_.size() : 1;
+  lscat_.assign(g.slotCount() * 3 * fieldCount, 0.0);
   MarchSettings shadow = settings_;
   shadow.stepsPerVoxel = 1.0 / settings_.shadowStepIndex();
   Taps taps;
+  std::vector<glm::dvec3> L(fieldCount), rayDir(fieldCount);
   for (uint32_t s = 0; s < g.slotCount(); ++s) {
     glm::dvec3 x(g.voxelOfSlot(s));
-    glm::dvec3 L(0.0);
+    const glm::dvec3 xWorld(g.worldFromGrid() * glm::dvec4(x, 1.0));
+    for (size_t v = 0; v < fieldCount; ++v) {
+      L[v] = glm::dvec3(0.0);
+      if (viewDependent()) rayDir[v] = glm::normalize(xWorld - glm::dvec3(views_[v].worldFromCamera[3]));
+    }
     for (const auto& light : lights) {
       glm::dvec3 dir = gridFromWorldLin * light.direction;  // world length per t = 1 (unit direction)
       auto [lo, hi] = basisSupport(settings_.basis, g.dims());
@@ -152,9 +159,17 @@ const std::vector<double>& CpuTwin::computeInscatter(const std::vector<LightDire
         basisTaps(x + dir * t, taps);
         tau += sampleScalar(fields().sigmaT, taps) * dt;
       });
-      L += light.weight * std::exp(-tau);
+      const glm::dvec3 lit = light.weight * std::exp(-tau);
+      if (!viewDependent()) {
+        L[0] += lit;
+        continue;
+      }
+      const glm::dvec3 towardLight = glm::normalize(light.direction);
+      for (size_t v = 0; v < fieldCount; ++v)
+        L[v] += lit * hgOverIsotropic(medium_.anisotropy, glm::dot(towardLight, rayDir[v]));
     }
-    for (int c = 0; c < 3; ++c) lscat_[size_t(s) * 3 + c] = L[c];
+    for (size_t v = 0; v < fieldCount; ++v)
+      for (int c = 0; c < 3; ++c) lscat_[v * g.slotCount() * 3 + size_t(s) * 3 + c] = L[v][c];
   }
   roundInscatterToStorage();
   return lscat_;
@@ -170,7 +185,7 @@ std::vector<double> CpuTwin::render() const {
         double T = marchPixel(
             v, px, py, true,
             [&](const Taps& t, double wT, double) {
-              acc += wT * (sampleRGB(fields().emission, t) + sampleRGB(fields().albedo, t) * sampleRGB(lscat_, 0, t));
+              acc += wT * (sampleRGB(fields().emission, t) + sampleRGB(fields().albedo, t) * sampleRGB(lscat_, inscatterBase(v), t));
             },
             &exitDir);
         glm::dvec3 bg = env_.radiance(refraction_ ? exitDir : glm::dmat3(cam.worldFromCamera) * cam.directionCamera(px, py));
@@ -202,9 +217,9 @@ std::vector<double> CpuTwin::applyW(Linearisation l, const std::vector<double>& 
           switch (l) {
             case Linearisation::Extinction: acc += ds * sampleRGB(x, 0, t); break;
             case Linearisation::Emission: acc += wT * sampleRGB(x, 0, t); break;
-            case Linearisation::Albedo: acc += wT * sampleRGB(lscat_, 0, t) * sampleRGB(x, 0, t); break;
+            case Linearisation::Albedo: acc += wT * sampleRGB(lscat_, inscatterBase(v), t) * sampleRGB(x, 0, t); break;
             case Linearisation::Joint:
-              acc += wT * sampleRGB(x, 0, t) + wT * sampleRGB(lscat_, 0, t) * sampleRGB(x, albedoBase, t);
+              acc += wT * sampleRGB(x, 0, t) + wT * sampleRGB(lscat_, inscatterBase(v), t) * sampleRGB(x, albedoBase, t);
               break;
           }
         });
@@ -237,10 +252,10 @@ std::vector<double> CpuTwin::applyWt(Linearisation l, const std::vector<double>&
           switch (l) {
             case Linearisation::Extinction: scatter(t, 0, yk * ds); break;
             case Linearisation::Emission: scatter(t, 0, yk * wT); break;
-            case Linearisation::Albedo: scatter(t, 0, yk * wT * sampleRGB(lscat_, 0, t)); break;
+            case Linearisation::Albedo: scatter(t, 0, yk * wT * sampleRGB(lscat_, inscatterBase(v), t)); break;
             case Linearisation::Joint:
               scatter(t, 0, yk * wT);
-              scatter(t, albedoBase, yk * wT * sampleRGB(lscat_, 0, t));
+              scatter(t, albedoBase, yk * wT * sampleRGB(lscat_, inscatterBase(v), t));
               break;
           }
         });

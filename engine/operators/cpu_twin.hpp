@@ -36,9 +36,13 @@ class CpuTwin {
   // applyW reads x rounded to half when storage.unknown is fp16.
 
   // Lscat per slot (RGB) from the given light directions; also kept for later calls.
+  // With an anisotropic phase (medium.anisotropy != 0) one field per view, view
+  // after view, each for the direction from the view's centre through the voxel
+  // (as DeviceScene::computeInscatter with these views as its viewers).
   const std::vector<double>& computeInscatter(const std::vector<LightDirection>& lights);
-  void setInscatter(std::vector<double> lscat);
+  void setInscatter(std::vector<double> lscat);  // every field, as computeInscatter lays them out
   const std::vector<double>& inscatter() const { return lscat_; }
+  bool viewDependent() const { return medium_.anisotropy != 0.0; }
 
   // Full render of every view: RGB radiance and transmittance per pixel.
   std::vector<double> render() const;
@@ -69,6 +73,8 @@ class CpuTwin {
   // The fields as stored: medium_ itself, or a copy rounded to half where storage says fp16.
   const Medium& fields() const { return stored_ ? *stored_ : medium_; }
   void roundInscatterToStorage();
+  // Where view `view`'s in-scatter field starts in lscat_.
+  size_t inscatterBase(size_t view) const { return viewDependent() ? view * medium_.grid.slotCount() * 3 : 0; }
 
   const Medium& medium_;
   std::unique_ptr<Medium> stored_;

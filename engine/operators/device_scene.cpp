@@ -11,6 +11,8 @@
 
 namespace volstyle {
 
+static_assert(DeviceScene::kViewersPerPass == VS_INSCATTER_VIEWS);
+
 namespace {
 template <class T>
 vk::DeviceBuffer makeBuffer(const vk::Context& ctx, const std::vector<T>& data, const char* label) {
@@ -39,11 +41,8 @@ DeviceScene::DeviceScene(const vk::Context& ctx, const Medium& medium, const Env
   sigmaT = makeField(ctx, storage_.sigmaT, medium.sigmaT.values, "sigma_t");
   emission = makeField(ctx, storage_.emission, medium.emission.values, "emission");
   albedo = makeField(ctx, storage_.albedo, medium.albedo.values, "albedo");
-  const size_t lscatCount = grid_.slotCount() * 3;
-  lscat = vk::DeviceBuffer(
-      ctx, storage_.lscat == Precision::Fp16 ? HalfPacker::packedBytes(lscatCount) : lscatCount * sizeof(float),
-      "in-scatter");
-  lscat.fillZero();
+  anisotropy_ = medium.anisotropy;
+  allocateInscatter(1);
   std::vector<gpu::vec4> texels;
   for (const auto& p : env_.pixels()) texels.push_back({p.r, p.g, p.b, 0.0f});
   envMap = makeBuffer(ctx, texels, "environment map");
@@ -55,7 +54,51 @@ DeviceScene::DeviceScene(const vk::Context& ctx, const Medium& medium, const Env
 
 DeviceScene::~DeviceScene() = default;
 
+void DeviceScene::allocateInscatter(size_t fields) {
+  const size_t lscatCount = grid_.slotCount() * 3 * fields;
+  const size_t bytes = storage_.lscat == Precision::Fp16 ? HalfPacker::packedBytes(lscatCount) : lscatCount * sizeof(float);
+  if (lscat.valid() && lscat.size() == bytes) return;
+  lscat = vk::DeviceBuffer(ctx_, bytes, "in-scatter");
+  lscat.fillZero();
+  sigmaLscat = vk::DeviceBuffer();  // repacked for the new count by packSigmaLscat
+}
+
+size_t DeviceScene::findViewer(const Camera& cam) const {
+  const glm::dvec3 pos(cam.worldFromCamera[3]);
+  for (size_t f = 0; f < viewerPositions_.size(); ++f)
+    if (glm::length(viewerPositions_[f] - pos) <= 1e-9 * std::max(1.0, glm::length(pos))) return f;
+  return SIZE_MAX;
+}
+
+size_t DeviceScene::inscatterFieldOf(const Camera& cam) const {
+  if (viewerPositions_.empty()) return 0;  // isotropic, or not computed yet (zeros, as an isotropic scene's)
+  const size_t f = findViewer(cam);
+  if (f == SIZE_MAX) throw std::logic_error("DeviceScene: no in-scatter field was computed for a camera at this position");
+  return f;
+}
+
+bool DeviceScene::hasInscatterFor(const std::vector<Camera>& cameras) const {
+  if (!viewDependent()) return true;
+  for (const Camera& c : cameras)
+    if (findViewer(c) == SIZE_MAX) return false;
+  return true;
+}
+
+void DeviceScene::ensureInscatterFor(const std::vector<Camera>& cameras) {
+  if (!hasInscatterFor(cameras)) computeInscatter(lastLights_, lastSettings_, cameras);
+}
+
+uint64_t DeviceScene::lscatAddress(size_t field) const {
+  const size_t floats = grid_.slotCount() * 3 * field;  // even: slot counts are multiples of 512
+  return lscat.address() + (storage_.lscat == Precision::Fp16 ? floats * 2 : floats * sizeof(float));
+}
+
+uint64_t DeviceScene::sigmaLscatAddress(size_t field) const {
+  return sigmaLscat.valid() ? sigmaLscat.address() + grid_.slotCount() * sizeof(gpu::vec4) * field : 0;
+}
+
 TexelViews* DeviceScene::texelViews() {
+  if (viewDependent()) return nullptr;  // fields that change size with the viewers
   if (!texelViewsChecked_) {
     texelViewsChecked_ = true;
     if (TexelViews::available(*this)) texelViews_ = std::make_unique<TexelViews>(*this);
@@ -66,9 +109,11 @@ TexelViews* DeviceScene::texelViews() {
 void DeviceScene::packSigmaLscat(const std::vector<float>& ls) {
   // The 64-bit load path reads fp32 fields only; fp16 storage has its own packing.
   if (storage_.sigmaT == Precision::Fp16 || storage_.lscat == Precision::Fp16) return;
-  std::vector<gpu::vec4> packed(grid_.slotCount());
-  for (size_t s = 0; s < packed.size(); ++s) packed[s] = {sigmaHost_[s], ls[s * 3], ls[s * 3 + 1], ls[s * 3 + 2]};
-  if (!sigmaLscat.valid()) sigmaLscat = makeBuffer(ctx_, packed, "packed sigma_t + in-scatter");
+  const size_t slots = grid_.slotCount();
+  std::vector<gpu::vec4> packed(ls.size() / 3);
+  for (size_t s = 0; s < packed.size(); ++s) packed[s] = {sigmaHost_[s % slots], ls[s * 3], ls[s * 3 + 1], ls[s * 3 + 2]};
+  if (!sigmaLscat.valid() || sigmaLscat.size() != packed.size() * sizeof(gpu::vec4))
+    sigmaLscat = makeBuffer(ctx_, packed, "packed sigma_t + in-scatter");
   else sigmaLscat.upload(packed.data(), packed.size() * sizeof(gpu::vec4));
 }
 
@@ -118,7 +163,23 @@ void DeviceScene::uploadSigmaT(const VoxelField& s) {
   packSigmaLscat(downloadInscatter());
 }
 
-void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, const MarchSettings& settings) {
+void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, const MarchSettings& settings,
+                                   const std::vector<Camera>& viewers) {
+  if (viewDependent() && viewers.empty())
+    throw std::logic_error("DeviceScene::computeInscatter: an anisotropic phase needs the viewers");
+  lastLights_ = lights;
+  lastSettings_ = settings;
+  viewerPositions_.clear();
+  if (viewDependent())
+    for (const Camera& c : viewers) viewerPositions_.emplace_back(c.worldFromCamera[3]);
+  const size_t fields = inscatterFieldCount();
+  allocateInscatter(fields);
+  std::vector<gpu::vec4> viewerIndex;
+  for (const glm::dvec3& w : viewerPositions_) {
+    glm::dvec3 q(grid_.gridFromWorld() * glm::dvec4(w, 1.0));
+    viewerIndex.push_back({float(q.x), float(q.y), float(q.z), 0.0f});
+  }
+  vk::DeviceBuffer viewerBuf = makeBuffer(ctx_, viewerIndex.empty() ? std::vector<gpu::vec4>(1) : viewerIndex, "viewers");
   glm::dmat3 gridFromWorld(grid_.gridFromWorld());
   std::vector<gpu::LightSample> samples;
   for (const auto& l : lights) {
@@ -135,7 +196,7 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
   // is packed from it afterwards and the fp32 buffer let go.
   const bool half = storage_.lscat == Precision::Fp16;
   vk::DeviceBuffer accum;
-  if (half) accum = vk::DeviceBuffer(ctx_, grid_.slotCount() * 3 * sizeof(float), "in-scatter accumulation");
+  if (half) accum = vk::DeviceBuffer(ctx_, grid_.slotCount() * 3 * fields * sizeof(float), "in-scatter accumulation");
   p.lscatOut = half ? accum.address() : lscat.address();
   p.lights = lightBuf.address();
   p.occupancy = occupancy.address();
@@ -145,6 +206,12 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
   p.lightCount = uint32_t(samples.size());
   p.slotCount = uint32_t(grid_.slotCount());
   p.stepIndex = float(settings.shadowStepIndex());
+  p.anisotropy = float(anisotropy_);
+  p.viewers = viewerBuf.address();
+  p.fieldStride = uint32_t(grid_.slotCount() * 3);
+  const glm::dmat3 worldFromIndex(grid_.worldFromGrid());
+  for (int r = 0; r < 3; ++r)
+    p.worldFromIndex[r] = {float(worldFromIndex[0][r]), float(worldFromIndex[1][r]), float(worldFromIndex[2][r]), 0.0f};
   vk::DeviceBuffer paramBuf(ctx_, sizeof(p), "inscatter params");
   paramBuf.upload(&p, sizeof(p));
   // Texel loads of sigma_t, the brick table and occupancy on the fast path, as in
@@ -168,39 +235,46 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
   constexpr uint32_t kLightsPerDispatch = 128;
   constexpr uint64_t kPairsPerSubmission = uint64_t(1) << 24;
   const uint64_t slots = grid_.slotCount();
-  if (samples.empty()) {
-    ctx_.submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
-      vk::Recorder r(cmd);
-      gpu::InscatterPush push{paramBuf.address(), 0, 0, 0, 0};
-      r.dispatch1D(kernel, push, slots, 64, views);
-      r.finish();
-    });
-  }
-  for (uint32_t first = 0; first < samples.size(); first += kLightsPerDispatch) {
-    const uint32_t count = std::min<uint32_t>(kLightsPerDispatch, uint32_t(samples.size()) - first);
-    const uint64_t slotsPerSubmission = std::max<uint64_t>(64, (kPairsPerSubmission / count) / 64 * 64);
-    for (uint64_t slot0 = 0; slot0 < slots;) {
-      const uint64_t n = std::min<uint64_t>(slotsPerSubmission, slots - slot0);
+  // A view-dependent field is computed VS_INSCATTER_VIEWS viewers at a time: each
+  // shadow ray is shared by the viewers of its dispatch.
+  const uint32_t viewerCount = uint32_t(viewerPositions_.size());
+  for (uint32_t firstView = 0; firstView == 0 || firstView < viewerCount; firstView += VS_INSCATTER_VIEWS) {
+    const uint32_t viewCount = std::min<uint32_t>(VS_INSCATTER_VIEWS, viewerCount - std::min(firstView, viewerCount));
+    if (samples.empty()) {
       ctx_.submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
         vk::Recorder r(cmd);
-        gpu::InscatterPush push{paramBuf.address(), first, count, first > 0 ? 1u : 0u, uint32_t(slot0)};
-        r.dispatch1D(kernel, push, n, 64, views);
+        gpu::InscatterPush push{paramBuf.address(), 0, 0, 0, 0, firstView, viewCount};
+        r.dispatch1D(kernel, push, slots, 64, views);
         r.finish();
       });
-      slot0 += n;
+    }
+    for (uint32_t first = 0; first < samples.size(); first += kLightsPerDispatch) {
+      const uint32_t count = std::min<uint32_t>(kLightsPerDispatch, uint32_t(samples.size()) - first);
+      const uint64_t slotsPerSubmission = std::max<uint64_t>(64, (kPairsPerSubmission / count) / 64 * 64);
+      for (uint64_t slot0 = 0; slot0 < slots;) {
+        const uint64_t n = std::min<uint64_t>(slotsPerSubmission, slots - slot0);
+        ctx_.submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
+          vk::Recorder r(cmd);
+          gpu::InscatterPush push{paramBuf.address(), first, count, first > 0 ? 1u : 0u, uint32_t(slot0),
+                                  firstView, viewCount};
+          r.dispatch1D(kernel, push, n, 64, views);
+          r.finish();
+        });
+        slot0 += n;
+      }
     }
   }
   if (half)
     ctx_.submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
       vk::Recorder r(cmd);
-      packer_->record(r, accum, lscat, slots * 3);
+      packer_->record(r, accum, lscat, slots * 3 * fields);
       r.finish();
     });
   packSigmaLscat(downloadInscatter());
 }
 
 std::vector<float> DeviceScene::downloadInscatter() const {
-  std::vector<float> out(grid_.slotCount() * 3);
+  std::vector<float> out(grid_.slotCount() * 3 * inscatterFieldCount());
   if (storage_.lscat == Precision::Fp16) {
     std::vector<uint32_t> words((out.size() + 1) / 2);
     lscat.download(words.data(), words.size() * sizeof(uint32_t));

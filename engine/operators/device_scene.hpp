@@ -4,6 +4,7 @@
 
 #include "operators/half_packer.hpp"
 #include "operators/march_settings.hpp"
+#include "scene/camera.hpp"
 #include "scene/lighting.hpp"
 #include "vk/buffer.hpp"
 #include "vk/kernel.hpp"
@@ -35,10 +36,35 @@ class DeviceScene {
   void uploadEmission(const VoxelField& le);
   void uploadSigmaT(const VoxelField& sigma);
 
-  // Lscat for every stored voxel from `lights` (isotropic phase), on the device.
-  void computeInscatter(const std::vector<LightDirection>& lights, const MarchSettings& settings);
-  // Lscat as the march reads it (widened from halves when stored as fp16).
+  // Lscat for every stored voxel from `lights`, on the device. Isotropic media
+  // (medium.anisotropy == 0) have one field, whatever `viewers` says. With a
+  // Henyey-Greenstein phase the light a voxel sends toward a camera depends on
+  // where the camera is, so there is one field per viewer, evaluated for the
+  // direction from the viewer's centre through the voxel (docs/DESIGN.md "Phase").
+  void computeInscatter(const std::vector<LightDirection>& lights, const MarchSettings& settings,
+                        const std::vector<Camera>& viewers = {});
+  // Lscat as the march reads it (widened from halves when stored as fp16): every
+  // field, viewer after viewer (slotCount * 3 floats each).
   std::vector<float> downloadInscatter() const;
+
+  // Whether the in-scatter depends on the viewer (anisotropic phase). Such a scene
+  // offers no texel views (its fields change size with the viewers), so its
+  // operators march with buffer loads and scatter their adjoint.
+  bool viewDependent() const { return anisotropy_ != 0.0; }
+  double anisotropy() const { return anisotropy_; }
+  size_t inscatterFieldCount() const { return viewerPositions_.empty() ? 1 : viewerPositions_.size(); }
+  // The field a camera reads: 0 when isotropic (or not computed yet), else the
+  // viewer at the camera's position (std::logic_error when computeInscatter was
+  // not given that camera).
+  size_t inscatterFieldOf(const Camera& cam) const;
+  // View-dependent scenes: whether every camera has its field; if not,
+  // computeInscatter again, with the lights and settings of the last call, for
+  // `cameras` (at most VS_INSCATTER_VIEWS viewers are worth one shadow-ray pass).
+  bool hasInscatterFor(const std::vector<Camera>& cameras) const;
+  static constexpr size_t kViewersPerPass = 8;  // VS_INSCATTER_VIEWS
+  void ensureInscatterFor(const std::vector<Camera>& cameras);
+  uint64_t lscatAddress(size_t field) const;
+  uint64_t sigmaLscatAddress(size_t field) const;  // 0 where no packed copy exists
 
   // sigmaT, lscat, emission, albedo: float[] or, per storage(), packed halves (uint[]).
   vk::DeviceBuffer brickTable, brickCoords, sigmaT, lscat, emission, albedo, envMap;
@@ -72,7 +98,13 @@ class DeviceScene {
   void uploadField(vk::DeviceBuffer& buf, Precision p, const std::vector<float>& values);
   StoragePrecision storage_;
   std::unique_ptr<HalfPacker> packer_;  // fp16 in-scatter only
-  void packSigmaLscat(const std::vector<float>& lscatValues);
+  void packSigmaLscat(const std::vector<float>& lscatValues);  // every field's
+  void allocateInscatter(size_t fields);
+  size_t findViewer(const Camera& cam) const;  // SIZE_MAX: none at its position
+  double anisotropy_ = 0.0;
+  std::vector<LightDirection> lastLights_;  // what the fields were computed from (ensureInscatterFor)
+  MarchSettings lastSettings_;
+  std::vector<glm::dvec3> viewerPositions_;  // world, one per field; empty when isotropic
   std::vector<float> sigmaHost_;  // sigma_t per slot as last uploaded (for packSigmaLscat)
   std::vector<uint32_t> occupancyHost_;  // what `occupancy` holds
   double skippableFraction_ = 0.0;

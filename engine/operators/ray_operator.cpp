@@ -36,7 +36,9 @@ RayOperator::RayOperator(DeviceScene& scene, std::vector<Camera> views, MarchSet
     refractionParams_ = vk::DeviceBuffer(scene_.context(), sizeof(rp), "refraction params");
     refractionParams_.upload(&rp, sizeof(rp));
   }
-  if (settings_.texelLoads && !settings_.naive) texels_ = scene_.texelViews();  // null where not offered
+  // Null where not offered (and on a view-dependent scene, whose march then also
+  // scatters its adjoint: the gather reads one in-scatter field for all views).
+  if (settings_.texelLoads && !settings_.naive) texels_ = scene_.texelViews();
   std::vector<glm::dmat4> cameraFromGrid;  // per view, for the adjoint gather's pixel footprints
   for (const auto& cam : views_) {
     pixelOffset_.push_back(pixelCount_);
@@ -108,6 +110,11 @@ vk::DeviceBuffer& RayOperator::params(Pass pass, int mode, uint64_t unknownAddr,
     p[v] = baseParams_[v];
     p[v].unknown = unknownAddr;
     p[v].pixels = pixelAddr;
+    // The view's in-scatter field, looked up now: computeInscatter may have
+    // reallocated the fields since this operator was built.
+    const size_t field = scene_.inscatterFieldOf(views_[v]);
+    p[v].lscat = scene_.lscatAddress(field);
+    p[v].sigmaLscat = scene_.sigmaLscatAddress(field);
   }
   return buf;
 }

@@ -393,7 +393,8 @@ class Chooser {
     auto spreadAt = [&](int n) {
       std::vector<std::vector<double>> renders;
       for (int k = 0; k < kReplicas; ++k) {
-        lightScene.computeInscatter(sampleLightDirections(env, lights, n, req.lightSeed + 1000003ull * (k + 1)), m);
+        lightScene.computeInscatter(sampleLightDirections(env, lights, n, req.lightSeed + 1000003ull * (k + 1)), m,
+                                    probes);
         out.chooserInscatterSamples += shadowPerDirection * n;
         const std::vector<float> f = lightScene.downloadInscatter();
         CpuTwin twin(lightMedium, env, probes, m);
@@ -520,7 +521,7 @@ class Chooser {
 
  private:
   std::vector<double> inscatter(int n, const MarchSettings& m) {
-    scene.computeInscatter(sampleLightDirections(env, lights, n, req.lightSeed), m);
+    scene.computeInscatter(sampleLightDirections(env, lights, n, req.lightSeed), m, probes);
     out.chooserInscatterSamples += shadowSamplesPerSlotAndDirection(medium, m) * double(medium.grid.slotCount()) * n;
     const std::vector<float> f = scene.downloadInscatter();
     return std::vector<double>(f.begin(), f.end());

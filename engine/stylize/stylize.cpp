@@ -427,14 +427,19 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   const SparseGrid& grid = medium.grid;
   const size_t slots = grid.slotCount();
 
+  std::vector<Camera> cams;
+  for (const auto& t : targets) cams.push_back(t.camera);
+  // An anisotropic phase: one in-scatter field per camera that is rendered here.
+  std::vector<Camera> viewers = cams;
+  viewers.insert(viewers.end(), settings.alsoRender.begin(), settings.alsoRender.end());
+
   DeviceScene scene(ctx, medium, env, settings.march.storage);  // fp16 fields as decided (storage_decision.hpp)
   auto t0 = std::chrono::steady_clock::now();
-  scene.computeInscatter(sampleLightDirections(env, lights, settings.lightDirections, settings.lightSeed), settings.march);
+  scene.computeInscatter(sampleLightDirections(env, lights, settings.lightDirections, settings.lightSeed), settings.march,
+                         viewers);
   result.inscatterSeconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   phases.mark("upload and in-scatter");
 
-  std::vector<Camera> cams;
-  for (const auto& t : targets) cams.push_back(t.camera);
   RayOperator op(scene, cams, settings.march);
   const size_t nRes = op.residualSize(), nUnk = op.unknownSize(lin);
   if (op.gathersAdjoint(lin)) {  // set-up, timed apart from the solve's Wᵀ
@@ -807,7 +812,7 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   if (lin == Linearisation::Extinction) {
     scene.uploadSigmaT(out.sigmaT);
     scene.computeInscatter(sampleLightDirections(env, lights, settings.lightDirections, settings.lightSeed),
-                           settings.march);
+                           settings.march, viewers);
   } else {
     scene.uploadEmission(out.emission);
     scene.uploadAlbedo(out.albedo);
@@ -835,8 +840,10 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
 std::vector<ImageRGBA> renderViews(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
                                    const std::vector<DirectionalLight>& lights, const std::vector<Camera>& cameras,
                                    const MarchSettings& march, int lightDirections, uint64_t lightSeed) {
+  if (cameras.empty()) return {};
   DeviceScene scene(ctx, medium, env, march.storage);
-  scene.computeInscatter(sampleLightDirections(env, lights, lightDirections, lightSeed), march);
+  const std::vector<Camera> first(cameras.begin(), cameras.begin() + std::min<size_t>(cameras.size(), DeviceScene::kViewersPerPass));
+  scene.computeInscatter(sampleLightDirections(env, lights, lightDirections, lightSeed), march, first);
   return renderViews(scene, cameras, march);
 }
 
@@ -859,21 +866,28 @@ std::vector<ImageRGBA> imagesFrom(const RayOperator& op, vk::DeviceBuffer& px) {
 
 std::vector<ImageRGBA> renderViews(DeviceScene& scene, const std::vector<Camera>& cameras,
                                    const MarchSettings& march) {
-  RayOperator op(scene, cameras, march);
-  vk::DeviceBuffer px(scene.context(), op.residualSize() * 4, "renders");
-  op.render(px);
-  return imagesFrom(op, px);
+  return renderViews(scene, cameras, march, [](size_t) {});
 }
 
 std::vector<ImageRGBA> renderViews(DeviceScene& scene, const std::vector<Camera>& cameras, const MarchSettings& march,
                                    const std::function<void(size_t)>& beforeEach) {
-  RayOperator op(scene, cameras, march);
-  vk::DeviceBuffer px(scene.context(), op.residualSize() * 4, "renders");
-  for (size_t i = 0; i < cameras.size(); ++i) {
-    beforeEach(i);
-    op.renderView(i, px);
+  // A view-dependent in-scatter (anisotropic phase) the scene lacks for some of
+  // the cameras is computed for them DeviceScene::kViewersPerPass at a time, each group
+  // rendered before the next replaces its fields.
+  const size_t group = scene.hasInscatterFor(cameras) ? std::max<size_t>(cameras.size(), 1) : DeviceScene::kViewersPerPass;
+  std::vector<ImageRGBA> out;
+  for (size_t first = 0; first < cameras.size(); first += group) {
+    const std::vector<Camera> part(cameras.begin() + first, cameras.begin() + std::min(cameras.size(), first + group));
+    scene.ensureInscatterFor(part);
+    RayOperator op(scene, part, march);
+    vk::DeviceBuffer px(scene.context(), op.residualSize() * 4, "renders");
+    for (size_t i = 0; i < part.size(); ++i) {
+      beforeEach(first + i);
+      op.renderView(i, px);
+    }
+    for (ImageRGBA& img : imagesFrom(op, px)) out.push_back(std::move(img));
   }
-  return imagesFrom(op, px);
+  return out;
 }
 
 }  // namespace volstyle

@@ -22,9 +22,10 @@ static_assert(offsetof(RefractionParams, worldFromIndex) == 16 && offsetof(Refra
 static_assert(sizeof(RefractionParams) == 176);
 static_assert(offsetof(InscatterParams, gridDims) == 48);
 static_assert(offsetof(InscatterParams, lightCount) == 80);
-static_assert(sizeof(InscatterParams) == 96);
+static_assert(offsetof(InscatterParams, viewers) == 96 && offsetof(InscatterParams, worldFromIndex) == 112);
+static_assert(sizeof(InscatterParams) == 160);
 static_assert(sizeof(LightSample) == 32);
-static_assert(sizeof(InscatterPush) == 24);
+static_assert(sizeof(InscatterPush) == 32);
 static_assert(offsetof(VectorOpPush, alpha) == 40 && sizeof(VectorOpPush) == 56);
 static_assert(offsetof(PackHalfPush, count) == 16 && sizeof(PackHalfPush) == 24);
 static_assert(offsetof(ReducePush, count) == 40 && sizeof(ReducePush) == 48);

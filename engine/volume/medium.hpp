@@ -15,6 +15,9 @@ struct Medium {
   VoxelField sigmaT;    // extinction, 1 component, world units^-1 (density * density_scale)
   VoxelField albedo;    // single-scattering albedo rho, 3 components (RGB), in [0, 1]
   VoxelField emission;  // emitted radiance Le, 3 components (RGB); the medium emits sigmaT * Le per unit length
+  // Henyey-Greenstein asymmetry g of the phase function, in (-1, 1): 0 isotropic,
+  // > 0 forward (clouds 0.6-0.9). The in-scatter then depends on the viewer.
+  double anisotropy = 0.0;
   RefractiveIndexField refractiveIndex;  // optional (empty: straight rays); dense over the grid box, see refractive_index.hpp
   std::vector<std::string> warnings;  // things the loader changed (clamped negatives, ...)
 

@@ -79,6 +79,7 @@ Medium coarsenMedium(const Medium& fine, int f) {
     }
   }
   m.warnings = fine.warnings;
+  m.anisotropy = fine.anisotropy;
   return m;
 }
 
@@ -152,6 +153,7 @@ Medium refineMedium(const Medium& coarse, int f) {
     }
   }
   m.warnings = coarse.warnings;
+  m.anisotropy = coarse.anisotropy;
   return m;
 }
 

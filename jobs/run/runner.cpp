@@ -236,6 +236,7 @@ LoadedScene loadScene(JobRun& run) {
                       {"display", colour.defaultDisplay()},
                       {"view", colour.defaultView()}};
   Medium medium = readVdb(spec.volume.file, vdbReadOptionsFor(spec));
+  medium.anisotropy = spec.medium.anisotropy;
   warnings.insert(warnings.end(), medium.warnings.begin(), medium.warnings.end());
   EnvironmentMap env = environmentFor(spec, colour, &warnings);
   std::vector<volstyle::DirectionalLight> lights = lightsFor(spec);
@@ -318,10 +319,11 @@ void renderPhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan,
   const NovelRing& ring = jobPlan.ring;
   march.storage = storageFor(spec, plan, medium, env, lights, {.solves = false}, warnings, report);
   progress.update(0.05, "in-scatter");
-  // One in-scatter field for the views and the novel ring; the cameras one
+  // One in-scatter field for the views and the novel ring (per camera group with
+  // an anisotropic phase: renderViews computes the ring's); the cameras one
   // at a time, so that a stop (the wall-clock limit) is honoured between them.
   DeviceScene scene(ctx, medium, env, march.storage);
-  scene.computeInscatter(sampleLightDirections(env, lights, lightDirections, kJobLightSeed), march);
+  scene.computeInscatter(sampleLightDirections(env, lights, lightDirections, kJobLightSeed), march, viewCams);
   auto renderEach = [&](const std::vector<Camera>& cams, double from, double to, const std::string& what) {
     return renderViews(scene, cams, march, [&](size_t i) {
       stopPoint();

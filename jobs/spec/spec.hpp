@@ -73,6 +73,7 @@ struct VolumeSpec {
 struct MediumSpec {
   Rgb albedo{0.8, 0.8, 0.8};
   Rgb emission{0.0, 0.0, 0.0};
+  double anisotropy = 0.0;  ///< Henyey-Greenstein g in (-1, 1); 0 isotropic (then one in-scatter field for all views)
 
   bool operator==(const MediumSpec&) const = default;
 };

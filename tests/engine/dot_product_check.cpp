@@ -36,7 +36,7 @@ DotProductErrors checkDotProduct(const DotProductScene& s, const MarchSettings& 
   std::uniform_real_distribution<double> u(-1.0, 1.0);
 
   DeviceScene scene(context(), s.medium, s.environment);
-  scene.computeInscatter(sampleLightDirections(s.environment, {}, s.lightDirections, 2), settings);
+  scene.computeInscatter(sampleLightDirections(s.environment, {}, s.lightDirections, 2), settings, s.views);
   RayOperator op(scene, s.views, settings);
   CpuTwin twin(s.medium, s.environment, s.views, settings);
   twin.setInscatter(toDouble(scene.downloadInscatter()));

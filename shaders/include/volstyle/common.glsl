@@ -366,3 +366,9 @@ float oneMinusExpNeg(float x) {
   if (x < 0.03) return x * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0 - x * (1.0 / 120.0)))));
   return 1.0 - exp(-x);
 }
+
+// 4pi times the Henyey-Greenstein phase (engine/scene/phase.hpp, the double twin).
+float hgOverIsotropic(float g, float cosTheta) {
+  float d = 1.0 + g * g - 2.0 * g * cosTheta;
+  return (1.0 - g * g) / (d * sqrt(d));
+}

@@ -206,7 +206,11 @@ struct InscatterParams {
   uint lightCount;
   uint slotCount;
   float stepIndex;
+  float anisotropy;     // Henyey-Greenstein g; used only when the push's viewCount > 0
+  VS_ADDR viewers;      // vec4[field]: each viewer's position in index space (view-dependent phase)
+  uint fieldStride;     // floats between two viewers' fields in lscatOut (slotCount * 3)
   uint pad1;
+  vec4 worldFromIndex[3];  // rows of the grid's linear part: the phase's angle is measured in world space
 };
 
 // One direction of incident light, already in grid index space.
@@ -225,7 +229,10 @@ struct InscatterPush {
   uint lightCount;
   uint accumulate;  // 0: write, 1: add to the existing value
   uint firstSlot;   // the dispatch covers slots firstSlot.. (one submission's share)
+  uint firstView;   // view-dependent phase: the dispatch writes fields firstView .. firstView + viewCount
+  uint viewCount;   // 0: isotropic, one field; else at most VS_INSCATTER_VIEWS views
 };
+#define VS_INSCATTER_VIEWS 8
 
 // Elementwise vector ops (vector_ops.comp): one op per dispatch.
 #define VS_VOP_AXPBY 0     // y = alpha*x + beta*y

@@ -1,0 +1,23 @@
+// The phase function: Henyey–Greenstein with asymmetry g (Blender's Principled
+// Volume "Anisotropy", Arnold's and Karma's g): g > 0 scatters forward, 0 is
+// isotropic. The in-scatter field folds the isotropic 1/(4pi) into each light
+// sample's weight, so the anisotropic field multiplies it by hgOverIsotropic.
+// shaders/include/volstyle/common.glsl has the same formula in float.
+#pragma once
+
+#include <cmath>
+
+namespace volstyle {
+
+// 4pi p_HG(cos theta) = (1 - g²) / (1 + g² - 2 g cos theta)^(3/2); its mean over
+// the sphere is 1. cos theta = dot(toward the light, the camera ray's direction):
+// 1 when the camera looks through the voxel into the light.
+inline double hgOverIsotropic(double g, double cosTheta) {
+  const double d = 1.0 + g * g - 2.0 * g * cosTheta;
+  return (1.0 - g * g) / (d * std::sqrt(d));
+}
+
+// Whether g is a usable asymmetry: finite and inside (-1, 1).
+inline bool validAnisotropy(double g) { return std::isfinite(g) && g > -1.0 && g < 1.0; }
+
+}  // namespace volstyle
