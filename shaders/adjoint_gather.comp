@@ -63,7 +63,8 @@ void main() {
   ivec3 gridDims = P.gridDims.xyz, brickDims = P.brickDims.xyz;
 
   // The cell's corners: their slots, and Lscat there (the march interpolates
-  // Lscat from the same corner values with the same weights).
+  // Lscat from the same corner values with the same weights); per view, below,
+  // when each view has its own field.
   uint slot[8];
   vec3 lscatCorner[8];
   for (int c = 0; c < 8; ++c) {
@@ -93,6 +94,17 @@ void main() {
   Vec4Ref cameras = Vec4Ref(pc.cameras);
   for (uint view = 0u; view < pc.viewCount; ++view) {
     P = MarchParamsRef(pc.params + uint64_t(view) * uint64_t(VS_MARCH_PARAMS_BYTES)).p;
+    if (NEEDS_LSCAT && pc.perViewInscatter != 0u) {
+      // An anisotropic phase: this view's own in-scatter field (buffer loads).
+      for (int c = 0; c < CORNERS; ++c) {
+        if (slot[c] == VS_INVALID) continue;
+        BasisTaps one;
+        one.count = 1;
+        one.slot[0] = slot[c];
+        one.weight[0] = 1.0;
+        lscatCorner[c] = sampleRGB(P.lscat, one, 0u, HALF_LSCAT);
+      }
+    }
     vec4 cameraFromIndex[3] = vec4[3](cameras.v[view * 3u], cameras.v[view * 3u + 1u], cameras.v[view * 3u + 2u]);
     // The pixels whose rays may cross the cell: per row, the x-extent of the
     // projected cell (the hull of its 12 projected edges) on the row's centre line,

@@ -155,7 +155,8 @@ const vk::Kernel& AdjointGather::storedWeightsKernel(int mode) {
 }
 
 void AdjointGather::recordSparseW(vk::Recorder& r, const DeviceVectors& vectors, int mode,
-                                  const vk::DeviceBuffer& params, const vk::DeviceBuffer& x, int blocks) {
+                                  const vk::DeviceBuffer& params, const vk::DeviceBuffer& x, int blocks,
+                                  const std::vector<size_t>& inscatterFields) {
   if (!current()) throw std::logic_error("AdjointGather::recordSparseW before prepare() for the current extinction");
   const size_t occupancyWords = scene_.occupancy.size() / sizeof(uint32_t);
   if (!sparseOccupancy_.valid())
@@ -177,14 +178,14 @@ void AdjointGather::recordSparseW(vk::Recorder& r, const DeviceVectors& vectors,
   r.dispatch1D(*correctionBlocksKernel_, cb, g.slotCount(), 64);
 
   using F = ::vk::Format;
-  std::vector<::vk::BufferView> views = texels_->forDispatch(&x);
-  views[VS_TEXEL_OCCUPANCY] = sparseOccupancy_.texelView(F::eR32Uint, 0, 4);
-  views.resize(VS_GATHER_BINDINGS);
-  views[VS_GATHER_RAYS] = rays_.texelView(F::eR32G32B32A32Uint, 0, 16);
-  views[VS_GATHER_WEIGHTS] = weights_.texelView(F::eR32Sfloat, 0, 4);
-  views[VS_GATHER_PIXELS] = views[VS_GATHER_WEIGHTS];  // not read by this variant
   const vk::Kernel& k = storedWeightsKernel(mode);
   for (size_t v = 0; v < views_.size(); ++v) {
+    std::vector<::vk::BufferView> views = texels_->forDispatch(&x, inscatterFields.at(v));
+    views[VS_TEXEL_OCCUPANCY] = sparseOccupancy_.texelView(F::eR32Uint, 0, 4);
+    views.resize(VS_GATHER_BINDINGS);
+    views[VS_GATHER_RAYS] = rays_.texelView(F::eR32G32B32A32Uint, 0, 16);
+    views[VS_GATHER_WEIGHTS] = weights_.texelView(F::eR32Sfloat, 0, 4);
+    views[VS_GATHER_PIXELS] = views[VS_GATHER_WEIGHTS];  // not read by this variant
     gpu::SampleWeightsPush push{};
     push.params = params.address() + v * sizeof(gpu::MarchParams);
     push.rays = rays_.address();
@@ -193,7 +194,8 @@ void AdjointGather::recordSparseW(vk::Recorder& r, const DeviceVectors& vectors,
   }
 }
 
-void AdjointGather::record(vk::Recorder& r, int mode, const vk::DeviceBuffer& params, const vk::DeviceBuffer& y) const {
+void AdjointGather::record(vk::Recorder& r, int mode, const vk::DeviceBuffer& params, const vk::DeviceBuffer& y,
+                           bool perViewInscatter) const {
   if (!current()) throw std::logic_error("AdjointGather::record before prepare() for the current extinction");
   if (cellCount_ == 0) return;
   const vk::Kernel& k = gatherKernel(mode);
@@ -211,6 +213,7 @@ void AdjointGather::record(vk::Recorder& r, int mode, const vk::DeviceBuffer& pa
   push.cells = cells_.address();
   push.cellCount = uint32_t(cellCount_);
   push.viewCount = uint32_t(views_.size());
+  push.perViewInscatter = perViewInscatter ? 1u : 0u;
   r.dispatch1D(k, push, cellCount_, 64, views);
 }
 

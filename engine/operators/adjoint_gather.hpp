@@ -73,17 +73,20 @@ class AdjointGather {
 
   // x += Wᵀ y for every view, with `params` the adjoint pass's per-view
   // MarchParams (x in unknown) and `y` the residual they point to (read through
-  // a texel view). x must be zeroed first. Requires current().
-  void record(vk::Recorder& r, int mode, const vk::DeviceBuffer& params, const vk::DeviceBuffer& y) const;
+  // a texel view). x must be zeroed first. Requires current(). `perViewInscatter`:
+  // each view's params point to its own in-scatter field (anisotropic phase).
+  void record(vk::Recorder& r, int mode, const vk::DeviceBuffer& params, const vk::DeviceBuffer& y,
+              bool perViewInscatter = false) const;
 
   // y = W x for an fp32 x that is zero in most blocks (the solver's projection
   // corrections), from the same sample weights: a pass marks the 4³ blocks whose
   // samples tap a non-zero x, then the march (VS_STORED_WEIGHTS) skips every
   // other block — exactly, because it reads T_j alpha_j instead of accumulating
   // T. `params`: the forward pass's per-view MarchParams (x in unknown, y in
-  // pixels); `blocks`: unknown blocks of the mode. Requires current().
+  // pixels); `blocks`: unknown blocks of the mode; `inscatterFields`: each view's
+  // in-scatter field (DeviceScene::inscatterFieldOf). Requires current().
   void recordSparseW(vk::Recorder& r, const DeviceVectors& vectors, int mode, const vk::DeviceBuffer& params,
-                     const vk::DeviceBuffer& x, int blocks);
+                     const vk::DeviceBuffer& x, int blocks, const std::vector<size_t>& inscatterFields);
 
   // The cells adjoint_gather.comp visits for `grid` with occupancy grid
   // `occupancy` (DeviceScene::occupancyGrid), (x, y, z, 0) in grid index space:

@@ -1,6 +1,7 @@
 #include "operators/device_scene.hpp"
 
 #include "operators/texel_views.hpp"
+#include "scene/phase.hpp"
 
 #include <volstyle/gpu_layout.h>
 
@@ -42,6 +43,8 @@ DeviceScene::DeviceScene(const vk::Context& ctx, const Medium& medium, const Env
   emission = makeField(ctx, storage_.emission, medium.emission.values, "emission");
   albedo = makeField(ctx, storage_.albedo, medium.albedo.values, "albedo");
   anisotropy_ = medium.anisotropy;
+  if (!validAnisotropy(anisotropy_))
+    throw std::invalid_argument(fmt::format("medium anisotropy {} is outside (-1, 1)", anisotropy_));
   allocateInscatter(1);
   std::vector<gpu::vec4> texels;
   for (const auto& p : env_.pixels()) texels.push_back({p.r, p.g, p.b, 0.0f});
@@ -98,7 +101,6 @@ uint64_t DeviceScene::sigmaLscatAddress(size_t field) const {
 }
 
 TexelViews* DeviceScene::texelViews() {
-  if (viewDependent()) return nullptr;  // fields that change size with the viewers
   if (!texelViewsChecked_) {
     texelViewsChecked_ = true;
     if (TexelViews::available(*this)) texelViews_ = std::make_unique<TexelViews>(*this);

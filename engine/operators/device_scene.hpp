@@ -47,9 +47,8 @@ class DeviceScene {
   // field, viewer after viewer (slotCount * 3 floats each).
   std::vector<float> downloadInscatter() const;
 
-  // Whether the in-scatter depends on the viewer (anisotropic phase). Such a scene
-  // offers no texel views (its fields change size with the viewers), so its
-  // operators march with buffer loads and scatter their adjoint.
+  // Whether the in-scatter depends on the viewer (anisotropic phase): then each
+  // view's march, gather and texel views read its own field.
   bool viewDependent() const { return anisotropy_ != 0.0; }
   double anisotropy() const { return anisotropy_; }
   size_t inscatterFieldCount() const { return viewerPositions_.empty() ? 1 : viewerPositions_.size(); }

@@ -36,9 +36,7 @@ RayOperator::RayOperator(DeviceScene& scene, std::vector<Camera> views, MarchSet
     refractionParams_ = vk::DeviceBuffer(scene_.context(), sizeof(rp), "refraction params");
     refractionParams_.upload(&rp, sizeof(rp));
   }
-  // Null where not offered (and on a view-dependent scene, whose march then also
-  // scatters its adjoint: the gather reads one in-scatter field for all views).
-  if (settings_.texelLoads && !settings_.naive) texels_ = scene_.texelViews();
+  if (settings_.texelLoads && !settings_.naive) texels_ = scene_.texelViews();  // null where not offered
   std::vector<glm::dmat4> cameraFromGrid;  // per view, for the adjoint gather's pixel footprints
   for (const auto& cam : views_) {
     pixelOffset_.push_back(pixelCount_);
@@ -78,6 +76,12 @@ RayOperator::RayOperator(DeviceScene& scene, std::vector<Camera> views, MarchSet
   }
   if (texels_ && AdjointGather::applies(settings_, scene_.hasRefraction(), VS_MODE_EMISSION))
     gather_ = std::make_unique<AdjointGather>(scene_, settings_, baseParams_, std::move(cameraFromGrid), *texels_);
+}
+
+std::vector<size_t> RayOperator::inscatterFields() const {
+  std::vector<size_t> f;
+  for (const Camera& c : views_) f.push_back(scene_.inscatterFieldOf(c));
+  return f;
 }
 
 bool RayOperator::gathersAdjoint(Linearisation l) const {
@@ -123,9 +127,10 @@ void RayOperator::recordMarch(vk::Recorder& r, Pass pass, int mode, uint64_t unk
                               size_t first, size_t count, const vk::DeviceBuffer* unknown) {
   vk::DeviceBuffer& buf = params(pass, mode, unknownAddr, pixelAddr);
   const vk::Kernel& k = kernel(pass == Pass::Adjoint, mode);
-  const std::vector<::vk::BufferView> views = texels_ ? texels_->forDispatch(unknown) : std::vector<::vk::BufferView>{};
   const size_t end = first + std::min(count, views_.size() - std::min(first, views_.size()));
   for (size_t v = first; v < end; ++v) {
+    const std::vector<::vk::BufferView> views =
+        texels_ ? texels_->forDispatch(unknown, scene_.inscatterFieldOf(views_[v])) : std::vector<::vk::BufferView>{};
     gpu::MarchPush push{buf.address() + v * sizeof(gpu::MarchParams)};
     r.dispatch(k, push, views, (views_[v].width + 7) / 8, (views_[v].height + 7) / 8, 1);
   }
@@ -153,7 +158,7 @@ void RayOperator::recordW(vk::Recorder& r, Linearisation l, const vk::DeviceBuff
 void RayOperator::recordWt(vk::Recorder& r, Linearisation l, const vk::DeviceBuffer& y, vk::DeviceBuffer& x) {
   vectors_->fill(r, x, unknownSize(l), 0.0f);
   if (gathersAdjoint(l) && gather_->current()) {
-    gather_->record(r, int(l), params(Pass::Adjoint, int(l), x.address(), y.address()), y);
+    gather_->record(r, int(l), params(Pass::Adjoint, int(l), x.address(), y.address()), y, scene_.viewDependent());
     return;
   }
   recordMarch(r, Pass::Adjoint, int(l), x.address(), y.address());
@@ -194,7 +199,7 @@ void RayOperator::applyWSparse(Linearisation l, const vk::DeviceBuffer& x, vk::D
   scene_.context().submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
     vk::Recorder r(cmd);
     gather_->recordSparseW(r, *vectors_, int(l), params(Pass::Forward, int(l), x.address(), y.address()), x,
-                           unknownBlocks(l));
+                           unknownBlocks(l), inscatterFields());
     r.finish();
   });
 }

@@ -77,6 +77,7 @@ class RayOperator {
  private:
   enum class Pass { Render, Forward, Adjoint };
   const vk::Kernel& kernel(bool adjoint, int mode);
+  std::vector<size_t> inscatterFields() const;  // per view, DeviceScene::inscatterFieldOf
   // Writes this pass's per-view parameter blocks and returns their buffer.
   vk::DeviceBuffer& params(Pass pass, int mode, uint64_t unknownAddr, uint64_t pixelAddr);
   // Dispatches views [first, first + count) (all by default). `unknown`: the

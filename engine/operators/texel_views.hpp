@@ -28,8 +28,9 @@ class TexelViews {
 
   // One view per binding, in VS_TEXEL_* order: the scene's fields, and `unknown`
   // (null: none) as its block 0 and, when it holds two blocks, block 1. A field
-  // the scene does not have gets a placeholder view.
-  std::vector<::vk::BufferView> forDispatch(const vk::DeviceBuffer* unknown);
+  // the scene does not have gets a placeholder view. `inscatterField`: which of
+  // a view-dependent scene's in-scatter fields (DeviceScene::inscatterFieldOf).
+  std::vector<::vk::BufferView> forDispatch(const vk::DeviceBuffer* unknown, size_t inscatterField = 0);
 
  private:
   const vk::DeviceBuffer& orPlaceholder(const vk::DeviceBuffer& b) const { return b.valid() ? b : placeholder_; }

@@ -16,7 +16,7 @@ static_assert(sizeof(MarchParams) == 288 && sizeof(MarchParams) == VS_MARCH_PARA
               "std430 size of MarchParams (16-byte aligned)");
 static_assert(sizeof(MarchPush) == 8);
 static_assert(offsetof(SampleWeightsPush, countOnly) == 24 && sizeof(SampleWeightsPush) == 32);
-static_assert(offsetof(GatherPush, cellCount) == 24 && sizeof(GatherPush) == 32);
+static_assert(offsetof(GatherPush, cellCount) == 24 && sizeof(GatherPush) == 40);
 static_assert(offsetof(CorrectionBlocksPush, gridDims) == 32 && sizeof(CorrectionBlocksPush) == 64);
 static_assert(offsetof(RefractionParams, worldFromIndex) == 16 && offsetof(RefractionParams, maxSteps) == 160);
 static_assert(sizeof(RefractionParams) == 176);

@@ -99,6 +99,18 @@ std::pair<u64, u64> pixelCounts(const JobSpec& spec) {
   return {viewPixels, novelPixels};
 }
 
+// In-scatter fields the device holds at once: one, or with an anisotropic phase
+// one per camera rendered from the same scene (engine/operators/device_scene.hpp):
+// a stylize job's views and novel ring together, a render job's views or a
+// group of 8 ring cameras.
+u64 inscatterFields(const JobSpec& spec) {
+  if (spec.medium.anisotropy == 0.0) return 1;
+  const u64 views = spec.views.size();
+  const u64 novel = spec.outputs.wants(RenderKind::Novel) ? u64(std::max(spec.outputs.novelViews.count, 0)) : 0;
+  if (spec.task == Task::Stylize) return std::max<u64>(1, views + novel);
+  return std::max<u64>({1, views, std::min<u64>(novel, 8)});
+}
+
 // Whether the solve's Wᵀ runs as the cell gather (engine/operators/adjoint_gather.hpp:
 // emission, albedo or both, march traversal, straight rays; the device must
 // offer texel loads, which is not known here: counted whenever the job allows it).
@@ -130,6 +142,9 @@ Terms hostTerms(const JobSpec& spec, const VolumeFootprint& v) {
   t.add("volume fields", mul(slots, (stylize ? 7 + 7 + 3 : 7) * kFloat));
   t.add("brick table + occupancy", mul(v.boxBricks, 4 + 8 * 4));
   t.add("environment map", mul(v.environmentTexels, 2 * 4 * kFloat));
+  // An anisotropic phase: every field downloaded and packed with sigma_t (3 + 4 floats).
+  if (const u64 fields = inscatterFields(spec); fields > 1)
+    t.add("per-view in-scatter fields", mul(mul(slots, fields), 7 * kFloat));
   // refractive index: dense over the whole box (engine/volume/refractive_index.hpp).
   if (spec.volume.refractiveIndexGrid) t.add("refractive index", mul(v.boxBricks, kBrickVoxels * kFloat));
   if (stylize) {
@@ -161,6 +176,9 @@ Terms deviceTerms(const JobSpec& spec, const VolumeFootprint& v) {
   t.add("volume fields", mul(slots, 10 * kFloat));
   t.add("brick table + coordinates", sat(mul(v.boxBricks, 4), mul(v.bricks, 16)));
   t.add("occupancy grid", mul(v.boxBricks, 8 * 4));
+  // An anisotropic phase: the other views' fields and their packed copies (3 + 4 floats).
+  if (const u64 fields = inscatterFields(spec); fields > 1)
+    t.add("per-view in-scatter fields", mul(mul(slots, fields - 1), 7 * kFloat));
   t.add("environment map", mul(v.environmentTexels, 4 * kFloat));
   if (spec.volume.refractiveIndexGrid) t.add("refractive index", mul(v.boxBricks, kBrickVoxels * kFloat));
   t.add("light samples", mul(u64(spec.lighting.lightDirections + spec.lighting.directional.size()), 32));

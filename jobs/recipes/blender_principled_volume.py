@@ -3,16 +3,18 @@
     blender --background --factory-startup --python jobs/recipes/blender_principled_volume.py -- \
         --vdb OUT/volume.vdb --camera CAM.json --out render.exr \
         [--env map.hdr [--env-intensity 1] [--env-rotation 0] | --constant r,g,b] \
-        [--sun dx,dy,dz,r,g,b ...] [--up y|z] [--samples 256] [--seed 0]
+        [--sun dx,dy,dz,r,g,b ...] [--up y|z] [--anisotropy 0] [--samples 256] [--seed 0]
 
-Single scattering, isotropic phase, the same camera rays (one per pixel centre)
+Single scattering, the job's phase (--anisotropy = medium.anisotropy, the
+Henyey-Greenstein g; 0 isotropic), the same camera rays (one per pixel centre)
 and the same lights as volstyle, so the result matches volstyle's own render of
 the view to within Monte Carlo noise (jobs/recipes/README.md gives the numbers).
 
 Wiring (DESIGN.md "Facts measured about Blender 3.4"):
   * Principled Volume: Density 1 x attribute `density` (= sigma_t, per world
     unit), Color white x attribute `albedo`, Absorption Color black (so that
-    extinction = density and scattering = albedo x density), Anisotropy 0,
+    extinction = density and scattering = albedo x density), Anisotropy =
+    --anisotropy (Blender's Henyey-Greenstein g, forward for g > 0, as volstyle's),
     Emission Strength = attribute `density` x Emission Color = attribute
     `emission` (Le): Cycles' emission is per unit length, not multiplied by
     density, so it must be sigma_t * Le, and taking the product of the two
@@ -68,6 +70,8 @@ def parse_args():
     p.add_argument("--sun", action="append", default=[],
                    help="directional light dx,dy,dz,r,g,b: direction toward the light, irradiance (repeatable)")
     p.add_argument("--up", choices=["y", "z"], default="y", help="up axis of the VDB's world space (volstyle up_axis)")
+    p.add_argument("--anisotropy", type=float, default=0.0,
+                   help="Henyey-Greenstein g in (-1, 1): the job's medium.anisotropy (Principled Volume Anisotropy)")
     p.add_argument("--samples", type=int, default=256)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=0, help="0 = all cores")
@@ -81,7 +85,10 @@ def parse_args():
                    help="none: Color black (absorption only), to check emission on its own")
     p.add_argument("--step-rate", type=float, default=0.25, help="Cycles volume step rate (x voxel size)")
     p.add_argument("--no-half-voxel-shift", action="store_true", help="for checking the shift only")
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    if not -1.0 < args.anisotropy < 1.0:
+        p.error(f"--anisotropy {args.anisotropy}: must lie strictly between -1 and 1")
+    return args
 
 
 def floats(text, n, what):
@@ -174,7 +181,7 @@ def add_volume(args, scene):
     pv.inputs["Color Attribute"].default_value = "albedo" if args.scatter == "albedo" else ""
     pv.inputs["Density"].default_value = args.density_scale
     pv.inputs["Density Attribute"].default_value = "density"
-    pv.inputs["Anisotropy"].default_value = 0.0
+    pv.inputs["Anisotropy"].default_value = args.anisotropy
     pv.inputs["Absorption Color"].default_value = (0, 0, 0, 1)
     pv.inputs["Blackbody Intensity"].default_value = 0.0
     pv.inputs["Temperature Attribute"].default_value = ""

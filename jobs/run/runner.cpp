@@ -237,6 +237,13 @@ LoadedScene loadScene(JobRun& run) {
                       {"view", colour.defaultView()}};
   Medium medium = readVdb(spec.volume.file, vdbReadOptionsFor(spec));
   medium.anisotropy = spec.medium.anisotropy;
+  // What the light transport models, in the report whatever it is.
+  report["phase"] = {{"function", medium.anisotropy == 0.0 ? "isotropic" : "henyey-greenstein"},
+                     {"anisotropy", medium.anisotropy}};
+  if (medium.anisotropy != 0.0)
+    spdlog::info("job {}: phase Henyey-Greenstein g = {}: the in-scattered light depends on the camera, so each "
+                 "rendered camera gets its own in-scatter field",
+                 spec.jobId, medium.anisotropy);
   warnings.insert(warnings.end(), medium.warnings.begin(), medium.warnings.end());
   EnvironmentMap env = environmentFor(spec, colour, &warnings);
   std::vector<volstyle::DirectionalLight> lights = lightsFor(spec);

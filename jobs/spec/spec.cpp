@@ -669,10 +669,7 @@ class Checker {
     if (auto m = member(d, "medium"); m && m->is_object()) {
       readVec3(*m, "albedo", spec_.medium.albedo);
       readVec3(*m, "emission", spec_.medium.emission);
-      readNumber(*m, "anisotropy", spec_.medium.anisotropy);
-      if (clean("/medium/anisotropy") && !(spec_.medium.anisotropy > -1.0 && spec_.medium.anisotropy < 1.0))
-        error("/medium/anisotropy", "the Henyey-Greenstein asymmetry must lie strictly between -1 and 1",
-              "a number in (-1, 1): 0 isotropic, 0.6-0.9 for clouds", fmt::format("{}", spec_.medium.anisotropy));
+      readNumber(*m, "anisotropy", spec_.medium.anisotropy);  // (-1, 1): the schema's bounds
     }
   }
 

@@ -126,11 +126,23 @@ TEST_F(DeviceTest, AnisotropicRenderFollowsTheScatteringAngle) {
 }
 
 // W and Wᵀ with g = 0.7 (fixed fields per view): exact transposes on the twin
-// and the device, and the device's W and Wᵀ those of the twin. Fast path (with
-// a view-dependent scene: buffer loads and the scattered adjoint) and naive.
+// and the device, and the device's W and Wᵀ those of the twin. Fast path (texel
+// loads of each view's field, the cell gather reading each view's corners)
+// and naive.
 TEST_F(DeviceTest, AnisotropicAdjointIsExactTranspose) {
   DotProductScene s = standardDotProductScene();
   s.medium.anisotropy = 0.7;
+  {
+    DeviceScene scene(context(), s.medium, s.environment);
+    scene.computeInscatter(sampleLightDirections(s.environment, {}, 4, 2), {}, s.views);
+    RayOperator op(scene, s.views, {.stepsPerVoxel = 1.5});
+    std::cout << "fast path with g = 0.7: texel loads " << op.texelLoads() << ", gathered Wt "
+              << op.gathersAdjoint(Linearisation::Albedo) << "\n";
+    if (context().texelFieldLoads()) {  // lavapipe and the GPUs we know offer them
+      EXPECT_TRUE(op.texelLoads());
+      EXPECT_TRUE(op.gathersAdjoint(Linearisation::Albedo));
+    }
+  }
   for (bool naive : {false, true})
     for (Linearisation lin : {Linearisation::Albedo, Linearisation::Joint, Linearisation::Emission}) {
       const DotProductErrors e = checkDotProduct(s, {.stepsPerVoxel = 1.5, .naive = naive}, lin);

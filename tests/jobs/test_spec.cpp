@@ -137,6 +137,7 @@ const std::vector<Case>& corpusTable() {
        false,
        {{"/volume/density_scale", "expected number > 0, found number 0"},
         {"/medium/albedo", "expected array of 3 numbers in [0, 1], found array [0.5, 0.5]"},
+        {"/medium/anisotropy", "expected number in (-1, 1), found number 1"},
         {"/medium/emission/0", "expected number >= 0, found number -1"},
         {"/lighting/constant_radiance", "expected array of 3 numbers >= 0, found array [1, 1, 1, 1]"},
         {"/lighting/directional/0/irradiance/1", "expected number >= 0, found string \"1\""}}},

@@ -448,6 +448,44 @@ TEST_F(DeviceTest, ExtraCamerasRenderTheResultAsAFreshSceneWould) {
   }
 }
 
+// A forward-scattering cloud (g = 0.7, lit by a low sun the ring's views look
+// toward and away from): targets rendered from a known albedo are matched by
+// the albedo solve with the scene's own phase, and not by one that assumes the
+// isotropic phase; the extra cameras of the anisotropic solve render as a fresh
+// scene would (their in-scatter fields are computed with the views').
+TEST_F(DeviceTest, ForwardScatteringPaintIsMatchedOnlyWithItsPhase) {
+  Medium truth = proceduralCloud(20, 5.0, 5);
+  truth.anisotropy = 0.7;
+  paintField(truth.albedo, truth.grid, {0.6f, 0.5f, 0.4f}, {0.3f, 0.3f, 0.3f}, 0.3);
+  const EnvironmentMap env = EnvironmentMap::constant(glm::vec3(0.05f, 0.06f, 0.08f));
+  const std::vector<DirectionalLight> sun = {{glm::normalize(glm::dvec3(1.0, 0.3, 0.0)), {4.0, 3.8, 3.5}}};
+  const auto cams = views(4, 32);
+  StylizeSettings s = quickSettings(Linearisation::Albedo);
+  s.maxIterations = 60;  // a sunlit cloud converges more slowly than the sky-lit Recovery cases
+  s.alsoRender = views(2, 20, 35.0);
+  const auto imgs = renderViews(context(), truth, env, sun, cams, s.march, s.lightDirections, s.lightSeed);
+  Medium start = truth;
+  start.setConstantAlbedo(glm::vec3(0.8f));
+  const auto withPhase = stylize(context(), start, env, sun, targetsFrom(imgs, cams), s);
+  Medium isotropic = start;
+  isotropic.anisotropy = 0.0;
+  s.alsoRender.clear();
+  const auto withoutPhase = stylize(context(), isotropic, env, sun, targetsFrom(imgs, cams), s);
+  std::printf("  g = 0.7 paint: albedo solve with g = 0.7 residual %.3g -> %.3g (%d iterations); assuming isotropic "
+              "%.3g -> %.3g (%d iterations)\n",
+              withPhase.initialTargetResidual, withPhase.finalTargetResidual, withPhase.report.solution.iteration,
+              withoutPhase.initialTargetResidual, withoutPhase.finalTargetResidual,
+              withoutPhase.report.solution.iteration);
+  EXPECT_LE(withPhase.finalTargetResidual, 1e-3);
+  EXPECT_GT(withoutPhase.finalTargetResidual, 10 * withPhase.finalTargetResidual);
+  const std::vector<Camera> extra = views(2, 20, 35.0);
+  ASSERT_EQ(withPhase.alsoRendered.size(), extra.size());
+  const auto fresh = renderViews(context(), withPhase.medium, env, sun, extra, s.march, s.lightDirections, s.lightSeed);
+  for (size_t v = 0; v < extra.size(); ++v)
+    for (size_t i = 0; i < fresh[v].rgba.size(); ++i)
+      ASSERT_NEAR(fresh[v].rgba[i], withPhase.alsoRendered[v].rgba[i], 1e-6 + 1e-6 * std::abs(fresh[v].rgba[i]));
+}
+
 // Why the residual is not zero (residual_causes.hpp): each cause planted on
 // its own in a scene where the others are absent, and the measurement must
 // give it most of the residual. A share that went to the wrong cause (or a

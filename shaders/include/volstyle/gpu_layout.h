@@ -161,6 +161,8 @@ struct GatherPush {
   VS_ADDR cells;    // ivec4[cellCount]: lower corner (trilinear) or voxel (box) of each cell, index space
   uint cellCount;
   uint viewCount;
+  uint perViewInscatter;  // 1: each view's MarchParams.lscat is its own field (anisotropic phase)
+  uint pad0;
 };
 
 // correction_blocks.comp: occupancy restricted to the 4^3 blocks whose samples
