@@ -2,7 +2,8 @@
 // operator (not a test). Builds the flagship scene once and times, in the same
 // run: W and Wᵀ (fast and naive path), one elementwise vector op, one batched
 // dot, an empty submission (the host/device round trip), the Laplacian and the
-// in-scatter precompute. Prints per-call means; ratios are what to read.
+// in-scatter precompute; then the same with a Henyey-Greenstein phase (one
+// in-scatter field per viewer). Prints per-call means; ratios are what to read.
 #include "linalg/device_vectors.hpp"
 #include "operators/device_scene.hpp"
 #include "operators/ray_operator.hpp"
@@ -56,6 +57,11 @@ int main(int argc, char** argv) {
   app.add_option("--steps-diagonal", stepsDiagonal)->capture_default_str();
   app.add_option("--min-transmittance", minT)->capture_default_str();
   app.add_flag("--dense", dense);
+  double anisotropy = 0.7;
+  int novel = 6;
+  app.add_option("--anisotropy", anisotropy, "g of the phase section (0: skip it)")->capture_default_str();
+  app.add_option("--novel", novel, "novel cameras that share the phase section's in-scatter pass with the views")
+      ->capture_default_str();
   bool operatorsOnly = false;
   app.add_flag("--operators-only", operatorsOnly, "W, Wt and render only (skip the vector-op, dot and Laplacian timings)");
   CLI11_PARSE(app, argc, argv);
@@ -153,6 +159,42 @@ int main(int argc, char** argv) {
                            cpu[0][0] / cpu[2][0], cpu[0][1] / cpu[2][1], cpu[0][2] / cpu[2][2]);
   std::cout << fmt::format("fast/fastsct (Wt cell gather vs atomic scatter), process CPU: Wt {:.3f}  (wall {:.3f})\n",
                            cpu[0][1] / cpu[3][1], t[0][1] / t[3][1]);
+
+  // The anisotropic phase on the same scene: one in-scatter field per viewer
+  // (the views and a novel ring, as a stylize job holds them; 8 viewers share a
+  // shadow-ray pass), then W and Wᵀ reading each view's field, timed alternately
+  // with the isotropic fast path above.
+  if (anisotropy != 0.0) {
+    Medium ma = m;
+    ma.anisotropy = anisotropy;
+    DeviceScene sceneA(ctx, ma, env);
+    std::vector<Camera> viewers = cams;
+    for (const Camera& c : bench::ringAroundVolume(m, novel, 64)) viewers.push_back(c);
+    const double tIso = meanSeconds(1, [&] { scene.computeInscatter(dirs, march); });
+    const double tAniso = meanSeconds(1, [&] { sceneA.computeInscatter(dirs, march, viewers); });
+    std::cout << fmt::format("{:<40}{:>10.4f} s   isotropic {:.4f} s   (ratio {:.2f}; {} viewers, {} field bytes)\n",
+                             fmt::format("in-scatter, g = {}", anisotropy), tAniso, tIso, tAniso / tIso, viewers.size(),
+                             sceneA.fieldBytes());
+    RayOperator anisoOp(sceneA, cams, march);
+    anisoOp.prepareAdjoint();
+    double tw[2] = {}, twt[2] = {};
+    for (int rep = 0; rep <= reps; ++rep)
+      for (int k = 0; k < 2; ++k) {
+        RayOperator& op = k == 0 ? fastOp : anisoOp;
+        auto t0 = std::chrono::steady_clock::now();
+        op.applyW(lin, x, y);
+        auto t1 = std::chrono::steady_clock::now();
+        op.applyWt(lin, y, xt);
+        auto t2 = std::chrono::steady_clock::now();
+        if (rep == 0) continue;
+        tw[k] += std::chrono::duration<double>(t1 - t0).count() / reps;
+        twt[k] += std::chrono::duration<double>(t2 - t1).count() / reps;
+      }
+    std::cout << fmt::format("g = {}: W {:.4f} s   Wt {:.4f} s   (vs isotropic W {:.2f}x  Wt {:.2f}x; texel loads {}, "
+                             "gathered Wt {})\n",
+                             anisotropy, tw[1], twt[1], tw[1] / tw[0], twt[1] / twt[0], anisoOp.texelLoads(),
+                             anisoOp.gathersAdjoint(lin));
+  }
 
   if (operatorsOnly) return 0;
   const size_t n = m.grid.slotCount() * 6, nr = size_t(views) * pixels * pixels * 4;
