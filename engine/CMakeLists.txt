@@ -52,6 +52,7 @@ add_library(volstyle_engine STATIC
   operators/adjoint_gather.cpp
   operators/texel_views.cpp
   operators/cpu_twin.cpp
+  operators/multiple_scattering.cpp
   operators/storage_precision.cpp
   operators/half_packer.cpp
   operators/storage_decision.cpp
@@ -59,6 +60,7 @@ add_library(volstyle_engine STATIC
   linalg/device_vectors.cpp
   solve/device_space.cpp
   stylize/stylize.cpp
+  stylize/scattering_passes.cpp
   stylize/residual_causes.cpp
   stylize/failure_checks.cpp
   stylize/auto_settings.cpp

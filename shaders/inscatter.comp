@@ -7,6 +7,10 @@
 // The light samples (importance-sampled environment directions and directional
 // lights, with the 1/4pi phase folded into their weights) come from the host, so
 // the CPU twin (engine/operators/cpu_twin.cpp) integrates exactly the same set.
+// GATHER mode (orders of scattering, engine/operators/multiple_scattering.hpp):
+// the "lights" are directions over the sphere with weight 1/N, and each ray sums
+// the radiance J the medium sends out along it, sum_j T_j alpha_j J(x_j), with
+// the camera march's T_j = exp(-tau before j), alpha_j = 1 - exp(-sigma_j ds).
 // Shadow rays use the camera march's traversal (volstyle/traversal.glsl: equal
 // steps <= stepIndex with midpoint samples, or the exact cell walk), from the voxel
 // centre to the exit of the basis support (see ray_march.comp).
@@ -14,6 +18,8 @@
 #include "volstyle/traversal.glsl"
 
 layout(local_size_x = 64) in;
+layout(constant_id = VS_SC_MODE) const int INSCATTER_MODE = VS_INSCATTER_LIGHTS;
+const bool GATHER = INSCATTER_MODE == VS_INSCATTER_GATHER;
 layout(constant_id = VS_SC_BASIS) const int BASIS = VS_BASIS_TRILINEAR;
 layout(constant_id = VS_SC_FAST) const int FAST = 1;  // skip 4^3 blocks without extinction (exact: they add 0 to tau)
 layout(constant_id = VS_SC_TRAVERSAL) const int TRAVERSAL = VS_TRAVERSAL_MARCH;
@@ -55,6 +61,7 @@ void main() {
     float indexPerT = length(dir);
     vec2 span = intersectBox(x, dir, vec3(basisLo(BASIS)), vec3(gridDims) + basisHi(BASIS));
     float tau = 0.0;
+    vec3 gathered = vec3(0.0);  // GATHER: sum_j T_j alpha_j J(x_j)
     if (span.y > 0.0) {
       SampleIter it = iterBegin(TRAVERSAL, BASIS, x, dir, 0.0, span.y, indexPerT, P.stepIndex);
       float tChecked = -1.0;
@@ -78,10 +85,12 @@ void main() {
         BasisTaps taps;
         if (FAST != 0) basisTapsFast(brickTable, gridDims, brickDims, p, BASIS, taps);
         else basisTaps(brickTable, gridDims, brickDims, p, BASIS, taps);
-        tau += sampleSigma(P.sigmaT, taps, HALF_SIGMA) * ds;
+        float sigmaDs = sampleSigma(P.sigmaT, taps, HALF_SIGMA) * ds;
+        if (GATHER && sigmaDs > 0.0) gathered += exp(-tau) * oneMinusExpNeg(sigmaDs) * sampleRGB(FloatRef(P.source), taps, 0u);
+        tau += sigmaDs;
       }
     }
-    vec3 lit = ls.weight.rgb * exp(-tau);
+    vec3 lit = ls.weight.rgb * (GATHER ? gathered : vec3(exp(-tau)));
     if (!perView) {
       L[0] += lit;
       continue;

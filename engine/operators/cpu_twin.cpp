@@ -175,6 +175,37 @@ const std::vector<double>& CpuTwin::computeInscatter(const std::vector<LightDire
   return lscat_;
 }
 
+std::vector<double> CpuTwin::gatherScattered(const std::vector<LightDirection>& directions,
+                                             const std::vector<double>& source) const {
+  const auto& g = medium_.grid;
+  glm::dmat3 gridFromWorldLin(g.gridFromWorld());
+  std::vector<double> out(g.slotCount() * 3, 0.0);
+  MarchSettings shadow = settings_;
+  shadow.stepsPerVoxel = 1.0 / settings_.shadowStepIndex();
+  Taps taps;
+  for (uint32_t s = 0; s < g.slotCount(); ++s) {
+    glm::dvec3 x(g.voxelOfSlot(s));
+    glm::dvec3 L(0.0);
+    for (const auto& d : directions) {
+      glm::dvec3 dir = gridFromWorldLin * d.direction;  // world length per t = 1 (unit direction)
+      auto [lo, hi] = basisSupport(settings_.basis, g.dims());
+      auto [t0, t1] = intersectBox(x, dir, lo, hi);
+      double tau = 0.0;
+      glm::dvec3 gathered(0.0);
+      forEachSample(shadow, x, dir, 0.0, t1, glm::length(dir), [&](double t, double dt) {
+        basisTaps(x + dir * t, taps);
+        const double sigmaDs = sampleScalar(fields().sigmaT, taps) * dt;
+        // The camera march's weights: T_j = exp(-tau before j), alpha_j = 1 - exp(-sigma_j ds).
+        if (sigmaDs > 0.0) gathered += std::exp(-tau) * -std::expm1(-sigmaDs) * sampleRGB(source, 0, taps);
+        tau += sigmaDs;
+      });
+      L += d.weight * gathered;
+    }
+    for (int c = 0; c < 3; ++c) out[size_t(s) * 3 + c] = L[c];
+  }
+  return out;
+}
+
 std::vector<double> CpuTwin::render() const {
   std::vector<double> out(residualSize(), 0.0);
   for (size_t v = 0; v < views_.size(); ++v) {

@@ -41,6 +41,10 @@ class CpuTwin {
   // (as DeviceScene::computeInscatter with these views as its viewers).
   const std::vector<double>& computeInscatter(const std::vector<LightDirection>& lights);
   void setInscatter(std::vector<double> lscat);  // every field, as computeInscatter lays them out
+  // One order of scattering, as DeviceScene::gatherScattered: per slot, the sum
+  // over directions of weight * sum_j T_j alpha_j J(x_j), J = `source` (RGB per slot).
+  std::vector<double> gatherScattered(const std::vector<LightDirection>& directions,
+                                      const std::vector<double>& source) const;
   const std::vector<double>& inscatter() const { return lscat_; }
   bool viewDependent() const { return medium_.anisotropy != 0.0; }
 

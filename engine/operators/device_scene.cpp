@@ -162,26 +162,11 @@ void DeviceScene::uploadSigmaT(const VoxelField& s) {
   updateOccupancy(s.values);  // the skipping promise depends on where sigma_t is zero
   sigmaHost_ = s.values;
   ++extinctionVersion_;
+  beyondSingle_.clear();  // the orders of scattering were those of the old extinction
   packSigmaLscat(downloadInscatter());
 }
 
-void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, const MarchSettings& settings,
-                                   const std::vector<Camera>& viewers) {
-  if (viewDependent() && viewers.empty())
-    throw std::logic_error("DeviceScene::computeInscatter: an anisotropic phase needs the viewers");
-  lastLights_ = lights;
-  lastSettings_ = settings;
-  viewerPositions_.clear();
-  if (viewDependent())
-    for (const Camera& c : viewers) viewerPositions_.emplace_back(c.worldFromCamera[3]);
-  const size_t fields = inscatterFieldCount();
-  allocateInscatter(fields);
-  std::vector<gpu::vec4> viewerIndex;
-  for (const glm::dvec3& w : viewerPositions_) {
-    glm::dvec3 q(grid_.gridFromWorld() * glm::dvec4(w, 1.0));
-    viewerIndex.push_back({float(q.x), float(q.y), float(q.z), 0.0f});
-  }
-  vk::DeviceBuffer viewerBuf = makeBuffer(ctx_, viewerIndex.empty() ? std::vector<gpu::vec4>(1) : viewerIndex, "viewers");
+std::vector<gpu::LightSample> DeviceScene::lightSamples(const std::vector<LightDirection>& lights) const {
   glm::dmat3 gridFromWorld(grid_.gridFromWorld());
   std::vector<gpu::LightSample> samples;
   for (const auto& l : lights) {
@@ -189,17 +174,15 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
     samples.push_back({{float(d.x), float(d.y), float(d.z), 1.0f},
                        {float(l.weight.x), float(l.weight.y), float(l.weight.z), 0.0f}});
   }
-  vk::DeviceBuffer lightBuf = makeBuffer(ctx_, samples, "light samples");
-  gpu::InscatterParams p{};
+  return samples;
+}
+
+void DeviceScene::runInscatterKernel(const std::vector<gpu::LightSample>& samples, gpu::InscatterParams p, int mode,
+                                     const MarchSettings& settings, uint32_t viewerCount) {
+  vk::DeviceBuffer lightBuf = makeBuffer(ctx_, samples.empty() ? std::vector<gpu::LightSample>(1) : samples, "light samples");
   p.brickTable = brickTable.address();
   p.brickCoords = brickCoords.address();
   p.sigmaT = sigmaT.address();
-  // The light sum accumulates in fp32 (chunks add to it); an fp16 in-scatter field
-  // is packed from it afterwards and the fp32 buffer let go.
-  const bool half = storage_.lscat == Precision::Fp16;
-  vk::DeviceBuffer accum;
-  if (half) accum = vk::DeviceBuffer(ctx_, grid_.slotCount() * 3 * fields * sizeof(float), "in-scatter accumulation");
-  p.lscatOut = half ? accum.address() : lscat.address();
   p.lights = lightBuf.address();
   p.occupancy = occupancy.address();
   glm::ivec3 d = grid_.dims(), b = grid_.brickDims();
@@ -208,8 +191,6 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
   p.lightCount = uint32_t(samples.size());
   p.slotCount = uint32_t(grid_.slotCount());
   p.stepIndex = float(settings.shadowStepIndex());
-  p.anisotropy = float(anisotropy_);
-  p.viewers = viewerBuf.address();
   p.fieldStride = uint32_t(grid_.slotCount() * 3);
   const glm::dmat3 worldFromIndex(grid_.worldFromGrid());
   for (int r = 0; r < 3; ++r)
@@ -220,7 +201,7 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
   // RayOperator (texel_views.hpp); the sums are the same.
   TexelViews* texels = settings.texelLoads && !settings.naive ? texelViews() : nullptr;
   vk::Kernel kernel(ctx_, texels ? "inscatter_texels" : "inscatter",
-                    {0, int32_t(settings.basis), settings.naive ? 0 : 1, int32_t(settings.traversal),
+                    {mode, int32_t(settings.basis), settings.naive ? 0 : 1, int32_t(settings.traversal),
                      int32_t(storage_.halfMask())},
                     sizeof(gpu::InscatterPush), texels ? VS_TEXEL_BINDINGS : 0);
   const std::vector<::vk::BufferView> views = texels ? texels->forDispatch(nullptr) : std::vector<::vk::BufferView>{};
@@ -239,7 +220,6 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
   const uint64_t slots = grid_.slotCount();
   // A view-dependent field is computed VS_INSCATTER_VIEWS viewers at a time: each
   // shadow ray is shared by the viewers of its dispatch.
-  const uint32_t viewerCount = uint32_t(viewerPositions_.size());
   for (uint32_t firstView = 0; firstView == 0 || firstView < viewerCount; firstView += VS_INSCATTER_VIEWS) {
     const uint32_t viewCount = std::min<uint32_t>(VS_INSCATTER_VIEWS, viewerCount - std::min(firstView, viewerCount));
     if (samples.empty()) {
@@ -266,13 +246,74 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
       }
     }
   }
+}
+
+void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, const MarchSettings& settings,
+                                   const std::vector<Camera>& viewers) {
+  if (viewDependent() && viewers.empty())
+    throw std::logic_error("DeviceScene::computeInscatter: an anisotropic phase needs the viewers");
+  lastLights_ = lights;
+  lastSettings_ = settings;
+  viewerPositions_.clear();
+  if (viewDependent())
+    for (const Camera& c : viewers) viewerPositions_.emplace_back(c.worldFromCamera[3]);
+  const size_t fields = inscatterFieldCount();
+  allocateInscatter(fields);
+  std::vector<gpu::vec4> viewerIndex;
+  for (const glm::dvec3& w : viewerPositions_) {
+    glm::dvec3 q(grid_.gridFromWorld() * glm::dvec4(w, 1.0));
+    viewerIndex.push_back({float(q.x), float(q.y), float(q.z), 0.0f});
+  }
+  vk::DeviceBuffer viewerBuf = makeBuffer(ctx_, viewerIndex.empty() ? std::vector<gpu::vec4>(1) : viewerIndex, "viewers");
+  gpu::InscatterParams p{};
+  // The light sum accumulates in fp32 (chunks add to it); an fp16 in-scatter field
+  // is packed from it afterwards and the fp32 buffer let go.
+  const bool half = storage_.lscat == Precision::Fp16;
+  vk::DeviceBuffer accum;
+  if (half) accum = vk::DeviceBuffer(ctx_, grid_.slotCount() * 3 * fields * sizeof(float), "in-scatter accumulation");
+  p.lscatOut = half ? accum.address() : lscat.address();
+  p.anisotropy = float(anisotropy_);
+  p.viewers = viewerBuf.address();
+  runInscatterKernel(lightSamples(lights), p, VS_INSCATTER_LIGHTS, settings, uint32_t(viewerPositions_.size()));
   if (half)
     ctx_.submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
       vk::Recorder r(cmd);
-      packer_->record(r, accum, lscat, slots * 3 * fields);
+      packer_->record(r, accum, lscat, grid_.slotCount() * 3 * fields);
       r.finish();
     });
-  packSigmaLscat(downloadInscatter());
+  if (!beyondSingle_.empty()) addToInscatter(beyondSingle_);  // packs sigma_t + Lscat too
+  else packSigmaLscat(downloadInscatter());
+}
+
+std::vector<float> DeviceScene::gatherScattered(const std::vector<LightDirection>& directions,
+                                                const std::vector<float>& source, const MarchSettings& settings) {
+  if (source.size() != grid_.slotCount() * 3)
+    throw std::logic_error("DeviceScene::gatherScattered: the source must hold 3 floats per slot");
+  vk::DeviceBuffer sourceBuf = makeBuffer(ctx_, source, "scattered source");
+  vk::DeviceBuffer out(ctx_, source.size() * sizeof(float), "gathered order");
+  gpu::InscatterParams p{};
+  p.lscatOut = out.address();
+  p.source = sourceBuf.address();
+  runInscatterKernel(lightSamples(directions), p, VS_INSCATTER_GATHER, settings, 0);
+  std::vector<float> values(source.size());
+  out.download(values.data(), values.size() * sizeof(float));
+  return values;
+}
+
+void DeviceScene::setMultipleScattering(std::vector<float> beyondSingle) {
+  if (beyondSingle.size() != grid_.slotCount() * 3)
+    throw std::logic_error("DeviceScene::setMultipleScattering: 3 floats per slot");
+  beyondSingle_ = std::move(beyondSingle);
+  addToInscatter(beyondSingle_);
+}
+
+void DeviceScene::addToInscatter(const std::vector<float>& add) {
+  if (add.size() != grid_.slotCount() * 3)
+    throw std::logic_error("DeviceScene::addToInscatter: 3 floats per slot");
+  std::vector<float> all = downloadInscatter();
+  for (size_t i = 0; i < all.size(); ++i) all[i] += add[i % add.size()];
+  uploadField(lscat, storage_.lscat, all);
+  packSigmaLscat(all);
 }
 
 std::vector<float> DeviceScene::downloadInscatter() const {

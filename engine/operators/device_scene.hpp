@@ -10,6 +10,8 @@
 #include "vk/kernel.hpp"
 #include "volume/medium.hpp"
 
+#include <volstyle/gpu_layout.h>
+
 #include <memory>
 #include <vector>
 
@@ -43,6 +45,16 @@ class DeviceScene {
   // direction from the viewer's centre through the voxel (docs/DESIGN.md "Phase").
   void computeInscatter(const std::vector<LightDirection>& lights, const MarchSettings& settings,
                         const std::vector<Camera>& viewers = {});
+  // One order of scattering (engine/operators/multiple_scattering.hpp): for every
+  // slot x, sum over `directions` k of weight_k * sum_j T_j alpha_j J(x_j) along
+  // the ray from x, J = `source` (3 floats per slot, the radiance the medium
+  // sends out), with the shadow rays' step. Returned, not stored.
+  std::vector<float> gatherScattered(const std::vector<LightDirection>& directions, const std::vector<float>& source,
+                                     const MarchSettings& settings);
+  // The orders of scattering beyond the first (3 floats per slot, view-
+  // independent): added to every in-scatter field now and by every later
+  // computeInscatter. uploadSigmaT drops them (they depend on the extinction).
+  void setMultipleScattering(std::vector<float> beyondSingle);
   // Lscat as the march reads it (widened from halves when stored as fp16): every
   // field, viewer after viewer (slotCount * 3 floats each).
   std::vector<float> downloadInscatter() const;
@@ -99,6 +111,13 @@ class DeviceScene {
   std::unique_ptr<HalfPacker> packer_;  // fp16 in-scatter only
   void packSigmaLscat(const std::vector<float>& lscatValues);  // every field's
   void allocateInscatter(size_t fields);
+  void addToInscatter(const std::vector<float>& add);
+  std::vector<float> beyondSingle_;  // setMultipleScattering's field, or empty
+  std::vector<gpu::LightSample> lightSamples(const std::vector<LightDirection>& lights) const;
+  // shaders/inscatter.comp over every slot, in chunks of lights and submissions;
+  // `p` has its outputs (and viewers, source) set, the rest is filled in here.
+  void runInscatterKernel(const std::vector<gpu::LightSample>& samples, gpu::InscatterParams p, int mode,
+                          const MarchSettings& settings, uint32_t viewerCount);
   size_t findViewer(const Camera& cam) const;  // SIZE_MAX: none at its position
   double anisotropy_ = 0.0;
   std::vector<LightDirection> lastLights_;  // what the fields were computed from (ensureInscatterFor)

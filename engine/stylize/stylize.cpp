@@ -437,6 +437,16 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   auto t0 = std::chrono::steady_clock::now();
   scene.computeInscatter(sampleLightDirections(env, lights, settings.lightDirections, settings.lightSeed), settings.march,
                          viewers);
+  if (settings.multipleScattering) {
+    if (lin == Linearisation::Extinction)
+      throw SettingError("multiple scattering is not modelled for extinction solves (the orders depend on σt)");
+    ScatteringOrders orders =
+        multipleScattering(ctx, medium, env, sampleLightDirections(env, lights, settings.lightDirections, settings.lightSeed),
+                           settings.march, *settings.multipleScattering);
+    scene.setMultipleScattering(std::vector<float>(orders.beyondSingle.begin(), orders.beyondSingle.end()));
+    orders.beyondSingle.clear();
+    result.scattering = std::move(orders);
+  }
   result.inscatterSeconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   phases.mark("upload and in-scatter");
 
@@ -839,11 +849,17 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
 
 std::vector<ImageRGBA> renderViews(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
                                    const std::vector<DirectionalLight>& lights, const std::vector<Camera>& cameras,
-                                   const MarchSettings& march, int lightDirections, uint64_t lightSeed) {
+                                   const MarchSettings& march, int lightDirections, uint64_t lightSeed,
+                                   const std::optional<ScatteringOrderSettings>& multiple) {
   if (cameras.empty()) return {};
   DeviceScene scene(ctx, medium, env, march.storage);
   const std::vector<Camera> first(cameras.begin(), cameras.begin() + std::min<size_t>(cameras.size(), DeviceScene::kViewersPerPass));
-  scene.computeInscatter(sampleLightDirections(env, lights, lightDirections, lightSeed), march, first);
+  const std::vector<LightDirection> samples = sampleLightDirections(env, lights, lightDirections, lightSeed);
+  scene.computeInscatter(samples, march, first);
+  if (multiple) {
+    const ScatteringOrders orders = multipleScattering(ctx, medium, env, samples, march, *multiple);
+    scene.setMultipleScattering(std::vector<float>(orders.beyondSingle.begin(), orders.beyondSingle.end()));
+  }
   return renderViews(scene, cameras, march);
 }
 

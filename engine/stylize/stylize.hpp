@@ -7,6 +7,7 @@
 #include "core/phase_timer.hpp"
 #include "io/image_io.hpp"
 #include "operators/march_settings.hpp"
+#include "operators/multiple_scattering.hpp"
 #include "scene/camera.hpp"
 #include "scene/lighting.hpp"
 #include "solve/bounded_lsq.hpp"
@@ -16,6 +17,7 @@
 #include "volume/medium.hpp"
 
 #include <functional>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -112,6 +114,13 @@ struct StylizeSettings {
   // solve's own scene: the in-scatter field depends on extinction only, so
   // an emission or albedo result needs no second one (StylizeResult::alsoRendered).
   std::vector<Camera> alsoRender;
+  // Multiple scattering (operators/multiple_scattering.hpp): the orders beyond
+  // single scattering of `medium` as given, added to the in-scatter field and
+  // held fixed through the solve. They depend on the albedo and emission being
+  // solved, so stylizeWithMultipleScattering (scattering_passes.hpp) repeats
+  // the solve from its result until the field no longer moves the answer.
+  // Not with extinction (the orders depend on σt).
+  std::optional<ScatteringOrderSettings> multipleScattering;
   MarchSettings march;
   int lightDirections = 256;
   uint64_t lightSeed = kJobLightSeed;
@@ -186,6 +195,9 @@ struct StylizeResult {
   bool solutionDiscarded = false;
   std::vector<std::string> warnings;
   double inscatterSeconds = 0.0;
+  // The orders of scattering the solve held fixed (StylizeSettings::multipleScattering;
+  // beyondSingle emptied), absent with single scattering.
+  std::optional<ScatteringOrders> scattering;
   // The fast Wᵀ's set-up (RayOperator::prepareAdjoint: every camera sample's
   // weight, once per extinction field); 0 where Wᵀ scatters.
   double adjointSetupSeconds = 0.0;
@@ -210,9 +222,11 @@ std::vector<ImageRGBA> renderViews(DeviceScene& scene, const std::vector<Camera>
 // from it abandons the rest).
 std::vector<ImageRGBA> renderViews(DeviceScene& scene, const std::vector<Camera>& cameras, const MarchSettings& march,
                                    const std::function<void(size_t)>& beforeEach);
-// Full single-scattering renders of `medium` from `cameras` (RGBA, alpha = 1 - T).
+// Full renders of `medium` from `cameras` (RGBA, alpha = 1 - T): single
+// scattering, plus the orders of scattering beyond it when `multiple` is given.
 std::vector<ImageRGBA> renderViews(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
                                    const std::vector<DirectionalLight>& lights, const std::vector<Camera>& cameras,
-                                   const MarchSettings& march, int lightDirections, uint64_t lightSeed = kJobLightSeed);
+                                   const MarchSettings& march, int lightDirections, uint64_t lightSeed = kJobLightSeed,
+                                   const std::optional<ScatteringOrderSettings>& multiple = std::nullopt);
 
 }  // namespace volstyle

@@ -23,7 +23,7 @@ static_assert(sizeof(RefractionParams) == 176);
 static_assert(offsetof(InscatterParams, gridDims) == 48);
 static_assert(offsetof(InscatterParams, lightCount) == 80);
 static_assert(offsetof(InscatterParams, viewers) == 96 && offsetof(InscatterParams, worldFromIndex) == 112);
-static_assert(sizeof(InscatterParams) == 160);
+static_assert(offsetof(InscatterParams, source) == 160 && sizeof(InscatterParams) == 176);
 static_assert(sizeof(LightSample) == 32);
 static_assert(sizeof(InscatterPush) == 32);
 static_assert(offsetof(VectorOpPush, alpha) == 40 && sizeof(VectorOpPush) == 56);

@@ -145,6 +145,10 @@ Terms hostTerms(const JobSpec& spec, const VolumeFootprint& v) {
   // An anisotropic phase: every field downloaded and packed with sigma_t (3 + 4 floats).
   if (const u64 fields = inscatterFields(spec); fields > 1)
     t.add("per-view in-scatter fields", mul(mul(slots, fields), 7 * kFloat));
+  // Orders of scattering (operators/multiple_scattering.cpp): the sum, the
+  // source and the order in double, the upsampled sum, and the float copies
+  // added to the fields (at most the input grid: the orders run coarser).
+  if (spec.render.scattering != Scattering::Single) t.add("orders of scattering", mul(slots, 3 * (4 * 8 + 2 * kFloat)));
   // refractive index: dense over the whole box (engine/volume/refractive_index.hpp).
   if (spec.volume.refractiveIndexGrid) t.add("refractive index", mul(v.boxBricks, kBrickVoxels * kFloat));
   if (stylize) {
@@ -176,6 +180,8 @@ Terms deviceTerms(const JobSpec& spec, const VolumeFootprint& v) {
   t.add("volume fields", mul(slots, 10 * kFloat));
   t.add("brick table + coordinates", sat(mul(v.boxBricks, 4), mul(v.bricks, 16)));
   t.add("occupancy grid", mul(v.boxBricks, 8 * 4));
+  // Orders of scattering: their own scene on a grid at most as fine (fields, source, order).
+  if (spec.render.scattering != Scattering::Single) t.add("orders of scattering", mul(slots, (10 + 6) * kFloat));
   // An anisotropic phase: the other views' fields and their packed copies (3 + 4 floats).
   if (const u64 fields = inscatterFields(spec); fields > 1)
     t.add("per-view in-scatter fields", mul(mul(slots, fields - 1), 7 * kFloat));

@@ -108,7 +108,8 @@ nlohmann::json AutoPlan::toJson() const {
 void moveResultOntoInputGrid(StylizeResult& result, const Medium& input, int factor, volstyle::Basis basis,
                              Linearisation unknowns, const vk::Context& ctx, const EnvironmentMap& env,
                              const std::vector<volstyle::DirectionalLight>& lights,
-                             const std::vector<TargetView>& targets, const MarchSettings& march, int lightDirections) {
+                             const std::vector<TargetView>& targets, const MarchSettings& march, int lightDirections,
+                             const std::optional<ScatteringOrderSettings>& multiple) {
   const Medium& coarse = result.medium;
   Medium fine = input;
   if (unknowns == Linearisation::Emission || unknowns == Linearisation::Joint)
@@ -136,8 +137,8 @@ void moveResultOntoInputGrid(StylizeResult& result, const Medium& input, int fac
       }
     return std::sqrt(num / std::max(den, 1e-300));
   };
-  result.originalRenders = renderViews(ctx, input, env, lights, cams, march, lightDirections);
-  result.resultRenders = renderViews(ctx, fine, env, lights, cams, march, lightDirections);
+  result.originalRenders = renderViews(ctx, input, env, lights, cams, march, lightDirections, kJobLightSeed, multiple);
+  result.resultRenders = renderViews(ctx, fine, env, lights, cams, march, lightDirections, kJobLightSeed, multiple);
   result.initialTargetResidual = targetResidual(result.originalRenders);
   result.finalTargetResidual = targetResidual(result.resultRenders);
   result.medium = std::move(fine);

@@ -4,10 +4,12 @@
 #pragma once
 
 #include "jobs/spec/spec.hpp"
+#include "operators/multiple_scattering.hpp"
 #include "stylize/auto_settings.hpp"
 
 #include <nlohmann/json.hpp>
 
+#include <optional>
 #include <vector>
 
 namespace volstyle::jobs {
@@ -46,10 +48,12 @@ namespace volstyle::jobs {
 // After a solve on a coarsened grid: the solved field(s) upsampled onto the
 // input grid (volume/resample.hpp), the rest of the input kept as it was; the
 // original and result renders and the target residuals recomputed on it, so
-// everything written describes the input-grid volume.
+// everything written describes the input-grid volume (with the orders of
+// scattering on the input grid when `multiple` is given).
 void moveResultOntoInputGrid(StylizeResult& result, const Medium& input, int factor, volstyle::Basis basis,
                              Linearisation unknowns, const vk::Context& ctx, const EnvironmentMap& env,
                              const std::vector<volstyle::DirectionalLight>& lights,
-                             const std::vector<TargetView>& targets, const MarchSettings& march, int lightDirections);
+                             const std::vector<TargetView>& targets, const MarchSettings& march, int lightDirections,
+                             const std::optional<ScatteringOrderSettings>& multiple = std::nullopt);
 
 }  // namespace volstyle::jobs

@@ -8,6 +8,7 @@
 #include "jobs/run/job_outputs.hpp"
 #include "operators/device_scene.hpp"
 #include "operators/storage_decision.hpp"
+#include "stylize/scattering_passes.hpp"
 #include "stylize/stylize.hpp"
 #include "vk/buffer.hpp"
 #include "vk/context.hpp"
@@ -159,6 +160,57 @@ std::string residualCausesLine(const ResidualCauses& c) {
                      100 * c.share(c.moreIterations), 100 * c.share(c.regularisation),
                      100 * c.share(c.conflictingViews), 100 * c.share(c.beyondReach),
                      100 * c.share(c.finerThanGrid), c.stepsTaken, c.seconds);
+}
+
+// render.scattering: the orders of scattering the job models (none: single
+// scattering). "auto" estimates the share of multiply scattered light on a
+// grid 4x coarser with 16 directions and a loose tail, and models it when that
+// share exceeds render.accuracy: leaving it out would change what the medium
+// sends out by more than the render may be off. Logged and in report.json.
+std::optional<ScatteringOrderSettings> scatteringFor(const JobSpec& spec, const vk::Context& ctx, const Medium& medium,
+                                                     const EnvironmentMap& env,
+                                                     const std::vector<volstyle::DirectionalLight>& lights,
+                                                     const MarchSettings& march, int lightDirections,
+                                                     nlohmann::json& report) {
+  const glm::ivec3 dims = medium.grid.dims();
+  const int side = std::min({dims.x, dims.y, dims.z});
+  ScatteringOrderSettings settings;
+  settings.tolerance = spec.render.accuracy / 4;  // a quarter of the render's error budget left in the tail
+  settings.coarsening = side >= 32 ? 2 : 1;       // >= 16 coarse voxels a side
+  nlohmann::json r = {{"mode", toString(spec.render.scattering)}};
+  bool multiple = spec.render.scattering == Scattering::Multiple;
+  if (spec.render.scattering == Scattering::Auto) {
+    ScatteringOrderSettings estimate = settings;
+    estimate.directions = 16;
+    estimate.tolerance = 0.05;
+    estimate.coarsening = side >= 64 ? 4 : side >= 32 ? 2 : 1;
+    const ScatteringOrders o = multipleScattering(
+        ctx, medium, env, sampleLightDirections(env, lights, std::min(lightDirections, 64), kJobLightSeed), march, estimate);
+    multiple = o.multipleShare > spec.render.accuracy;
+    const std::string why =
+        fmt::format("multiple scattering is an estimated {:.2g}% of the light the medium sends out ({} orders on a grid "
+                    "{}x coarser, {:.1f} s), {} render.accuracy {:.2g}%",
+                    100.0 * o.multipleShare, o.orders, estimate.coarsening, o.seconds,
+                    multiple ? "above" : "within", 100.0 * spec.render.accuracy);
+    spdlog::info("job {}: auto: scattering = {}: {}", spec.jobId, multiple ? "multiple" : "single", why);
+    r["estimate"] = {{"multiple_share", o.multipleShare}, {"orders", o.orders}, {"seconds", o.seconds}};
+    r["reason"] = why;
+  }
+  r["chosen"] = multiple ? "multiple" : "single";
+  report["scattering"] = r;
+  if (!multiple) return std::nullopt;
+  return settings;
+}
+
+// What the job's log and report say about the orders a render or solve used.
+void reportOrders(const JobSpec& spec, const ScatteringOrders& o, nlohmann::json& report) {
+  spdlog::info("job {}: {}", spec.jobId, describe(o));
+  report["scattering"]["orders"] = o.orders;
+  report["scattering"]["converged"] = o.converged;
+  report["scattering"]["tail_estimate"] = o.tailEstimate;
+  report["scattering"]["multiple_share"] = o.multipleShare;
+  report["scattering"]["order_shares"] = o.orderShares;
+  report["scattering"]["seconds"] = o.seconds;
 }
 
 StylizeSettings stylizeSettingsFor(const JobSpec& spec) {
@@ -330,14 +382,22 @@ void renderPhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan,
   // an anisotropic phase: renderViews computes the ring's); the cameras one
   // at a time, so that a stop (the wall-clock limit) is honoured between them.
   DeviceScene scene(ctx, medium, env, march.storage);
-  scene.computeInscatter(sampleLightDirections(env, lights, lightDirections, kJobLightSeed), march, viewCams);
+  const std::vector<LightDirection> lightSamples = sampleLightDirections(env, lights, lightDirections, kJobLightSeed);
+  scene.computeInscatter(lightSamples, march, viewCams);
+  run.phases.mark("in-scatter");
+  if (const auto orderSettings = scatteringFor(spec, ctx, medium, env, lights, march, lightDirections, report)) {
+    progress.update(0.08, "multiple scattering");
+    ScatteringOrders orders = multipleScattering(ctx, medium, env, lightSamples, march, *orderSettings);
+    reportOrders(spec, orders, report);
+    scene.setMultipleScattering(std::vector<float>(orders.beyondSingle.begin(), orders.beyondSingle.end()));
+    run.phases.mark("multiple scattering");
+  }
   auto renderEach = [&](const std::vector<Camera>& cams, double from, double to, const std::string& what) {
     return renderViews(scene, cams, march, [&](size_t i) {
       stopPoint();
       progress.update(from + (to - from) * double(i) / double(cams.size()), fmt::format("{} {}/{}", what, i + 1, cams.size()));
     });
   };
-  run.phases.mark("in-scatter");
   const auto imgs = renderEach(viewCams, 0.1, 0.5, "rendering view");
   for (size_t i = 0; i < imgs.size(); ++i) {
     out.writeRender("views", viewNames[i], imgs[i], viewCams[i]);
@@ -423,8 +483,25 @@ void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan
   // (one in-scatter field fewer); a coarser solve grid renders them on the
   // input grid after moving the result there.
   if (solveFactor == 1) ss.alsoRender = ring.cameras;
-  StylizeResult res = stylize(ctx, solveMedium, env, lights, targets, ss);
+  ss.multipleScattering = scatteringFor(spec, ctx, solveMedium, env, lights, march, lightDirections, report);
+  std::vector<ScatteringPass> passes;
+  StylizeResult res = stylizeWithMultipleScattering(ctx, solveMedium, env, lights, targets, ss, {}, &passes);
   run.phases.nest("stylize", res.phases);
+  if (res.scattering) {
+    reportOrders(spec, *res.scattering, report);
+    nlohmann::json pj = nlohmann::json::array();
+    for (size_t p = 0; p < passes.size(); ++p) {
+      spdlog::info("job {}: multiple scattering pass {}: target residual {:.4g} with the orders the solve held, {:.4g} "
+                   "with the answer's own ({} iterations, {:.1f} s)",
+                   spec.jobId, p + 1, passes[p].heldResidual, passes[p].ownResidual, passes[p].iterations,
+                   passes[p].seconds);
+      pj.push_back({{"held_residual", passes[p].heldResidual},
+                    {"own_residual", passes[p].ownResidual},
+                    {"iterations", passes[p].iterations},
+                    {"seconds", passes[p].seconds}});
+    }
+    report["scattering"]["passes"] = pj;
+  }
   if (res.matchedWithinModelError)
     spdlog::info("job {}: the targets already match the volume within the model's own error (render.accuracy {:.3g} "
                  "of the render, {:.3g} of what the unknowns change): the volume is returned unchanged; lower "
@@ -437,7 +514,7 @@ void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan
   if (res.causes.measured) spdlog::info("job {}: {}", spec.jobId, residualCausesLine(res.causes));
   if (solveFactor > 1)
     moveResultOntoInputGrid(res, medium, solveFactor, march.basis, ss.unknowns, ctx, env, lights, targets, march,
-                            lightDirections);
+                            lightDirections, ss.multipleScattering);
   warnings.insert(warnings.end(), res.warnings.begin(), res.warnings.end());
   for (const auto& w : res.warnings) spdlog::warn("job {}: {}", spec.jobId, w);
   run.phases.mark("stylize");
@@ -491,7 +568,8 @@ void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan
     progress.update(0.9, "novel views");
     out.writeNovelViews(res.alsoRendered.size() == ring.cameras.size()
                             ? res.alsoRendered
-                            : renderViews(ctx, res.medium, env, lights, ring.cameras, march, lightDirections),
+                            : renderViews(ctx, res.medium, env, lights, ring.cameras, march, lightDirections,
+                                          kJobLightSeed, ss.multipleScattering),
                         ring.cameras, ring.azimuthsDeg, "result");
     run.phases.mark("novel views and turntable");
   }

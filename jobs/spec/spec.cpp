@@ -61,6 +61,9 @@ std::string_view toString(ExplainResidual e) {
 std::string_view toString(Basis b) { return b == Basis::Trilinear ? "trilinear" : "box"; }
 std::string_view toString(Precision p) { return p == Precision::Fp32 ? "fp32" : "fp16"; }
 std::string_view toString(Traversal t) { return t == Traversal::March ? "march" : "exact"; }
+std::string_view toString(Scattering s) {
+  return s == Scattering::Single ? "single" : s == Scattering::Multiple ? "multiple" : "auto";
+}
 std::string_view toString(RenderKind k) {
   switch (k) {
     case RenderKind::Targets: return "targets";
@@ -91,6 +94,7 @@ constexpr std::array<ExplainResidual, 3> kExplainResidual{ExplainResidual::Auto,
 constexpr std::array<Basis, 2> kBases{Basis::Trilinear, Basis::Box};
 constexpr std::array<Precision, 2> kPrecisions{Precision::Fp32, Precision::Fp16};
 constexpr std::array<Traversal, 2> kTraversals{Traversal::March, Traversal::Exact};
+constexpr std::array<Scattering, 3> kScatterings{Scattering::Single, Scattering::Multiple, Scattering::Auto};
 constexpr std::array<RenderKind, 3> kRenderKinds{RenderKind::Targets, RenderKind::Novel, RenderKind::Volume};
 constexpr std::array<RegularizationScale, 2> kRegularizationScales{RegularizationScale::Data, RegularizationScale::Absolute};
 
@@ -736,6 +740,7 @@ class Checker {
       readNumber(*r, "accuracy", spec_.render.accuracy);
       readInt(*r, "solve_coarsening", spec_.render.solveCoarsening);
       readInt(*r, "solve_refinement", spec_.render.solveRefinement);
+      readEnum(*r, "scattering", spec_.render.scattering, kScatterings);
     }
     // render.auto: which of the fields it would choose the spec gives (those
     // win). A `pinned` list (what resolved specs carry) says it explicitly.
@@ -768,6 +773,11 @@ class Checker {
         error("/render/solve_refinement", "is not available with /volume/refractive_index_grid (the index field keeps "
                                           "the input grid)");
     }
+    // The orders of scattering depend on σt: an extinction solve keeps single scattering.
+    if (spec_.render.scattering != Scattering::Single && stylize_ && spec_.solve &&
+        spec_.solve->unknowns == Unknowns::Extinction && clean("/render/scattering"))
+      error("/render/scattering", "extinction solves model single scattering only (the orders of scattering depend on "
+                                  "the extinction being solved); use \"single\"");
     // Curved rays follow the ray equation step by step; the exact traversal walks straight cells.
     if (spec_.volume.refractiveIndexGrid && spec_.render.traversal == Traversal::Exact && clean("/render/traversal"))
       error("/render/traversal",
@@ -1261,7 +1271,8 @@ json toJson(const JobSpec& s) {
                  {"auto", s.render.automatic},
                  {"accuracy", s.render.accuracy},
                  {"solve_coarsening", s.render.solveCoarsening},
-                 {"solve_refinement", s.render.solveRefinement}};
+                 {"solve_refinement", s.render.solveRefinement},
+                 {"scattering", toString(s.render.scattering)}};
   // Every value is written (defaults filled in); with auto on, `pinned` says
   // which of them auto keeps, so the resolved spec parses back to the same pins.
   if (s.render.automatic) j["render"]["pinned"] = s.render.pinned;

@@ -238,6 +238,8 @@ struct SolveSpec {
 enum class Basis { Trilinear, Box };
 enum class Precision { Fp32, Fp16 };
 enum class Traversal { March, Exact };  ///< equal-step ray march | exact cell walk (engine/operators/traversal.hpp)
+/// single scattering | all orders (engine/operators/multiple_scattering.hpp) | multiple where it is above render.accuracy
+enum class Scattering { Single, Multiple, Auto };
 
 struct RenderSettings {
   double stepsPerVoxel = 2.0;
@@ -255,6 +257,7 @@ struct RenderSettings {
   /// Solve on a grid this many times finer per axis (1, 2 or 4; not chosen by
   /// auto): for paint finer than a voxel; the result volume is that grid.
   int solveRefinement = 1;
+  Scattering scattering = Scattering::Single;
   /// With `automatic`: JSON pointers of the auto-chosen fields (kAutoFields)
   /// kept as given: render.pinned when the spec has it (resolved specs do),
   /// else the ones the spec gives; empty when `automatic` is off.
@@ -417,6 +420,7 @@ std::string_view toString(ExplainResidual);
 std::string_view toString(Basis);
 std::string_view toString(Precision);
 std::string_view toString(Traversal);
+std::string_view toString(Scattering);
 std::string_view toString(RenderKind);
 std::string_view toString(RegularizationScale);
 

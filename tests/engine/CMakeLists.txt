@@ -9,6 +9,7 @@ add_executable(test_engine
   test_fast_paths.cpp
   test_half_storage.cpp
   test_phase.cpp
+  test_multiple_scattering.cpp
 )
 target_link_libraries(test_engine PRIVATE volstyle_engine GTest::gtest_main)
 target_include_directories(test_engine PRIVATE ${CMAKE_SOURCE_DIR}/tests/common)

@@ -213,7 +213,12 @@ struct InscatterParams {
   uint fieldStride;     // floats between two viewers' fields in lscatOut (slotCount * 3)
   uint pad1;
   vec4 worldFromIndex[3];  // rows of the grid's linear part: the phase's angle is measured in world space
+  VS_ADDR source;       // float[slot*3]: the radiance J the medium sends out (VS_INSCATTER_GATHER only)
+  VS_ADDR pad2;
 };
+// inscatter.comp's mode (specialization constant VS_SC_MODE):
+#define VS_INSCATTER_LIGHTS 0  // Lscat from the light samples' transmittance
+#define VS_INSCATTER_GATHER 1  // an order of scattering: along each direction, sum T_j alpha_j J(x_j)
 
 // One direction of incident light, already in grid index space.
 struct LightSample {

@@ -1,0 +1,129 @@
+// Multiple scattering by orders of scattering (operators/multiple_scattering.hpp):
+// the conservation case where the method is hardest (no absorption, thick:
+// the orders fall off slowest), the device against the CPU twin, and the
+// fall-off with absorption.
+#include "device_fixture.hpp"
+
+#include "operators/cpu_twin.hpp"
+#include "operators/device_scene.hpp"
+#include "operators/multiple_scattering.hpp"
+#include "operators/ray_operator.hpp"
+#include "volume/generate.hpp"
+
+#include <cmath>
+
+namespace volstyle::test {
+namespace {
+
+std::vector<double> toDouble(const std::vector<float>& v) { return {v.begin(), v.end()}; }
+
+ScatteringOrders twinOrders(const Medium& m, const EnvironmentMap& env, const std::vector<LightDirection>& lights,
+                            const MarchSettings& march, const ScatteringOrderSettings& s) {
+  CpuTwin twin(m, env, {}, march);
+  const std::vector<double> single = twin.computeInscatter(lights);
+  return ordersOfScattering(m, single, s, [&](const std::vector<LightDirection>& dirs, const std::vector<double>& src) {
+    return twin.gatherScattered(dirs, src);
+  });
+}
+
+// A non-absorbing medium (albedo 1) in uniform light L: every order together
+// must give back L at every voxel (what is scattered in equals what is
+// scattered out), and every pixel renders L. Exact for the discrete operator
+// when the light samples are the orders' own directions (then L is its fixed
+// point: Σ_n w_n [T_n L + Σ_j T_j α_j L] = L Σ_n w_n [T_n + 1 − T_n]); the
+// orders are cut where the estimated tail falls below the tolerance.
+TEST_F(DeviceTest, NonAbsorbingMediumInUniformLightKeepsItsLight) {
+  Medium m = homogeneousBox(12, 4.0, 0.1);  // optical depth 4.8 across: ~15 orders per e-fold
+  m.setConstantAlbedo(glm::vec3(1.0f));
+  const glm::dvec3 L(1.0, 0.8, 0.6);
+  const EnvironmentMap env = EnvironmentMap::constant(glm::vec3(L));
+  ScatteringOrderSettings s;
+  s.directions = 48;
+  s.tolerance = 1e-4;
+  s.maxOrders = 400;
+  std::vector<LightDirection> lights = sphereDirections(s.directions, s.seed);
+  for (auto& l : lights) l.weight *= L;
+  const MarchSettings march{.stepsPerVoxel = 2.0};
+  const ScatteringOrders orders = multipleScattering(context(), m, env, lights, march, s);
+
+  DeviceScene scene(context(), m, env);
+  scene.computeInscatter(lights, march);
+  const std::vector<double> single = toDouble(scene.downloadInscatter());
+  double worst = 0.0, worstSingle = 0.0;
+  for (uint32_t i = 0; i < m.grid.slotCount(); ++i) {
+    if (m.sigmaT.at(i) <= 0.0f) continue;
+    for (int c = 0; c < 3; ++c) {
+      const double total = single[i * 3 + c] + orders.beyondSingle[i * 3 + c];
+      worst = std::max(worst, std::abs(total / L[c] - 1.0));
+      worstSingle = std::max(worstSingle, std::abs(single[i * 3 + c] / L[c] - 1.0));
+    }
+  }
+  std::cout << describe(orders) << "\n  largest |Lscat / L - 1| over the medium: single scattering " << worstSingle
+            << ", all orders " << worst << "\n";
+  EXPECT_TRUE(orders.converged);
+  EXPECT_GT(worstSingle, 0.5);  // the case needs the orders
+  EXPECT_LE(worst, 3 * orders.tailEstimate + 1e-4);
+
+  // Rendered: (1 − T) L from the medium plus T L from behind it.
+  scene.setMultipleScattering(std::vector<float>(orders.beyondSingle.begin(), orders.beyondSingle.end()));
+  const std::vector<Camera> cam = {Camera::lookAt({0.3, 0.2, 3.0}, {0, 0, 0}, {0, 1, 0}, 30.0, 16, 16)};
+  RayOperator op(scene, cam, march);
+  vk::DeviceBuffer px(context(), op.residualSize() * 4, "px");
+  op.render(px);
+  double worstPixel = 0.0;
+  const auto v = px.view<const float>();
+  for (size_t p = 0; p < cam[0].pixelCount(); ++p)
+    for (int c = 0; c < 3; ++c) worstPixel = std::max(worstPixel, std::abs(v[p * 4 + c] / L[c] - 1.0));
+  std::cout << "  rendered: largest |pixel / L - 1| " << worstPixel << "\n";
+  EXPECT_LE(worstPixel, 3 * orders.tailEstimate + 1e-4);
+}
+
+// The device's orders against the twin's, on a cloud lit by a sky and a sun,
+// with emission (a fire lighting its smoke): the same orders, the same field.
+TEST_F(DeviceTest, OrdersOfScatteringMatchTheTwin) {
+  Medium m = proceduralCloud(20, 5.0, 5);
+  m.setConstantAlbedo(glm::vec3(0.9f, 0.85f, 0.8f));
+  m.setConstantEmission(glm::vec3(0.2f, 0.08f, 0.02f));
+  const EnvironmentMap env = EnvironmentMap::constant(glm::vec3(0.3f, 0.4f, 0.6f));
+  const auto lights = sampleLightDirections(env, {{{0.4, 1.0, 0.3}, {4.0, 3.8, 3.5}}}, 24, 3);
+  const MarchSettings march{.stepsPerVoxel = 1.5};
+  ScatteringOrderSettings s;
+  s.directions = 16;
+  s.tolerance = 1e-3;
+  const ScatteringOrders dev = multipleScattering(context(), m, env, lights, march, s);
+  const ScatteringOrders twin = twinOrders(m, env, lights, march, s);
+  const double err = relativeRms(twin.beyondSingle, dev.beyondSingle);
+  std::cout << "device: " << describe(dev) << "\ntwin:   " << describe(twin) << "\n  relative RMS device vs twin " << err
+            << "\n";
+  EXPECT_EQ(dev.orders, twin.orders);
+  EXPECT_LE(err, 1e-5);
+  EXPECT_GT(dev.multipleShare, 0.05);
+}
+
+// Absorption shortens the series: albedo 0.5 needs fewer orders than 0.95, and
+// the orders' shares fall.
+TEST_F(DeviceTest, AbsorptionShortensTheOrdersOfScattering) {
+  const EnvironmentMap env = EnvironmentMap::constant(glm::vec3(0.5f));
+  const auto lights = sampleLightDirections(env, {}, 16, 3);
+  const MarchSettings march{.stepsPerVoxel = 1.5};
+  ScatteringOrderSettings s;
+  s.directions = 16;
+  s.tolerance = 1e-3;
+  int orders[2] = {};
+  double share[2] = {};
+  const float albedo[2] = {0.5f, 0.95f};
+  for (int k = 0; k < 2; ++k) {
+    Medium m = proceduralCloud(16, 8.0, 2);
+    m.setConstantAlbedo(glm::vec3(albedo[k]));
+    const ScatteringOrders o = multipleScattering(context(), m, env, lights, march, s);
+    orders[k] = o.orders;
+    share[k] = o.multipleShare;
+    std::cout << "albedo " << albedo[k] << ": " << describe(o) << "\n";
+    for (size_t i = 2; i < o.orderShares.size(); ++i) EXPECT_LT(o.orderShares[i], o.orderShares[i - 1]);
+  }
+  EXPECT_LT(orders[0], orders[1]);
+  EXPECT_LT(share[0], share[1]);
+}
+
+}  // namespace
+}  // namespace volstyle::test
