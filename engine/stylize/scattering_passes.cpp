@@ -21,6 +21,7 @@ StylizeResult stylizeWithMultipleScattering(const vk::Context& ctx, const Medium
   auto t0 = std::chrono::steady_clock::now();
   const StylizeResult first = stylize(ctx, medium, env, lights, targets, settings);
   StylizeResult res = first;
+  Medium start = medium;  // the medium the current pass started from (its orders held)
   for (int pass = 1;; ++pass) {
     StylizeResult own = stylize(ctx, res.medium, env, lights, targets, measure);
     const double held = res.finalTargetResidual;
@@ -38,7 +39,22 @@ StylizeResult stylizeWithMultipleScattering(const vk::Context& ctx, const Medium
       res.scattering = std::move(own.scattering);
       break;
     }
-    res = stylize(ctx, res.medium, env, lights, targets, settings);
+    // The next pass starts between this pass's start and its answer. A pass
+    // solves with the orders of its start held, so the answer overshoots: in a
+    // one-voxel model r = ρ (L1 + S(ρ)), S ∝ ρ, the map start -> answer has
+    // slope −k at the fixed point, k = S / (L1 + S), and the step ω = 1/(1 + k)
+    // from the start toward the answer cancels it (a Newton step of that
+    // model). k is the orders' share of what the medium sends out.
+    const double k = res.scattering ? res.scattering->multipleShare : 0.0;
+    const double omega = 1.0 / (1.0 + k);
+    Medium next = res.medium;
+    for (size_t i = 0; i < next.albedo.values.size(); ++i)
+      next.albedo.values[i] = float((1.0 - omega) * start.albedo.values[i] + omega * res.medium.albedo.values[i]);
+    for (size_t i = 0; i < next.emission.values.size(); ++i)
+      next.emission.values[i] =
+          float((1.0 - omega) * start.emission.values[i] + omega * res.medium.emission.values[i]);
+    start = std::move(next);
+    res = stylize(ctx, start, env, lights, targets, settings);
   }
   res.initialTargetResidual = first.initialTargetResidual;
   res.initialViewResiduals = first.initialViewResiduals;

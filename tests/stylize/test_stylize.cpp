@@ -10,6 +10,7 @@
 #include "solve/bounded_lsq.hpp"
 #include "solve/device_space.hpp"
 #include "solve/host_space.hpp"
+#include "stylize/scattering_passes.hpp"
 #include "stylize/stylize.hpp"
 #include "volume/generate.hpp"
 
@@ -484,6 +485,43 @@ TEST_F(DeviceTest, ForwardScatteringPaintIsMatchedOnlyWithItsPhase) {
   for (size_t v = 0; v < extra.size(); ++v)
     for (size_t i = 0; i < fresh[v].rgba.size(); ++i)
       ASSERT_NEAR(fresh[v].rgba[i], withPhase.alsoRendered[v].rgba[i], 1e-6 + 1e-6 * std::abs(fresh[v].rgba[i]));
+}
+
+// Multiple scattering: targets rendered with every order from a known albedo.
+// The solve with the orders reaches them, pass by pass (each pass's answer
+// rendered with its own orders at least 2x closer than the last: the damped
+// step of scattering_passes.cpp), single scattering cannot.
+TEST_F(DeviceTest, MultiplyScatteredPaintIsMatchedWithTheOrdersOfScattering) {
+  Medium truth = proceduralCloud(20, 5.0, 5);
+  paintField(truth.albedo, truth.grid, {0.75f, 0.7f, 0.65f}, {0.2f, 0.2f, 0.2f}, 0.3);
+  const EnvironmentMap env = EnvironmentMap::constant(glm::vec3(0.3f, 0.4f, 0.6f));
+  const std::vector<DirectionalLight> sun = {{glm::normalize(glm::dvec3(0.4, 1.0, 0.3)), {4.0, 3.8, 3.5}}};
+  const auto cams = views(4, 32);
+  StylizeSettings s = quickSettings(Linearisation::Albedo);
+  s.maxIterations = 40;
+  ScatteringOrderSettings orders;
+  orders.directions = 16;
+  orders.tolerance = 1e-3;
+  const auto imgs = renderViews(context(), truth, env, sun, cams, s.march, s.lightDirections, s.lightSeed, orders);
+  Medium start = truth;
+  start.setConstantAlbedo(glm::vec3(0.85f));
+  const auto single = stylize(context(), start, env, sun, targetsFrom(imgs, cams), s);
+  s.multipleScattering = orders;
+  std::vector<ScatteringPass> passes;
+  const auto multiple =
+      stylizeWithMultipleScattering(context(), start, env, sun, targetsFrom(imgs, cams), s, {.maxPasses = 4}, &passes);
+  std::printf("  multiply scattered paint: single-scattering solve %.3g -> %.3g; with the orders %.3g -> %.3g\n",
+              single.initialTargetResidual, single.finalTargetResidual, multiple.initialTargetResidual,
+              multiple.finalTargetResidual);
+  for (size_t p = 0; p < passes.size(); ++p)
+    std::printf("    pass %zu: held %.4g, own %.4g (%d iterations)\n", p + 1, passes[p].heldResidual,
+                passes[p].ownResidual, passes[p].iterations);
+  ASSERT_TRUE(multiple.scattering.has_value());
+  EXPECT_GT(multiple.scattering->multipleShare, 0.2);
+  EXPECT_DOUBLE_EQ(multiple.finalTargetResidual, passes.back().ownResidual);  // what is reported: the answer's own
+  for (size_t p = 1; p < passes.size(); ++p) EXPECT_LT(passes[p].ownResidual, 0.5 * passes[p - 1].ownResidual);
+  EXPECT_LE(multiple.finalTargetResidual, 2e-3);
+  EXPECT_GT(single.finalTargetResidual, 10 * multiple.finalTargetResidual);
 }
 
 // Why the residual is not zero (residual_causes.hpp): each cause planted on
