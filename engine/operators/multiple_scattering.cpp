@@ -1,6 +1,8 @@
 #include "operators/multiple_scattering.hpp"
 
 #include "operators/device_scene.hpp"
+#include "operators/ray_operator.hpp"
+#include "vk/buffer.hpp"
 #include "volume/resample.hpp"
 
 #include <fmt/format.h>
@@ -9,6 +11,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <memory>
 #include <numbers>
 #include <random>
 
@@ -92,6 +95,28 @@ ScatteringOrders ordersOfScattering(const Medium& medium, const std::vector<doub
 namespace {
 std::vector<double> toDouble(const std::vector<float>& v) { return {v.begin(), v.end()}; }
 std::vector<float> toFloat(const std::vector<double>& v) { return {v.begin(), v.end()}; }
+
+// The medium on the orders' grid (isotropic phase) in its own fp32 scene, with
+// its single-scattering field computed.
+struct OrdersScene {
+  Medium medium;
+  MarchSettings march;
+  std::unique_ptr<DeviceScene> scene;
+  OrdersScene(const vk::Context& ctx, const Medium& input, const EnvironmentMap& env,
+              const std::vector<LightDirection>& lights, const MarchSettings& m, int factor)
+      : medium(factor > 1 ? coarsenMedium(input, factor) : input), march(m) {
+    medium.anisotropy = 0.0;  // orders ≥ 2: isotropic
+    march.storage = {};       // fp32: the sums of many orders
+    scene = std::make_unique<DeviceScene>(ctx, medium, env, march.storage);
+    scene->computeInscatter(lights, march);
+  }
+  ScatteringOrders orders(const ScatteringOrderSettings& settings) {
+    return ordersOfScattering(medium, toDouble(scene->downloadInscatter()), settings,
+                              [&](const std::vector<LightDirection>& dirs, const std::vector<double>& source) {
+                                return toDouble(scene->gatherScattered(dirs, toFloat(source), march));
+                              });
+  }
+};
 }  // namespace
 
 ScatteringOrders multipleScattering(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
@@ -99,17 +124,9 @@ ScatteringOrders multipleScattering(const vk::Context& ctx, const Medium& medium
                                     const ScatteringOrderSettings& settings) {
   const auto t0 = std::chrono::steady_clock::now();
   const int factor = std::max(1, settings.coarsening);
-  Medium m = factor > 1 ? coarsenMedium(medium, factor) : medium;
-  m.anisotropy = 0.0;  // orders ≥ 2: isotropic
-  MarchSettings mm = march;
-  mm.storage = {};  // fp32: the sums of many orders
-  DeviceScene scene(ctx, m, env, mm.storage);
-  scene.computeInscatter(lights, mm);
-  ScatteringOrders out = ordersOfScattering(
-      m, toDouble(scene.downloadInscatter()), settings,
-      [&](const std::vector<LightDirection>& dirs, const std::vector<double>& source) {
-        return toDouble(scene.gatherScattered(dirs, toFloat(source), mm));
-      });
+  OrdersScene os(ctx, medium, env, lights, march, factor);
+  ScatteringOrders out = os.orders(settings);
+  const Medium& m = os.medium;
   if (factor > 1) {
     VoxelField coarse(m.grid, 3);
     for (size_t i = 0; i < coarse.values.size(); ++i) coarse.values[i] = float(out.beyondSingle[i]);
@@ -117,6 +134,46 @@ ScatteringOrders multipleScattering(const vk::Context& ctx, const Medium& medium
   }
   out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return out;
+}
+
+ScatteringEstimate estimateMultipleScattering(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
+                                              const std::vector<LightDirection>& lights, const MarchSettings& march,
+                                              const ScatteringOrderSettings& settings,
+                                              const std::vector<Camera>& cameras) {
+  const auto t0 = std::chrono::steady_clock::now();
+  OrdersScene os(ctx, medium, env, lights, march, std::max(1, settings.coarsening));
+  ScatteringEstimate e;
+  e.orders = os.orders(settings);
+  std::vector<Camera> small;
+  for (Camera c : cameras) {
+    const double s = std::min(1.0, 64.0 / std::max(c.width, c.height));
+    c.width = std::max(1, int(std::lround(c.width * s)));
+    c.height = std::max(1, int(std::lround(c.height * s)));
+    small.push_back(c);
+  }
+  if (!small.empty()) {
+    RayOperator op(*os.scene, small, os.march);
+    vk::DeviceBuffer px(ctx, op.residualSize() * 4, "scattering estimate renders");
+    auto rgb = [&] {
+      op.render(px);
+      std::vector<double> v;
+      const auto f = px.view<const float>();
+      for (size_t i = 0; i < f.size(); ++i)
+        if (i % 4 != 3) v.push_back(f[i]);
+      return v;
+    };
+    const std::vector<double> single = rgb();
+    os.scene->setMultipleScattering(toFloat(e.orders.beyondSingle));
+    const std::vector<double> all = rgb();
+    double d2 = 0.0, n2 = 0.0;
+    for (size_t i = 0; i < all.size(); ++i) {
+      d2 += (all[i] - single[i]) * (all[i] - single[i]);
+      n2 += all[i] * all[i];
+    }
+    e.renderChange = n2 > 0.0 ? std::sqrt(d2 / n2) : 0.0;
+  }
+  e.orders.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return e;
 }
 
 std::string describe(const ScatteringOrders& o) {

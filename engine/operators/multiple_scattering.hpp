@@ -20,6 +20,7 @@
 #pragma once
 
 #include "operators/march_settings.hpp"
+#include "scene/camera.hpp"
 #include "scene/lighting.hpp"
 #include "volume/medium.hpp"
 
@@ -69,6 +70,19 @@ ScatteringOrders ordersOfScattering(const Medium& medium, const std::vector<doub
 ScatteringOrders multipleScattering(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
                                     const std::vector<LightDirection>& lights, const MarchSettings& march,
                                     const ScatteringOrderSettings& settings);
+
+// What leaving the orders out would do to a render, for render.scattering
+// "auto": the orders on the coarse grid of `settings`, and the relative RMS
+// (RGB) by which renders of `cameras` (rendered at most 64 pixels a side, same
+// frustum) change when they are added: the render error of single scattering.
+struct ScatteringEstimate {
+  ScatteringOrders orders;  // beyondSingle on the coarse grid
+  double renderChange = 0.0;
+};
+ScatteringEstimate estimateMultipleScattering(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
+                                              const std::vector<LightDirection>& lights, const MarchSettings& march,
+                                              const ScatteringOrderSettings& settings,
+                                              const std::vector<Camera>& cameras);
 
 // One log line: orders, tail, share and time.
 std::string describe(const ScatteringOrders& orders);

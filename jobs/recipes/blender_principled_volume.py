@@ -3,10 +3,13 @@
     blender --background --factory-startup --python jobs/recipes/blender_principled_volume.py -- \
         --vdb OUT/volume.vdb --camera CAM.json --out render.exr \
         [--env map.hdr [--env-intensity 1] [--env-rotation 0] | --constant r,g,b] \
-        [--sun dx,dy,dz,r,g,b ...] [--up y|z] [--anisotropy 0] [--samples 256] [--seed 0]
+        [--sun dx,dy,dz,r,g,b ...] [--up y|z] [--anisotropy 0] [--scattering single|multiple]
+        [--samples 256] [--seed 0]
 
-Single scattering, the job's phase (--anisotropy = medium.anisotropy, the
-Henyey-Greenstein g; 0 isotropic), the same camera rays (one per pixel centre)
+Single scattering (or, with --scattering multiple, as the job's
+render.scattering "multiple": 64 volume bounces and the emission scattered too),
+the job's phase (--anisotropy = medium.anisotropy, the Henyey-Greenstein g; 0
+isotropic), the same camera rays (one per pixel centre)
 and the same lights as volstyle, so the result matches volstyle's own render of
 the view to within Monte Carlo noise (jobs/recipes/README.md gives the numbers).
 
@@ -72,6 +75,8 @@ def parse_args():
     p.add_argument("--up", choices=["y", "z"], default="y", help="up axis of the VDB's world space (volstyle up_axis)")
     p.add_argument("--anisotropy", type=float, default=0.0,
                    help="Henyey-Greenstein g in (-1, 1): the job's medium.anisotropy (Principled Volume Anisotropy)")
+    p.add_argument("--scattering", choices=["single", "multiple"], default="single",
+                   help="the job's render.scattering: multiple = 64 volume bounces, emission scattered as well")
     p.add_argument("--samples", type=int, default=256)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=0, help="0 = all cores")
@@ -192,13 +197,18 @@ def add_volume(args, scene):
     # with volume bounces 0 still adds emission seen through one scattering event
     # (measured: +53 % emission on the example with no lights at all), so the
     # emission is gated by Light Path > Is Camera Ray.
+    # With --scattering multiple volstyle scatters the emission too: no gate.
     camera_only = nodes.new("ShaderNodeLightPath")
+    gated = args.scattering == "single"
     if args.emission == "sigma":
         attr = nodes.new("ShaderNodeAttribute")
         attr.attribute_type = "GEOMETRY"
         attr.attribute_name = "emission_sigma"
         links.new(attr.outputs["Color"], pv.inputs["Emission Color"])
-        links.new(camera_only.outputs["Is Camera Ray"], pv.inputs["Emission Strength"])
+        if gated:
+            links.new(camera_only.outputs["Is Camera Ray"], pv.inputs["Emission Strength"])
+        else:
+            pv.inputs["Emission Strength"].default_value = 1.0
     elif args.emission == "density_times_le":
         le = nodes.new("ShaderNodeAttribute")
         le.attribute_type = "GEOMETRY"
@@ -210,7 +220,10 @@ def add_volume(args, scene):
         gate = nodes.new("ShaderNodeMath")
         gate.operation = "MULTIPLY"
         links.new(sigma.outputs["Fac"], gate.inputs[0])
-        links.new(camera_only.outputs["Is Camera Ray"], gate.inputs[1])
+        if gated:
+            links.new(camera_only.outputs["Is Camera Ray"], gate.inputs[1])
+        else:
+            gate.inputs[1].default_value = 1.0
         links.new(gate.outputs["Value"], pv.inputs["Emission Strength"])
     links.new(pv.outputs["Volume"], out.inputs["Volume"])
     obj.data.materials.append(mat)
@@ -292,9 +305,10 @@ def configure_render(args, scene):
     cy.seed = args.seed
     cy.use_adaptive_sampling = False
     cy.use_denoising = False
-    cy.max_bounces = 0
+    bounces = 64 if args.scattering == "multiple" else 0  # 64: converged for clouds of albedo <= 0.95
+    cy.max_bounces = bounces
     cy.diffuse_bounces = cy.glossy_bounces = cy.transmission_bounces = 0
-    cy.volume_bounces = 0      # single scattering
+    cy.volume_bounces = bounces  # 0: single scattering
     # Cycles wraps a volume object in a boundary mesh; every crossing of it by a
     # shadow ray counts as a transparent bounce. 0 here blocks the sun's shadow
     # rays entirely (measured: no sun in-scatter at all), so allow the maximum.

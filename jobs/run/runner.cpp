@@ -163,15 +163,16 @@ std::string residualCausesLine(const ResidualCauses& c) {
 }
 
 // render.scattering: the orders of scattering the job models (none: single
-// scattering). "auto" estimates the share of multiply scattered light on a
-// grid 4x coarser with 16 directions and a loose tail, and models it when that
-// share exceeds render.accuracy: leaving it out would change what the medium
-// sends out by more than the render may be off. Logged and in report.json.
+// scattering). "auto" estimates them on a grid 4x coarser (2x below 64 voxels
+// a side) with 16 directions and a loose tail, renders the job's cameras (at
+// most 64 pixels a side) with and without them, and models them when the
+// renders differ by more than render.accuracy (relative RMS, the budget the
+// render's other settings meet). Logged and in report.json.
 std::optional<ScatteringOrderSettings> scatteringFor(const JobSpec& spec, const vk::Context& ctx, const Medium& medium,
                                                      const EnvironmentMap& env,
                                                      const std::vector<volstyle::DirectionalLight>& lights,
                                                      const MarchSettings& march, int lightDirections,
-                                                     nlohmann::json& report) {
+                                                     const std::vector<Camera>& cameras, nlohmann::json& report) {
   const glm::ivec3 dims = medium.grid.dims();
   const int side = std::min({dims.x, dims.y, dims.z});
   ScatteringOrderSettings settings;
@@ -184,16 +185,23 @@ std::optional<ScatteringOrderSettings> scatteringFor(const JobSpec& spec, const 
     estimate.directions = 16;
     estimate.tolerance = 0.05;
     estimate.coarsening = side >= 64 ? 4 : side >= 32 ? 2 : 1;
-    const ScatteringOrders o = multipleScattering(
-        ctx, medium, env, sampleLightDirections(env, lights, std::min(lightDirections, 64), kJobLightSeed), march, estimate);
-    multiple = o.multipleShare > spec.render.accuracy;
-    const std::string why =
-        fmt::format("multiple scattering is an estimated {:.2g}% of the light the medium sends out ({} orders on a grid "
-                    "{}x coarser, {:.1f} s), {} render.accuracy {:.2g}%",
-                    100.0 * o.multipleShare, o.orders, estimate.coarsening, o.seconds,
-                    multiple ? "above" : "within", 100.0 * spec.render.accuracy);
+    const ScatteringEstimate e = estimateMultipleScattering(
+        ctx, medium, env, sampleLightDirections(env, lights, std::min(lightDirections, 64), kJobLightSeed), march,
+        estimate, cameras);
+    const ScatteringOrders& o = e.orders;
+    multiple = e.renderChange > spec.render.accuracy;
+    const std::string why = fmt::format(
+        "leaving multiple scattering out would change the views' renders by an estimated {:.2g}% (relative RMS; it is "
+        "{:.2g}% of the light the medium sends out; {} orders {}, {:.1f} s), {} render.accuracy {:.2g}%",
+        100.0 * e.renderChange, 100.0 * o.multipleShare, o.orders,
+        estimate.coarsening > 1 ? fmt::format("on a grid {}x coarser", estimate.coarsening) : "on the input grid",
+        o.seconds,
+        multiple ? "above" : "within", 100.0 * spec.render.accuracy);
     spdlog::info("job {}: auto: scattering = {}: {}", spec.jobId, multiple ? "multiple" : "single", why);
-    r["estimate"] = {{"multiple_share", o.multipleShare}, {"orders", o.orders}, {"seconds", o.seconds}};
+    r["estimate"] = {{"render_change", e.renderChange},
+                     {"multiple_share", o.multipleShare},
+                     {"orders", o.orders},
+                     {"seconds", o.seconds}};
     r["reason"] = why;
   }
   r["chosen"] = multiple ? "multiple" : "single";
@@ -385,7 +393,8 @@ void renderPhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan,
   const std::vector<LightDirection> lightSamples = sampleLightDirections(env, lights, lightDirections, kJobLightSeed);
   scene.computeInscatter(lightSamples, march, viewCams);
   run.phases.mark("in-scatter");
-  if (const auto orderSettings = scatteringFor(spec, ctx, medium, env, lights, march, lightDirections, report)) {
+  if (const auto orderSettings =
+          scatteringFor(spec, ctx, medium, env, lights, march, lightDirections, viewCams, report)) {
     progress.update(0.08, "multiple scattering");
     ScatteringOrders orders = multipleScattering(ctx, medium, env, lightSamples, march, *orderSettings);
     reportOrders(spec, orders, report);
@@ -483,7 +492,7 @@ void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan
   // (one in-scatter field fewer); a coarser solve grid renders them on the
   // input grid after moving the result there.
   if (solveFactor == 1) ss.alsoRender = ring.cameras;
-  ss.multipleScattering = scatteringFor(spec, ctx, solveMedium, env, lights, march, lightDirections, report);
+  ss.multipleScattering = scatteringFor(spec, ctx, solveMedium, env, lights, march, lightDirections, viewCams, report);
   std::vector<ScatteringPass> passes;
   StylizeResult res = stylizeWithMultipleScattering(ctx, solveMedium, env, lights, targets, ss, {}, &passes);
   run.phases.nest("stylize", res.phases);

@@ -6,6 +6,7 @@
 // in-scatter field per viewer). Prints per-call means; ratios are what to read.
 #include "linalg/device_vectors.hpp"
 #include "operators/device_scene.hpp"
+#include "operators/multiple_scattering.hpp"
 #include "operators/ray_operator.hpp"
 #include "solve/device_space.hpp"
 #include "vk/buffer.hpp"
@@ -62,6 +63,8 @@ int main(int argc, char** argv) {
   app.add_option("--anisotropy", anisotropy, "g of the phase section (0: skip it)")->capture_default_str();
   app.add_option("--novel", novel, "novel cameras that share the phase section's in-scatter pass with the views")
       ->capture_default_str();
+  bool scatteringOrders = true;
+  app.add_option("--orders", scatteringOrders, "time the orders of scattering (multiple scattering)")->capture_default_str();
   bool operatorsOnly = false;
   app.add_flag("--operators-only", operatorsOnly, "W, Wt and render only (skip the vector-op, dot and Laplacian timings)");
   CLI11_PARSE(app, argc, argv);
@@ -194,6 +197,25 @@ int main(int argc, char** argv) {
                              "gathered Wt {})\n",
                              anisotropy, tw[1], twt[1], tw[1] / tw[0], twt[1] / twt[0], anisoOp.texelLoads(),
                              anisoOp.gathersAdjoint(lin));
+  }
+
+  // Multiple scattering: the orders on a grid 2x coarser (what a job uses on
+  // grids of >= 32 voxels a side), 32 directions per order, against the
+  // single-scattering in-scatter of the same lights on the full grid.
+  if (scatteringOrders) {
+    ScatteringOrderSettings os;
+    os.coarsening = 2;
+    os.tolerance = 0.0025;  // a job's: render.accuracy 0.01 / 4
+    Medium mc = m;
+    mc.setConstantAlbedo(glm::vec3(0.85f));
+    const double tSingle = meanSeconds(1, [&] { scene.computeInscatter(dirs, march); });
+    ScatteringOrders o;
+    o = multipleScattering(ctx, mc, env, dirs, march, os);
+    std::cout << fmt::format("orders of scattering (albedo 0.85, 2x coarser, {} directions): {:.4f} s for {} orders, "
+                             "{:.4f} s per order beyond the first; single-scattering in-scatter {:.4f} s (orders/single "
+                             "{:.2f}); {}\n",
+                             os.directions, o.seconds, o.orders, o.seconds / std::max(1, o.orders - 1), tSingle,
+                             o.seconds / tSingle, describe(o));
   }
 
   if (operatorsOnly) return 0;

@@ -309,6 +309,53 @@ TEST(EndToEnd, AGroundTruthStartStaysAtTheTruthWithAutoOn) {
   EXPECT_GT(fixedChange, 2 * accuracy) << "without a model error to stop at, the solve fits the settings' difference";
 }
 
+// render.scattering "auto" models what the scene shows: the demo cloud
+// (albedo 0.85) gets multiple scattering, the same volume as a thin dark smoke
+// (density scale 0.05, albedo 0.2) keeps single scattering, each with its
+// reason in the log and report.json; "multiple" doubles the cloud's own light.
+TEST(EndToEnd, AutoScatteringModelsWhatTheSceneShows) {
+  fs::path base = freshDir("scattering");
+  ASSERT_EQ(run("demo --job " + (kRepo / "jobs/examples/render_cloud.json").string() + " --base " + base.string() +
+                " --resolution 24 >/dev/null"),
+            0);
+  auto renderJob = [&](const std::string& id, const std::string& scattering, double densityScale, double albedo) {
+    nlohmann::json j = readJson(kRepo / "jobs/examples/render_cloud.json");
+    j["job_id"] = id;
+    j["volume"]["density_scale"] = densityScale;
+    j["medium"] = {{"albedo", {albedo, albedo, albedo}}};
+    j["render"] = {{"scattering", scattering}};
+    j["views"][0]["camera"]["resolution"] = {32, 32};
+    j["outputs"] = {{"directory", "out/" + id}, {"renders", {"targets"}}};
+    std::ofstream(base / (id + ".json")) << j.dump(2);
+    EXPECT_EQ(run("run " + (base / (id + ".json")).string() + " --base " + base.string() + " >/dev/null 2>&1"), 0);
+    return readJson(base / "out" / id / "report.json")["scattering"];
+  };
+  const nlohmann::json cloud = renderJob("cloud_auto", "auto", 1.0, 0.85);
+  const nlohmann::json thin = renderJob("thin_auto", "auto", 0.05, 0.2);
+  std::cout << "[ SCATTER  ] cloud: " << cloud["chosen"] << " (" << cloud["reason"] << ")\n[ SCATTER  ] thin smoke: "
+            << thin["chosen"] << " (" << thin["reason"] << ")\n";
+  EXPECT_EQ(cloud["chosen"], "multiple");
+  EXPECT_GT(cloud["orders"].get<int>(), 2);
+  EXPECT_EQ(thin["chosen"], "single");
+  EXPECT_LE(thin["estimate"]["render_change"].get<double>(), 0.01);
+  EXPECT_FALSE(thin.contains("orders"));
+
+  // The cloud's own light (the render minus the background it lets through).
+  auto ownLight = [&](const std::string& id) {
+    const volstyle::ImageRGBA img = volstyle::readImage(base / "out" / id / "views/front.exr");
+    const double bg[3] = {0.35, 0.45, 0.65};
+    double sum = 0;
+    for (size_t p = 0; p < img.rgba.size() / 4; ++p)
+      for (int c = 0; c < 3; ++c) sum += img.rgba[p * 4 + c] - (1.0 - img.rgba[p * 4 + 3]) * bg[c];
+    return sum;
+  };
+  renderJob("cloud_single", "single", 1.0, 0.85);
+  const double ratio = ownLight("cloud_auto") / ownLight("cloud_single");
+  std::cout << "[ SCATTER  ] cloud's own light, multiple / single: " << ratio << "\n";
+  EXPECT_GT(ratio, 1.5);
+  EXPECT_LT(ratio, 3.0);
+}
+
 // The engine-backed semantic checks of validate: image size vs camera
 // resolution, and a camera that faces away from the volume.
 TEST(EndToEnd, ValidateChecksImageSizesAndCamerasAgainstTheVolume) {
