@@ -199,23 +199,35 @@ int main(int argc, char** argv) {
                              anisoOp.gathersAdjoint(lin));
   }
 
-  // Multiple scattering: the orders on a grid 2x coarser (what a job uses on
-  // grids of >= 32 voxels a side), 32 directions per order, against the
-  // single-scattering in-scatter of the same lights on the full grid.
+  // Multiple scattering: the orders on grids 2x and 4x coarser (a job uses 2x
+  // on grids of >= 32 voxels a side), 32 and 16 directions per order, against
+  // the single-scattering in-scatter of the same lights on the full grid, and
+  // how far each cheaper field lies from the 2x / 32-direction one (relative
+  // RMS over the medium's slots, RGB): the speed/accuracy trade of the orders.
   if (scatteringOrders) {
-    ScatteringOrderSettings os;
-    os.coarsening = 2;
-    os.tolerance = 0.0025;  // a job's: render.accuracy 0.01 / 4
     Medium mc = m;
     mc.setConstantAlbedo(glm::vec3(0.85f));
     const double tSingle = meanSeconds(1, [&] { scene.computeInscatter(dirs, march); });
-    ScatteringOrders o;
-    o = multipleScattering(ctx, mc, env, dirs, march, os);
-    std::cout << fmt::format("orders of scattering (albedo 0.85, 2x coarser, {} directions): {:.4f} s for {} orders, "
-                             "{:.4f} s per order beyond the first; single-scattering in-scatter {:.4f} s (orders/single "
-                             "{:.2f}); {}\n",
-                             os.directions, o.seconds, o.orders, o.seconds / std::max(1, o.orders - 1), tSingle,
-                             o.seconds / tSingle, describe(o));
+    std::vector<double> reference;
+    for (auto [factor, directions] : {std::pair{2, 32}, std::pair{2, 16}, std::pair{4, 32}, std::pair{4, 16}}) {
+      ScatteringOrderSettings os;
+      os.coarsening = factor;
+      os.directions = directions;
+      os.tolerance = 0.0025;  // a job's: render.accuracy 0.01 / 4
+      const ScatteringOrders o = multipleScattering(ctx, mc, env, dirs, march, os);
+      if (reference.empty()) reference = o.beyondSingle;
+      double d2 = 0, n2 = 0;
+      for (size_t i = 0; i < reference.size(); ++i) {
+        d2 += (o.beyondSingle[i] - reference[i]) * (o.beyondSingle[i] - reference[i]);
+        n2 += reference[i] * reference[i];
+      }
+      std::cout << fmt::format("orders of scattering, albedo 0.85, {}x coarser, {:2} directions: {:7.3f} s for {} orders "
+                               "({:.3f} s per order beyond the first), {:.2f}x the single in-scatter ({:.3f} s); "
+                               "vs 2x/32: {:.3g}; share {:.1f}%\n",
+                               factor, directions, o.seconds, o.orders, o.seconds / std::max(1, o.orders - 1),
+                               o.seconds / tSingle, tSingle, std::sqrt(d2 / std::max(n2, 1e-300)),
+                               100.0 * o.multipleShare);
+    }
   }
 
   if (operatorsOnly) return 0;
