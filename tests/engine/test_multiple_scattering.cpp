@@ -3,6 +3,7 @@
 // the orders fall off slowest), the device against the CPU twin, and the
 // fall-off with absorption.
 #include "device_fixture.hpp"
+#include "dot_product_check.hpp"
 
 #include "operators/cpu_twin.hpp"
 #include "operators/device_scene.hpp"
@@ -123,6 +124,27 @@ TEST_F(DeviceTest, AbsorptionShortensTheOrdersOfScattering) {
   }
   EXPECT_LT(orders[0], orders[1]);
   EXPECT_LT(share[0], share[1]);
+}
+
+// W and Wᵀ with the orders of scattering in the in-scatter field (fixed):
+// exact transposes on the twin and the device, the device's those of the twin.
+TEST_F(DeviceTest, AdjointStaysExactTransposeWithMultipleScattering) {
+  DotProductScene s = standardDotProductScene();
+  ScatteringOrderSettings os;
+  os.directions = 16;
+  const ScatteringOrders o =
+      multipleScattering(context(), s.medium, s.environment,
+                         sampleLightDirections(s.environment, {}, s.lightDirections, 2), {.stepsPerVoxel = 1.5}, os);
+  s.multipleScattering.assign(o.beyondSingle.begin(), o.beyondSingle.end());
+  std::cout << describe(o) << "\n";
+  ASSERT_GT(o.multipleShare, 0.05);
+  for (Linearisation lin : {Linearisation::Albedo, Linearisation::Joint}) {
+    const DotProductErrors e = checkDotProduct(s, {.stepsPerVoxel = 1.5}, lin);
+    EXPECT_LE(e.twin, 1e-12);
+    EXPECT_LE(e.device, 1e-5);
+    EXPECT_LE(e.wDeviceVsTwin, 1e-4);
+    EXPECT_LE(e.wtDeviceVsTwin, 1e-4);
+  }
 }
 
 }  // namespace
