@@ -300,10 +300,10 @@ std::vector<float> DeviceScene::gatherScattered(const std::vector<LightDirection
   return values;
 }
 
-void DeviceScene::setMultipleScattering(std::vector<float> beyondSingle) {
+void DeviceScene::setMultipleScattering(const std::vector<double>& beyondSingle) {
   if (beyondSingle.size() != grid_.slotCount() * 3)
-    throw std::logic_error("DeviceScene::setMultipleScattering: 3 floats per slot");
-  beyondSingle_ = std::move(beyondSingle);
+    throw std::logic_error("DeviceScene::setMultipleScattering: 3 values per slot");
+  beyondSingle_.assign(beyondSingle.begin(), beyondSingle.end());
   addToInscatter(beyondSingle_);
 }
 

@@ -35,13 +35,11 @@ std::vector<LightDirection> sphereDirections(int n, uint64_t seed) {
 }
 
 namespace {
-double luminance(double r, double g, double b) { return 0.2126 * r + 0.7152 * g + 0.0722 * b; }
-
 // What a render sees of a radiance the medium sends out: Σ_slots σt · luminance.
 double sentOut(const Medium& m, const std::vector<double>& j) {
   double s = 0.0;
   for (uint32_t i = 0; i < m.grid.slotCount(); ++i)
-    s += double(m.sigmaT.at(i)) * luminance(j[size_t(i) * 3], j[size_t(i) * 3 + 1], j[size_t(i) * 3 + 2]);
+    s += double(m.sigmaT.at(i)) * luminance({j[size_t(i) * 3], j[size_t(i) * 3 + 1], j[size_t(i) * 3 + 2]});
   return s;
 }
 
@@ -163,7 +161,7 @@ ScatteringEstimate estimateMultipleScattering(const vk::Context& ctx, const Medi
       return v;
     };
     const std::vector<double> single = rgb();
-    os.scene->setMultipleScattering(toFloat(e.orders.beyondSingle));
+    os.scene->setMultipleScattering(e.orders.beyondSingle);
     const std::vector<double> all = rgb();
     double d2 = 0.0, n2 = 0.0;
     for (size_t i = 0; i < all.size(); ++i) {

@@ -27,14 +27,14 @@ glm::dmat3 rotateZ(double degrees) {
   return glm::dmat3(glm::dvec3(c, s, 0), glm::dvec3(-s, c, 0), glm::dvec3(0, 0, 1));
 }
 
-double luminance(glm::dvec3 c) { return 0.2126 * c.r + 0.7152 * c.g + 0.0722 * c.b; }
-
 glm::dvec3 mapDirection(double s, double t) {
   double phi = (0.5 - s) * 2.0 * kPi;  // inverse of s = 0.5 - atan2(y, x) / 2pi
   double theta = t * kPi;
   return {std::sin(theta) * std::cos(phi), std::sin(theta) * std::sin(phi), std::cos(theta)};
 }
 }  // namespace
+
+double luminance(glm::dvec3 c) { return 0.2126 * c.r + 0.7152 * c.g + 0.0722 * c.b; }
 
 UpAxis parseUpAxis(const std::string& s) {
   if (s == "y" || s == "Y") return UpAxis::Y;

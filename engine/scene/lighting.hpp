@@ -62,6 +62,9 @@ class EnvironmentMap {
   glm::dmat3 mapFromWorld_{1.0};
 };
 
+// Rec.709 luminance of scene-linear RGB (the weights every luminance here uses).
+double luminance(glm::dvec3 rgb);
+
 struct DirectionalLight {
   glm::dvec3 towardLight;  // world direction from the volume toward the light
   glm::dvec3 irradiance;   // RGB irradiance on a surface facing the light

@@ -20,8 +20,6 @@ constexpr float kUnbounded = 3.0e38f;  // "no upper bound" in float bound vector
 // The diagonal of L L for the 6-neighbour Laplacian stencil (deg^2 + deg).
 constexpr double kLaplacianDiagonal = 42.0;
 
-double luminance(glm::dvec3 c) { return 0.2126 * c.r + 0.7152 * c.g + 0.0722 * c.b; }
-
 }  // namespace
 
 // DESIGN.md: "unknowns restricted to voxels that matter".
@@ -435,15 +433,16 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
 
   DeviceScene scene(ctx, medium, env, settings.march.storage);  // fp16 fields as decided (storage_decision.hpp)
   auto t0 = std::chrono::steady_clock::now();
-  scene.computeInscatter(sampleLightDirections(env, lights, settings.lightDirections, settings.lightSeed), settings.march,
-                         viewers);
+  // One set of light samples for the in-scatter, its orders and (extinction) its recomputation.
+  const std::vector<LightDirection> lightSamples =
+      sampleLightDirections(env, lights, settings.lightDirections, settings.lightSeed);
+  scene.computeInscatter(lightSamples, settings.march, viewers);
   if (settings.multipleScattering) {
     if (lin == Linearisation::Extinction)
       throw SettingError("multiple scattering is not modelled for extinction solves (the orders depend on σt)");
     ScatteringOrders orders =
-        multipleScattering(ctx, medium, env, sampleLightDirections(env, lights, settings.lightDirections, settings.lightSeed),
-                           settings.march, *settings.multipleScattering);
-    scene.setMultipleScattering(std::vector<float>(orders.beyondSingle.begin(), orders.beyondSingle.end()));
+        multipleScattering(ctx, medium, env, lightSamples, settings.march, *settings.multipleScattering);
+    scene.setMultipleScattering(orders.beyondSingle);
     orders.beyondSingle.clear();
     result.scattering = std::move(orders);
   }
@@ -821,8 +820,7 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   // only, so it is recomputed (same light directions) only when σt changed.
   if (lin == Linearisation::Extinction) {
     scene.uploadSigmaT(out.sigmaT);
-    scene.computeInscatter(sampleLightDirections(env, lights, settings.lightDirections, settings.lightSeed),
-                           settings.march, viewers);
+    scene.computeInscatter(lightSamples, settings.march, viewers);
   } else {
     scene.uploadEmission(out.emission);
     scene.uploadAlbedo(out.albedo);
@@ -858,7 +856,7 @@ std::vector<ImageRGBA> renderViews(const vk::Context& ctx, const Medium& medium,
   scene.computeInscatter(samples, march, first);
   if (multiple) {
     const ScatteringOrders orders = multipleScattering(ctx, medium, env, samples, march, *multiple);
-    scene.setMultipleScattering(std::vector<float>(orders.beyondSingle.begin(), orders.beyondSingle.end()));
+    scene.setMultipleScattering(orders.beyondSingle);
   }
   return renderViews(scene, cameras, march);
 }

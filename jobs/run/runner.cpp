@@ -398,7 +398,7 @@ void renderPhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan,
     progress.update(0.08, "multiple scattering");
     ScatteringOrders orders = multipleScattering(ctx, medium, env, lightSamples, march, *orderSettings);
     reportOrders(spec, orders, report);
-    scene.setMultipleScattering(std::vector<float>(orders.beyondSingle.begin(), orders.beyondSingle.end()));
+    scene.setMultipleScattering(orders.beyondSingle);
     run.phases.mark("multiple scattering");
   }
   auto renderEach = [&](const std::vector<Camera>& cams, double from, double to, const std::string& what) {

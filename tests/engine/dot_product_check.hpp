@@ -32,7 +32,7 @@ struct DotProductScene {
   EnvironmentMap environment;
   std::vector<Camera> views;
   int lightDirections = 16;
-  std::vector<float> multipleScattering;  // orders beyond the first, added to the in-scatter (empty: none)
+  std::vector<double> multipleScattering;  // orders beyond the first, added to the in-scatter (empty: none)
 };
 DotProductScene standardDotProductScene();
 

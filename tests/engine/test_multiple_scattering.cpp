@@ -66,7 +66,7 @@ TEST_F(DeviceTest, NonAbsorbingMediumInUniformLightKeepsItsLight) {
   EXPECT_LE(worst, 3 * orders.tailEstimate + 1e-4);
 
   // Rendered: (1 − T) L from the medium plus T L from behind it.
-  scene.setMultipleScattering(std::vector<float>(orders.beyondSingle.begin(), orders.beyondSingle.end()));
+  scene.setMultipleScattering(orders.beyondSingle);
   const std::vector<Camera> cam = {Camera::lookAt({0.3, 0.2, 3.0}, {0, 0, 0}, {0, 1, 0}, 30.0, 16, 16)};
   RayOperator op(scene, cam, march);
   vk::DeviceBuffer px(context(), op.residualSize() * 4, "px");
@@ -135,7 +135,7 @@ TEST_F(DeviceTest, AdjointStaysExactTransposeWithMultipleScattering) {
   const ScatteringOrders o =
       multipleScattering(context(), s.medium, s.environment,
                          sampleLightDirections(s.environment, {}, s.lightDirections, 2), {.stepsPerVoxel = 1.5}, os);
-  s.multipleScattering.assign(o.beyondSingle.begin(), o.beyondSingle.end());
+  s.multipleScattering = o.beyondSingle;
   std::cout << describe(o) << "\n";
   ASSERT_GT(o.multipleShare, 0.05);
   for (Linearisation lin : {Linearisation::Albedo, Linearisation::Joint}) {
