@@ -340,14 +340,18 @@ TEST(EndToEnd, AutoScatteringModelsWhatTheSceneShows) {
   EXPECT_LE(thin["estimate"]["render_change"].get<double>(), 0.01);
   EXPECT_FALSE(thin.contains("orders"));
 
-  // The cloud's own light (the render minus the background it lets through).
+  // The cloud's own light (the render minus the background it lets through),
+  // mean RGB over the view and summed.
   auto ownLight = [&](const std::string& id) {
     const volstyle::ImageRGBA img = volstyle::readImage(base / "out" / id / "views/front.exr");
     const double bg[3] = {0.35, 0.45, 0.65};
-    double sum = 0;
-    for (size_t p = 0; p < img.rgba.size() / 4; ++p)
-      for (int c = 0; c < 3; ++c) sum += img.rgba[p * 4 + c] - (1.0 - img.rgba[p * 4 + 3]) * bg[c];
-    return sum;
+    const size_t n = img.rgba.size() / 4;
+    double mean[3] = {0, 0, 0};
+    for (size_t p = 0; p < n; ++p)
+      for (int c = 0; c < 3; ++c) mean[c] += (img.rgba[p * 4 + c] - (1.0 - img.rgba[p * 4 + 3]) * bg[c]) / double(n);
+    std::printf("[ SCATTER  ] %s: the cloud's own light, mean RGB %.4f %.4f %.4f\n", id.c_str(), mean[0], mean[1],
+                mean[2]);
+    return mean[0] + mean[1] + mean[2];
   };
   renderJob("cloud_single", "single", 1.0, 0.85);
   const double ratio = ownLight("cloud_auto") / ownLight("cloud_single");
