@@ -303,8 +303,13 @@ std::vector<float> DeviceScene::gatherScattered(const std::vector<LightDirection
 void DeviceScene::setMultipleScattering(const std::vector<double>& beyondSingle) {
   if (beyondSingle.size() != grid_.slotCount() * 3)
     throw std::logic_error("DeviceScene::setMultipleScattering: 3 values per slot");
+  // Replaces the orders set before (a later pass of a solve sets its own):
+  // the field gains the difference, so the single-scattering part is kept.
+  std::vector<float> change(beyondSingle.size());
+  for (size_t i = 0; i < change.size(); ++i)
+    change[i] = float(beyondSingle[i] - (beyondSingle_.empty() ? 0.0 : double(beyondSingle_[i])));
   beyondSingle_.assign(beyondSingle.begin(), beyondSingle.end());
-  addToInscatter(beyondSingle_);
+  addToInscatter(change);
 }
 
 void DeviceScene::addToInscatter(const std::vector<float>& add) {

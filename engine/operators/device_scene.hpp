@@ -53,7 +53,8 @@ class DeviceScene {
                                      const MarchSettings& settings);
   // The orders of scattering beyond the first (3 floats per slot, view-
   // independent): added to every in-scatter field now and by every later
-  // computeInscatter. uploadSigmaT drops them (they depend on the extinction).
+  // computeInscatter, replacing those set before. uploadSigmaT drops them
+  // (they depend on the extinction).
   void setMultipleScattering(const std::vector<double>& beyondSingle);  // ScatteringOrders::beyondSingle
   // Lscat as the march reads it (widened from halves when stored as fp16): every
   // field, viewer after viewer (slotCount * 3 floats each).

@@ -134,6 +134,19 @@ ScatteringOrders multipleScattering(const vk::Context& ctx, const Medium& medium
   return out;
 }
 
+double multipleScatteringBound(const Medium& medium) {
+  double albedoMax = 0.0, sigmaMax = 0.0;
+  for (float a : medium.albedo.values) albedoMax = std::max(albedoMax, double(a));
+  for (float s : medium.sigmaT.values) sigmaMax = std::max(sigmaMax, double(s));
+  if (albedoMax <= 0.0 || sigmaMax <= 0.0) return 0.0;
+  // The longest straight path through the grid box, in world units.
+  const glm::dmat4 m = medium.grid.worldFromGrid();
+  const glm::dvec3 d = glm::dvec3(medium.grid.dims());
+  const double diagonal = glm::length(glm::dvec3(m * glm::dvec4(d, 0.0)));
+  const double q = albedoMax * (1.0 - std::exp(-sigmaMax * diagonal));
+  return q < 1.0 ? q / (1.0 - q) : std::numeric_limits<double>::infinity();
+}
+
 ScatteringEstimate estimateMultipleScattering(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
                                               const std::vector<LightDirection>& lights, const MarchSettings& march,
                                               const ScatteringOrderSettings& settings,

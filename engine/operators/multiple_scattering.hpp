@@ -71,6 +71,14 @@ ScatteringOrders multipleScattering(const vk::Context& ctx, const Medium& medium
                                     const std::vector<LightDirection>& lights, const MarchSettings& march,
                                     const ScatteringOrderSettings& settings);
 
+// A bound, before any transport, on what the orders beyond single scattering
+// add, relative to the light the medium emits and scatters once: a scattered
+// or emitted photon scatters (again) with probability q <= max albedo x (1 -
+// exp(-max sigma_t x the grid box's diagonal)), so the rest carries at most
+// q / (1 - q) of that energy. 0 without albedo; render.scattering "auto" needs
+// no estimate when it is within render.accuracy (a thin or absorbing medium).
+double multipleScatteringBound(const Medium& medium);
+
 // What leaving the orders out would do to a render, for render.scattering
 // "auto": the orders on the coarse grid of `settings`, and the relative RMS
 // (RGB) by which renders of `cameras` (rendered at most 64 pixels a side, same

@@ -506,20 +506,26 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   // extinction solves change it, so there it is left unknown (infinite).
   double maxOpticalDepth = lin == Linearisation::Extinction ? std::numeric_limits<double>::infinity() : 0.0;
   double startRenderNorm2 = 0.0;  // ‖D R‖² over RGB, R the start's render (emission, albedo): the model error's scale
-  if (lin != Linearisation::Extinction) {
-    auto a0v = space.unknownFrom(a0);
+  // Emission, albedo: o = target − R + W a_start, R the render of the scene as
+  // it holds the start (a later pass of a multiple-scattering solve starts elsewhere).
+  auto observeFrom = [&](const std::vector<float>& start) {
+    auto a0v = space.unknownFrom(start);
     auto wa0 = space.residual();
     space.applyW(a0v, wa0);
     vk::DeviceBuffer renderBuf(ctx, nRes * 4, "current render");
     op.render(renderBuf);
     auto R = renderBuf.view<const float>();
     auto W0 = space.download(wa0);
+    startRenderNorm2 = 0.0;
     for (size_t k = 0; k < nRes; ++k)
       if (k % kPixelComponents != 3) {
         obs[k] = target[k] - R[k] + W0[k];
         startRenderNorm2 += double(weight[k]) * R[k] * R[k];  // weights are final here (only extinction masks later)
       } else if (R[k] > 0.0f) maxOpticalDepth = std::max(maxOpticalDepth, -std::log(double(R[k])));  // alpha holds T
       else maxOpticalDepth = std::numeric_limits<double>::infinity();
+  };
+  if (lin != Linearisation::Extinction) {
+    observeFrom(a0);
     auto matters = voxelsThatMatter(medium, settings.march.basis);
     for (int b = 0; b < unknownBlocks(lin); ++b)
       for (size_t s = 0; s < slots; ++s)
@@ -721,18 +727,101 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
     }
   }
   phases.mark("preconditioner and stop levels");
-  switch (settings.method) {
-    case SolveMethod::Bounded: result.report = solve::solveBounded(space, problem, a, ss); break;
-    case SolveMethod::Cgls: result.report = solve::solveCgls(space, problem, a, ss); break;
-    case SolveMethod::CglsClamp: result.report = solve::solveCglsClampingEachStep(space, problem, a, ss); break;
+
+  // Σ D² (render − target)² and Σ D² target² of each target view: the views'
+  // and the whole's relative residuals, and the reach report's total, from one pass.
+  struct Sums {
+    double residual2 = 0.0, target2 = 0.0;
+  };
+  auto viewSums = [&](const std::vector<ImageRGBA>& imgs) {
+    std::vector<Sums> out(targets.size());
+    for (size_t v = 0; v < targets.size(); ++v)
+      for (size_t p = 0; p < cams[v].pixelCount(); ++p)
+        for (int c = 0; c < 3; ++c) {
+          size_t k = (op.pixelOffset(v) + p) * kPixelComponents + c;
+          double d = imgs[v].rgba[p * 4 + c] - target[k];
+          out[v].residual2 += weight[k] * d * d;
+          out[v].target2 += weight[k] * double(target[k]) * target[k];
+        }
+    return out;
+  };
+  auto relative = [](double residual2, double target2) { return std::sqrt(residual2 / std::max(target2, 1e-300)); };
+  auto targetResidual = [&](const std::vector<Sums>& sums) {
+    Sums all;
+    for (const Sums& s : sums) all.residual2 += s.residual2, all.target2 += s.target2;
+    return relative(all.residual2, all.target2);
+  };
+  // The solved unknowns written into a medium's emission and/or albedo.
+  auto placeSolution = [&](Medium& m, const std::vector<float>& sol) {
+    if (lin == Linearisation::Emission || lin == Linearisation::Joint)
+      std::copy(sol.begin(), sol.begin() + slots * 3, m.emission.values.begin());
+    if (lin == Linearisation::Albedo) std::copy(sol.begin(), sol.end(), m.albedo.values.begin());
+    if (lin == Linearisation::Joint) std::copy(sol.begin() + slots * 3, sol.end(), m.albedo.values.begin());
+  };
+  auto runSolve = [&] {
+    switch (settings.method) {
+      case SolveMethod::Bounded: result.report = solve::solveBounded(space, problem, a, ss); break;
+      case SolveMethod::Cgls: result.report = solve::solveCgls(space, problem, a, ss); break;
+      case SolveMethod::CglsClamp: result.report = solve::solveCglsClampingEachStep(space, problem, a, ss); break;
+    }
+    if (settings.method == SolveMethod::Cgls) space.project(a);  // unconstrained-then-clamp: outputs must obey the bounds
+  };
+  // With multiple scattering the scene moves on to later passes' media: the
+  // input is rendered now.
+  if (settings.multipleScattering) result.originalRenders = renderViews(scene, cams, settings.march);
+  std::vector<float> passA0 = a0;  // the start of the last pass (a0 until a second pass)
+  auto passStart = std::chrono::steady_clock::now();
+  runSolve();
+  // Multiple scattering: the answer with its own orders; while they move its
+  // residual, solve again from a damped start (scattering_passes.hpp), in the
+  // same scene, operator and preconditioner.
+  if (settings.multipleScattering) {
+    Medium start = medium;
+    for (int pass = 1;; ++pass) {
+      Medium answer = medium;
+      placeSolution(answer, space.download(a));
+      scene.uploadEmission(answer.emission);
+      scene.uploadAlbedo(answer.albedo);
+      ScatteringPass record;
+      record.iterations = result.report.solution.iteration;
+      record.heldResidual = targetResidual(viewSums(renderViews(scene, cams, settings.march)));
+      const double heldShare = result.scattering->multipleShare;
+      ScatteringOrders own = multipleScattering(ctx, answer, env, lightSamples, settings.march, *settings.multipleScattering);
+      scene.setMultipleScattering(own.beyondSingle);
+      own.beyondSingle.clear();
+      result.scattering = std::move(own);
+      record.ownResidual = targetResidual(viewSums(renderViews(scene, cams, settings.march)));
+      const auto now = std::chrono::steady_clock::now();
+      record.seconds = std::chrono::duration<double>(now - passStart).count();
+      passStart = now;
+      result.scatteringPasses.push_back(record);
+      if (settings.onScatteringPass) settings.onScatteringPass(record);
+      if (settings.scatteringPasses.converged(record) || pass >= settings.scatteringPasses.maxPasses) break;
+      start = dampedStart(start, answer, heldShare);
+      ScatteringOrders held =
+          multipleScattering(ctx, start, env, lightSamples, settings.march, *settings.multipleScattering);
+      scene.setMultipleScattering(held.beyondSingle);
+      held.beyondSingle.clear();
+      result.scattering = std::move(held);
+      scene.uploadEmission(start.emission);
+      scene.uploadAlbedo(start.albedo);
+      if (lin == Linearisation::Emission || lin == Linearisation::Joint)
+        std::copy(start.emission.values.begin(), start.emission.values.end(), passA0.begin());
+      if (lin == Linearisation::Albedo) std::copy(start.albedo.values.begin(), start.albedo.values.end(), passA0.begin());
+      if (lin == Linearisation::Joint)
+        std::copy(start.albedo.values.begin(), start.albedo.values.end(), passA0.begin() + slots * 3);
+      observeFrom(passA0);
+      oV = space.residualFrom(obs);
+      a = space.unknownFrom(passA0);
+      runSolve();
+    }
   }
-  if (settings.method == SolveMethod::Cgls) space.project(a);  // unconstrained-then-clamp: outputs must obey the bounds
   phases.mark("solve");
   // The reachable interval of every pixel channel and each channel's
   // distance² beyond it (ReachReport): three W.
   std::vector<float> beyondReachSquared(nRes, 0.0f);
   if (lin != Linearisation::Extinction)
-    result.reach = measureReach(space, lin, freeMask, a0, slots, target, obs, weight, beyondReachSquared);
+    result.reach = measureReach(space, lin, freeMask, passA0, slots, target, obs, weight, beyondReachSquared);
   phases.mark("reach");
   if (lin != Linearisation::Extinction && settings.explainResidual != StylizeSettings::ExplainResidual::Never) {
     const bool reachedLevel = result.report.stopReason == solve::StopReason::Residual &&
@@ -782,37 +871,12 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   result.finalRelativeResidual = result.report.solution.residualNorm / dNorm;
 
   Medium& out = result.medium;
-  // Σ D² (render − target)² and Σ D² target² of each target view: the views'
-  // and the whole's relative residuals, and the reach report's total, from one pass.
-  struct Sums {
-    double residual2 = 0.0, target2 = 0.0;
-  };
-  auto viewSums = [&](const std::vector<ImageRGBA>& imgs) {
-    std::vector<Sums> out(targets.size());
-    for (size_t v = 0; v < targets.size(); ++v)
-      for (size_t p = 0; p < cams[v].pixelCount(); ++p)
-        for (int c = 0; c < 3; ++c) {
-          size_t k = (op.pixelOffset(v) + p) * kPixelComponents + c;
-          double d = imgs[v].rgba[p * 4 + c] - target[k];
-          out[v].residual2 += weight[k] * d * d;
-          out[v].target2 += weight[k] * double(target[k]) * target[k];
-        }
-    return out;
-  };
-  auto relative = [](double residual2, double target2) { return std::sqrt(residual2 / std::max(target2, 1e-300)); };
-  auto targetResidual = [&](const std::vector<Sums>& sums) {
-    Sums all;
-    for (const Sums& s : sums) all.residual2 += s.residual2, all.target2 += s.target2;
-    return relative(all.residual2, all.target2);
-  };
-  // `scene` still holds the input medium and its in-scatter field: render it as it is.
-  result.originalRenders = renderViews(scene, cams, settings.march);
+  // Single scattering: `scene` still holds the input medium and its in-scatter
+  // field: render it as it is.
+  if (!settings.multipleScattering) result.originalRenders = renderViews(scene, cams, settings.march);
   const std::vector<Sums> originalSums = viewSums(result.originalRenders);
   result.initialTargetResidual = targetResidual(originalSums);
-  if (lin == Linearisation::Emission || lin == Linearisation::Joint)
-    std::copy(sol.begin(), sol.begin() + slots * 3, out.emission.values.begin());
-  if (lin == Linearisation::Albedo) std::copy(sol.begin(), sol.end(), out.albedo.values.begin());
-  if (lin == Linearisation::Joint) std::copy(sol.begin() + slots * 3, sol.end(), out.albedo.values.begin());
+  placeSolution(out, sol);
   if (lin == Linearisation::Extinction)
     // The renderer holds one extinction; per-channel solutions are averaged (reported).
     for (size_t s = 0; s < slots; ++s) out.sigmaT.values[s] = (sol[s * 3] + sol[s * 3 + 1] + sol[s * 3 + 2]) / 3.0f;

@@ -13,6 +13,7 @@
 #include "solve/bounded_lsq.hpp"
 #include "stylize/failure_checks.hpp"
 #include "stylize/residual_causes.hpp"
+#include "stylize/scattering_passes.hpp"
 #include "vk/context.hpp"
 #include "volume/medium.hpp"
 
@@ -115,12 +116,14 @@ struct StylizeSettings {
   // an emission or albedo result needs no second one (StylizeResult::alsoRendered).
   std::vector<Camera> alsoRender;
   // Multiple scattering (operators/multiple_scattering.hpp): the orders beyond
-  // single scattering of `medium` as given, added to the in-scatter field and
-  // held fixed through the solve. They depend on the albedo and emission being
-  // solved, so stylizeWithMultipleScattering (scattering_passes.hpp) repeats
-  // the solve from its result until the field no longer moves the answer.
+  // single scattering of each pass's start, added to the in-scatter field and
+  // held fixed through that pass's solve. They depend on the albedo and
+  // emission being solved, so the solve is repeated from a damped start until
+  // the answer's own orders no longer move its residual (scattering_passes.hpp).
   // Not with extinction (the orders depend on σt).
   std::optional<ScatteringOrderSettings> multipleScattering;
+  ScatteringPassSettings scatteringPasses;
+  std::function<void(const ScatteringPass&)> onScatteringPass;  // after each pass, as it ends
   MarchSettings march;
   int lightDirections = 256;
   uint64_t lightSeed = kJobLightSeed;
@@ -195,9 +198,11 @@ struct StylizeResult {
   bool solutionDiscarded = false;
   std::vector<std::string> warnings;
   double inscatterSeconds = 0.0;
-  // The orders of scattering the solve held fixed (StylizeSettings::multipleScattering;
-  // beyondSingle emptied), absent with single scattering.
+  // The orders of scattering of the answer, which its renders and residuals
+  // include (StylizeSettings::multipleScattering; beyondSingle emptied),
+  // absent with single scattering; and the passes the solve took.
   std::optional<ScatteringOrders> scattering;
+  std::vector<ScatteringPass> scatteringPasses;
   // The fast Wᵀ's set-up (RayOperator::prepareAdjoint: every camera sample's
   // weight, once per extinction field); 0 where Wᵀ scatters.
   double adjointSetupSeconds = 0.0;

@@ -8,7 +8,6 @@
 #include "jobs/run/job_outputs.hpp"
 #include "operators/device_scene.hpp"
 #include "operators/storage_decision.hpp"
-#include "stylize/scattering_passes.hpp"
 #include "stylize/stylize.hpp"
 #include "vk/buffer.hpp"
 #include "vk/context.hpp"
@@ -163,7 +162,9 @@ std::string residualCausesLine(const ResidualCauses& c) {
 }
 
 // render.scattering: the orders of scattering the job models (none: single
-// scattering). "auto" estimates them on a grid 4x coarser (2x below 64 voxels
+// scattering). "auto" (the default) keeps single scattering for extinction
+// solves and where multipleScatteringBound is within render.accuracy;
+// otherwise it estimates the orders on a grid 4x coarser (2x below 64 voxels
 // a side) with 16 directions and a loose tail, renders the job's cameras (at
 // most 64 pixels a side) with and without them, and models them when the
 // renders differ by more than render.accuracy (relative RMS, the budget the
@@ -180,7 +181,22 @@ std::optional<ScatteringOrderSettings> scatteringFor(const JobSpec& spec, const 
   settings.coarsening = side >= 32 ? 2 : 1;       // >= 16 coarse voxels a side
   nlohmann::json r = {{"mode", toString(spec.render.scattering)}};
   bool multiple = spec.render.scattering == Scattering::Multiple;
-  if (spec.render.scattering == Scattering::Auto) {
+  const bool extinctionSolve = spec.task == Task::Stylize && spec.solve && spec.solve->unknowns == Unknowns::Extinction;
+  const double bound = multipleScatteringBound(medium);
+  auto chooseSingle = [&](const std::string& why) {
+    spdlog::info("job {}: auto: scattering = single: {}", spec.jobId, why);
+    r["reason"] = why;
+  };
+  if (spec.render.scattering == Scattering::Auto && extinctionSolve) {
+    chooseSingle("an extinction solve models single scattering (the orders depend on the extinction it solves for)");
+  } else if (spec.render.scattering == Scattering::Auto && bound <= spec.render.accuracy) {
+    r["estimate"] = {{"bound", bound}};
+    chooseSingle(fmt::format(
+        "the orders beyond single scattering add at most {:.2g}% of the light the medium emits and scatters once "
+        "(max albedo x (1 - exp(-max extinction x the box diagonal)) = q, bound q / (1 - q)), within render.accuracy "
+        "{:.2g}%",
+        100.0 * bound, 100.0 * spec.render.accuracy));
+  } else if (spec.render.scattering == Scattering::Auto) {
     ScatteringOrderSettings estimate = settings;
     estimate.directions = 16;
     estimate.tolerance = 0.05;
@@ -198,7 +214,8 @@ std::optional<ScatteringOrderSettings> scatteringFor(const JobSpec& spec, const 
         o.seconds,
         multiple ? "above" : "within", 100.0 * spec.render.accuracy);
     spdlog::info("job {}: auto: scattering = {}: {}", spec.jobId, multiple ? "multiple" : "single", why);
-    r["estimate"] = {{"render_change", e.renderChange},
+    r["estimate"] = {{"bound", bound},
+                     {"render_change", e.renderChange},
                      {"multiple_share", o.multipleShare},
                      {"orders", o.orders},
                      {"seconds", o.seconds}};
@@ -458,13 +475,18 @@ void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan
   nlohmann::json log = nlohmann::json::array();
   std::vector<report::ConvergencePoint> convergence;
   Clock::time_point solveStarted{};
+  // Multiple scattering solves in passes (StylizeSettings::scatteringPasses):
+  // the log, the plot and the progress count iterations across them.
+  int passesDone = 0, iterationsBefore = 0;
   ss.onIteration = [&](const solve::IterationRecord& r) {
     if (stop.load()) throw StopRequested();
-    if (r.iteration == 0) solveStarted = Clock::now();
-    const double elapsed = r.iteration == 0 ? 0.0 : secondsSince(solveStarted);
+    if (r.iteration == 0 && passesDone == 0) solveStarted = Clock::now();
+    const double elapsed = r.iteration == 0 && passesDone == 0 ? 0.0 : secondsSince(solveStarted);
     spdlog::info("job {}: {}", spec.jobId, solve::describe(r));
-    convergence.push_back({r.iteration, elapsed, r.objective.total(), r.residualNorm, r.projectedGradientNorm});
-    log.push_back({{"iteration", r.iteration},
+    const int iteration = iterationsBefore + r.iteration;
+    convergence.push_back({iteration, elapsed, r.objective.total(), r.residualNorm, r.projectedGradientNorm});
+    log.push_back({{"iteration", iteration},
+                   {"pass", passesDone + 1},
                    {"seconds_elapsed", elapsed},
                    {"objective", r.objective.total()},
                    {"data", r.objective.data},
@@ -477,8 +499,20 @@ void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan
                    {"seconds_Wt", r.seconds.applyWt},
                    {"seconds_laplacian", r.seconds.applyLaplacian},
                    {"seconds_vector", r.seconds.vector}});
-    progress.update(0.1 + 0.7 * double(r.iteration) / std::max(1, sv.maxIterations),
-                    fmt::format("solve {}/{}", r.iteration, sv.maxIterations));
+    const int passes = ss.multipleScattering ? ss.scatteringPasses.maxPasses : 1;
+    const double done = (passesDone + double(r.iteration) / std::max(1, sv.maxIterations)) / passes;
+    progress.update(0.1 + 0.7 * done,
+                    passes > 1 ? fmt::format("solve {}/{} (multiple scattering pass {}, at most {})", r.iteration,
+                                             sv.maxIterations, passesDone + 1, passes)
+                               : fmt::format("solve {}/{}", r.iteration, sv.maxIterations));
+  };
+  ss.onScatteringPass = [&](const ScatteringPass& p) {
+    ++passesDone;
+    iterationsBefore += p.iterations + 1;  // each pass logs its iteration 0
+    spdlog::info("job {}: multiple scattering pass {}: target residual {:.4g} with the orders the solve held, {:.4g} "
+                 "with the answer's own ({} iterations, {:.1f} s){}",
+                 spec.jobId, passesDone, p.heldResidual, p.ownResidual, p.iterations, p.seconds,
+                 ss.scatteringPasses.converged(p) ? ": the orders no longer move the answer" : "");
   };
   stopPoint();
   progress.update(0.05, "in-scatter and set-up");
@@ -493,17 +527,13 @@ void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan
   // input grid after moving the result there.
   if (solveFactor == 1) ss.alsoRender = ring.cameras;
   ss.multipleScattering = scatteringFor(spec, ctx, solveMedium, env, lights, march, lightDirections, viewCams, report);
-  std::vector<ScatteringPass> passes;
-  StylizeResult res = stylizeWithMultipleScattering(ctx, solveMedium, env, lights, targets, ss, {}, &passes);
+  StylizeResult res = stylize(ctx, solveMedium, env, lights, targets, ss);
   run.phases.nest("stylize", res.phases);
   if (res.scattering) {
     reportOrders(spec, *res.scattering, report);
     nlohmann::json pj = nlohmann::json::array();
+    const std::vector<ScatteringPass>& passes = res.scatteringPasses;
     for (size_t p = 0; p < passes.size(); ++p) {
-      spdlog::info("job {}: multiple scattering pass {}: target residual {:.4g} with the orders the solve held, {:.4g} "
-                   "with the answer's own ({} iterations, {:.1f} s)",
-                   spec.jobId, p + 1, passes[p].heldResidual, passes[p].ownResidual, passes[p].iterations,
-                   passes[p].seconds);
       pj.push_back({{"held_residual", passes[p].heldResidual},
                     {"own_residual", passes[p].ownResidual},
                     {"iterations", passes[p].iterations},
@@ -584,7 +614,12 @@ void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan
   }
   if (spec.outputs.wants(RenderKind::Volume)) out.writeVolume(res.medium, unknowns);
   run.phases.mark("volume");
-  metrics = {{"iterations", res.report.solution.iteration},
+  int iterations = res.report.solution.iteration;  // every pass's, with multiple scattering
+  if (!res.scatteringPasses.empty()) {
+    iterations = 0;
+    for (const ScatteringPass& p : res.scatteringPasses) iterations += p.iterations;
+  }
+  metrics = {{"iterations", iterations},
              {"stop_reason", res.report.stopMessage},
              {"converged", res.report.converged()},
              {"objective", res.report.solution.objective.total()},

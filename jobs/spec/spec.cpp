@@ -773,8 +773,9 @@ class Checker {
         error("/render/solve_refinement", "is not available with /volume/refractive_index_grid (the index field keeps "
                                           "the input grid)");
     }
-    // The orders of scattering depend on σt: an extinction solve keeps single scattering.
-    if (spec_.render.scattering != Scattering::Single && stylize_ && spec_.solve &&
+    // The orders of scattering depend on σt: an extinction solve keeps single
+    // scattering ("auto" chooses it there and says so).
+    if (spec_.render.scattering == Scattering::Multiple && stylize_ && spec_.solve &&
         spec_.solve->unknowns == Unknowns::Extinction && clean("/render/scattering"))
       error("/render/scattering", "extinction solves model single scattering only (the orders of scattering depend on "
                                   "the extinction being solved); use \"single\"");

@@ -257,7 +257,7 @@ struct RenderSettings {
   /// Solve on a grid this many times finer per axis (1, 2 or 4; not chosen by
   /// auto): for paint finer than a voxel; the result volume is that grid.
   int solveRefinement = 1;
-  Scattering scattering = Scattering::Single;
+  Scattering scattering = Scattering::Auto;
   /// With `automatic`: JSON pointers of the auto-chosen fields (kAutoFields)
   /// kept as given: render.pinned when the spec has it (resolved specs do),
   /// else the ones the spec gives; empty when `automatic` is off.

@@ -507,9 +507,12 @@ TEST_F(DeviceTest, MultiplyScatteredPaintIsMatchedWithTheOrdersOfScattering) {
   start.setConstantAlbedo(glm::vec3(0.85f));
   const auto single = stylize(context(), start, env, sun, targetsFrom(imgs, cams), s);
   s.multipleScattering = orders;
-  std::vector<ScatteringPass> passes;
-  const auto multiple =
-      stylizeWithMultipleScattering(context(), start, env, sun, targetsFrom(imgs, cams), s, {.maxPasses = 4}, &passes);
+  s.scatteringPasses.maxPasses = 4;
+  int reported = 0;
+  s.onScatteringPass = [&](const ScatteringPass&) { ++reported; };
+  const auto multiple = stylize(context(), start, env, sun, targetsFrom(imgs, cams), s);
+  const std::vector<ScatteringPass>& passes = multiple.scatteringPasses;
+  EXPECT_EQ(reported, int(passes.size()));
   std::printf("  multiply scattered paint: single-scattering solve %.3g -> %.3g; with the orders %.3g -> %.3g\n",
               single.initialTargetResidual, single.finalTargetResidual, multiple.initialTargetResidual,
               multiple.finalTargetResidual);
