@@ -777,8 +777,10 @@ class Checker {
     // scattering ("auto" chooses it there and says so).
     if (spec_.render.scattering == Scattering::Multiple && stylize_ && spec_.solve &&
         spec_.solve->unknowns == Unknowns::Extinction && clean("/render/scattering"))
-      error("/render/scattering", "extinction solves model single scattering only (the orders of scattering depend on "
-                                  "the extinction being solved); use \"single\"");
+      error("/render/scattering",
+            "extinction solves model single scattering only (the orders of scattering depend on the extinction being "
+            "solved); use \"single\" or \"auto\"",
+            "\"single\" or \"auto\" with solve.unknowns \"extinction\"", "string \"multiple\"");
     // Curved rays follow the ray equation step by step; the exact traversal walks straight cells.
     if (spec_.volume.refractiveIndexGrid && spec_.render.traversal == Traversal::Exact && clean("/render/traversal"))
       error("/render/traversal",

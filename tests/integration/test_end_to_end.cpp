@@ -323,7 +323,7 @@ TEST(EndToEnd, AutoScatteringModelsWhatTheSceneShows) {
     j["job_id"] = id;
     j["volume"]["density_scale"] = densityScale;
     j["medium"] = {{"albedo", {albedo, albedo, albedo}}};
-    j["render"] = {{"scattering", scattering}};
+    if (!scattering.empty()) j["render"] = {{"scattering", scattering}};  // none given: the default
     j["views"][0]["camera"]["resolution"] = {32, 32};
     j["outputs"] = {{"directory", "out/" + id}, {"renders", {"targets"}}};
     std::ofstream(base / (id + ".json")) << j.dump(2);
@@ -331,14 +331,23 @@ TEST(EndToEnd, AutoScatteringModelsWhatTheSceneShows) {
     return readJson(base / "out" / id / "report.json")["scattering"];
   };
   const nlohmann::json cloud = renderJob("cloud_auto", "auto", 1.0, 0.85);
-  const nlohmann::json thin = renderJob("thin_auto", "auto", 0.05, 0.2);
+  const nlohmann::json thin = renderJob("thin_default", "", 0.05, 0.2);  // the default is auto
+  // No albedo (a fire's emission only): nothing scatters, the bound says so before any transport.
+  const nlohmann::json fire = renderJob("fire_default", "", 1.0, 0.0);
   std::cout << "[ SCATTER  ] cloud: " << cloud["chosen"] << " (" << cloud["reason"] << ")\n[ SCATTER  ] thin smoke: "
-            << thin["chosen"] << " (" << thin["reason"] << ")\n";
+            << thin["chosen"] << " (" << thin["reason"] << ")\n[ SCATTER  ] no albedo: " << fire["chosen"] << " ("
+            << fire["reason"] << ")\n";
   EXPECT_EQ(cloud["chosen"], "multiple");
   EXPECT_GT(cloud["orders"].get<int>(), 2);
+  EXPECT_GT(cloud["estimate"]["bound"].get<double>(), 0.01);
+  EXPECT_EQ(thin["mode"], "auto");
   EXPECT_EQ(thin["chosen"], "single");
   EXPECT_LE(thin["estimate"]["render_change"].get<double>(), 0.01);
   EXPECT_FALSE(thin.contains("orders"));
+  EXPECT_EQ(fire["mode"], "auto");
+  EXPECT_EQ(fire["chosen"], "single");
+  EXPECT_EQ(fire["estimate"]["bound"].get<double>(), 0.0);
+  EXPECT_FALSE(fire["estimate"].contains("render_change"));  // no transport was needed to decide
 
   // The cloud's own light (the render minus the background it lets through),
   // mean RGB over the view and summed.

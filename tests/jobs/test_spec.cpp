@@ -184,6 +184,13 @@ const std::vector<Case>& corpusTable() {
         {"/outputs/novel_views/count", "expected integer in [0, 1024], found number -1"},
         {"/outputs/novel_views/elevation_deg", "expected number in [-90, 90], found number 95"}}},
 
+      // valid_stylize_extinction.json gives no render.scattering: "auto" keeps
+      // single scattering there; "multiple" is refused.
+      {"bad_extinction_multiple.json",
+       Layer::Semantic,
+       2,
+       false,
+       {{"/render/scattering", "extinction solves model single scattering only"}}},
       {"empty_views_stylize.json",
        Layer::Semantic,
        2,
