@@ -46,6 +46,7 @@ void main() {
 
   // Per viewer (view-dependent phase): the unit world direction of its ray through x.
   const bool perView = pc.viewCount > 0u;
+  const float g = P.anisotropyField != 0ul ? FloatRef(P.anisotropyField).v[slot] : P.anisotropy;
   mat3 worldFromIndex = transpose(mat3(P.worldFromIndex[0].xyz, P.worldFromIndex[1].xyz, P.worldFromIndex[2].xyz));
   vec3 rayDir[VS_INSCATTER_VIEWS];
   vec3 L[VS_INSCATTER_VIEWS];
@@ -96,7 +97,7 @@ void main() {
       continue;
     }
     vec3 towardLight = normalize(worldFromIndex * dir);
-    for (uint v = 0u; v < pc.viewCount; ++v) L[v] += lit * hgOverIsotropic(P.anisotropy, dot(towardLight, rayDir[v]));
+    for (uint v = 0u; v < pc.viewCount; ++v) L[v] += lit * hgOverIsotropic(g, dot(towardLight, rayDir[v]));
   }
   FloatRef out3 = FloatRef(P.lscatOut);
   for (uint v = 0u; v < max(pc.viewCount, 1u); ++v) {

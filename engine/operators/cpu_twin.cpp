@@ -166,7 +166,7 @@ const std::vector<double>& CpuTwin::computeInscatter(const std::vector<LightDire
       }
       const glm::dvec3 towardLight = glm::normalize(light.direction);
       for (size_t v = 0; v < fieldCount; ++v)
-        L[v] += lit * hgOverIsotropic(medium_.anisotropy, glm::dot(towardLight, rayDir[v]));
+        L[v] += lit * hgOverIsotropic(medium_.anisotropyAt(s), glm::dot(towardLight, rayDir[v]));
     }
     for (size_t v = 0; v < fieldCount; ++v)
       for (int c = 0; c < 3; ++c) lscat_[v * g.slotCount() * 3 + size_t(s) * 3 + c] = L[v][c];

@@ -46,7 +46,7 @@ class CpuTwin {
   std::vector<double> gatherScattered(const std::vector<LightDirection>& directions,
                                       const std::vector<double>& source) const;
   const std::vector<double>& inscatter() const { return lscat_; }
-  bool viewDependent() const { return medium_.anisotropy != 0.0; }
+  bool viewDependent() const { return medium_.anisotropic(); }
 
   // Full render of every view: RGB radiance and transmittance per pixel.
   std::vector<double> render() const;

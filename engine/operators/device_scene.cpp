@@ -45,6 +45,13 @@ DeviceScene::DeviceScene(const vk::Context& ctx, const Medium& medium, const Env
   anisotropy_ = medium.anisotropy;
   if (!validAnisotropy(anisotropy_))
     throw std::invalid_argument(fmt::format("medium anisotropy {} is outside (-1, 1)", anisotropy_));
+  if (!medium.anisotropyField.values.empty()) {
+    if (medium.anisotropyField.values.size() != grid_.slotCount())
+      throw std::invalid_argument("medium anisotropy field: one value per voxel slot");
+    for (float g : medium.anisotropyField.values)
+      if (!validAnisotropy(g)) throw std::invalid_argument(fmt::format("medium anisotropy {} is outside (-1, 1)", g));
+    anisotropyField_ = makeBuffer(ctx, medium.anisotropyField.values, "anisotropy");
+  }
   allocateInscatter(1);
   std::vector<gpu::vec4> texels;
   for (const auto& p : env_.pixels()) texels.push_back({p.r, p.g, p.b, 0.0f});
@@ -273,6 +280,7 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
   if (half) accum = vk::DeviceBuffer(ctx_, grid_.slotCount() * 3 * fields * sizeof(float), "in-scatter accumulation");
   p.lscatOut = half ? accum.address() : lscat.address();
   p.anisotropy = float(anisotropy_);
+  if (anisotropyField_.valid()) p.anisotropyField = anisotropyField_.address();
   p.viewers = viewerBuf.address();
   runInscatterKernel(lightSamples(lights), p, VS_INSCATTER_LIGHTS, settings, uint32_t(viewerPositions_.size()));
   if (half)

@@ -62,7 +62,7 @@ class DeviceScene {
 
   // Whether the in-scatter depends on the viewer (anisotropic phase): then each
   // view's march, gather and texel views read its own field.
-  bool viewDependent() const { return anisotropy_ != 0.0; }
+  bool viewDependent() const { return anisotropy_ != 0.0 || anisotropyField_.valid(); }
   double anisotropy() const { return anisotropy_; }
   size_t inscatterFieldCount() const { return viewerPositions_.empty() ? 1 : viewerPositions_.size(); }
   // The field a camera reads: 0 when isotropic (or not computed yet), else the
@@ -121,6 +121,7 @@ class DeviceScene {
                           const MarchSettings& settings, uint32_t viewerCount);
   size_t findViewer(const Camera& cam) const;  // SIZE_MAX: none at its position
   double anisotropy_ = 0.0;
+  vk::DeviceBuffer anisotropyField_;  // g per slot (Medium::anisotropyField), or none
   std::vector<LightDirection> lastLights_;  // what the fields were computed from (ensureInscatterFor)
   MarchSettings lastSettings_;
   std::vector<glm::dvec3> viewerPositions_;  // world, one per field; empty when isotropic

@@ -104,6 +104,7 @@ struct OrdersScene {
               const std::vector<LightDirection>& lights, const MarchSettings& m, int factor)
       : medium(factor > 1 ? coarsenMedium(input, factor) : input), march(m) {
     medium.anisotropy = 0.0;  // orders ≥ 2: isotropic
+    medium.anisotropyField = {};
     march.storage = {};       // fp32: the sums of many orders
     scene = std::make_unique<DeviceScene>(ctx, medium, env, march.storage);
     scene->computeInscatter(lights, march);

@@ -80,6 +80,22 @@ Medium coarsenMedium(const Medium& fine, int f) {
   }
   m.warnings = fine.warnings;
   m.anisotropy = fine.anisotropy;
+  if (!fine.anisotropyField.values.empty()) {
+    // g weighted by extinction (where the light scatters), plain where there is none.
+    std::vector<double> gw(n, 0.0), gPlain(n, 0.0);
+    for (uint32_t s = 0; s < g.slotCount(); ++s) {
+      const size_t k = idx(g.voxelOfSlot(s) / f);
+      gw[k] += double(fine.sigmaT.at(s)) * fine.anisotropyField.at(s);
+      gPlain[k] += fine.anisotropyField.at(s);
+    }
+    m.anisotropyField = VoxelField(m.grid, 1, 0.0f);
+    for (uint32_t s = 0; s < m.grid.slotCount(); ++s) {
+      const glm::ivec3 J = m.grid.voxelOfSlot(s) - 1;
+      if (glm::any(glm::lessThan(J, glm::ivec3(0))) || glm::any(glm::greaterThanEqual(J, coarseBox))) continue;
+      const size_t k = idx(J);
+      if (count[k] > 0) m.anisotropyField.at(s) = float(sigma[k] > 0 ? gw[k] / sigma[k] : gPlain[k] / count[k]);
+    }
+  }
   return m;
 }
 
@@ -154,6 +170,18 @@ Medium refineMedium(const Medium& coarse, int f) {
   }
   m.warnings = coarse.warnings;
   m.anisotropy = coarse.anisotropy;
+  if (!coarse.anisotropyField.values.empty()) {
+    // g is intensive: trilinear over the stored taps, renormalised.
+    m.anisotropyField = VoxelField(m.grid, 1, 0.0f);
+    for (size_t n = 0; n < active.size(); ++n) {
+      double acc = 0.0, wsum = 0.0;
+      forEachTrilinearTap(g, (glm::dvec3(active[n]) + 0.5) / double(f) - 0.5, [&](uint32_t s, double w) {
+        acc += w * coarse.anisotropyField.at(s);
+        wsum += w;
+      });
+      m.anisotropyField.at(m.grid.slot(active[n])) = wsum > 0 ? float(acc / wsum) : 0.0f;
+    }
+  }
   return m;
 }
 

@@ -512,6 +512,33 @@ void loadRefractiveIndex(const fs::path& file, VdbGrids& grids, const std::strin
 }
 
 // ---------------------------------------------------------------------------
+// The phase's anisotropy g per voxel (optional).
+
+void loadAnisotropy(const fs::path& file, VdbGrids& grids, const std::string& request, Medium& m) {
+  auto g = grids.full(requireGrid(file, grids.all(), request, "anisotropy"));
+  ScalarLookup lookup = scalarLookup(g, m.grid.worldFromIndex());
+  if (!lookup)
+    throw InputError(file, fmt::format("grid '{}' ({}) for the anisotropy must be a float, double or half scalar grid "
+                                       "(the Henyey-Greenstein g of each voxel)",
+                                       g->getName(), g->valueType()));
+  const glm::dmat4 worldFromGrid = m.grid.worldFromGrid();
+  VoxelField field(m.grid, 1, 0.0f);
+  for (uint32_t s = 0; s < m.grid.slotCount(); ++s) {
+    const glm::ivec3 local = m.grid.voxelOfSlot(s);
+    const glm::ivec3 index = local + m.grid.indexOrigin();
+    const glm::dvec4 w = worldFromGrid * glm::dvec4(glm::dvec3(local), 1.0);
+    const double v = lookup(openvdb::Vec3d(w.x, w.y, w.z), openvdb::Coord(index.x, index.y, index.z));
+    // |g| >= 1 is no phase function (a delta or worse): refuse, do not clamp.
+    if (!(std::isfinite(v) && v > -1.0 && v < 1.0))
+      throw InputError(file, fmt::format("grid '{}' (anisotropy) is {} at voxel [{}, {}, {}]; the Henyey-Greenstein g "
+                                         "must be finite and in (-1, 1) at every voxel of the density",
+                                         g->getName(), v, index.x, index.y, index.z));
+    field.at(s) = float(v);
+  }
+  m.anisotropyField = std::move(field);
+}
+
+// ---------------------------------------------------------------------------
 // Writing.
 
 void describe(openvdb::GridBase& g, const char* meaning, const char* units) {
@@ -557,6 +584,7 @@ Medium readVdb(const fs::path& file, const VdbReadOptions& opt) {
   if (opt.albedoGrid) loadColour(file, grids, *opt.albedoGrid, ColourRole::Albedo, opt.defaultEmission, m, m.albedo);
   if (opt.emissionGrid) loadColour(file, grids, *opt.emissionGrid, ColourRole::Emission, opt.defaultEmission, m, m.emission);
   if (opt.refractiveIndexGrid) loadRefractiveIndex(file, grids, *opt.refractiveIndexGrid, m);
+  if (opt.anisotropyGrid) loadAnisotropy(file, grids, *opt.anisotropyGrid, m);
   return m;
 }
 
@@ -648,6 +676,21 @@ void writeVdb(const fs::path& file, const Medium& medium, const VdbWriteOptions&
     add(ior, "ior");
     describe(*ior, "refractive index n: camera rays bend along the ray equation (volstyle: volume.refractive_index_grid)",
              "dimensionless, > 0 (background 1)");
+  }
+
+  // The phase's g per voxel, when the medium has one: `anisotropy`, on the
+  // albedo's voxels (volume.anisotropy_grid "anisotropy" reads it back).
+  if (!medium.anisotropyField.values.empty()) {
+    auto phase = openvdb::FloatGrid::create(0.0f);
+    auto pa = phase->getAccessor();
+    for (auto it = ringTopology->tree().cbeginValueOn(); it; ++it) {
+      const openvdb::Coord c = it.getCoord();
+      const uint32_t s = medium.grid.slot(glm::ivec3(c.x(), c.y(), c.z()) - o);
+      if (s != kInvalidSlot) pa.setValue(c, medium.anisotropyField.at(s));
+    }
+    add(phase, "anisotropy");
+    describe(*phase, "Henyey-Greenstein asymmetry g of the phase function (volstyle: volume.anisotropy_grid)",
+             "dimensionless, in (-1, 1)");
   }
 
   openvdb::MetaMap meta;

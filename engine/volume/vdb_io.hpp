@@ -55,6 +55,11 @@ struct VdbReadOptions {
   // by index when it shares the density's transform, else trilinearly in world
   // space. Every value must be finite and > 0 (InputError naming the voxel).
   std::optional<std::string> refractiveIndexGrid;
+  // Optional Henyey-Greenstein g per voxel (a float, double or half scalar
+  // grid, e.g. `anisotropy` or Houdini's `phase`), sampled at every stored
+  // voxel like a scalar colour grid (Medium::anisotropyField). Every value must
+  // be finite and in (-1, 1) (InputError naming the grid and the voxel).
+  std::optional<std::string> anisotropyGrid;
   // The most active voxels the density grid may have (active tiles count as the
   // voxels they cover), checked from the tree before any voxel is visited: one
   // flipped byte in a tile's value mask can activate a 4096^3 tile. The default

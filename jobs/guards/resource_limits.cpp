@@ -104,7 +104,7 @@ std::pair<u64, u64> pixelCounts(const JobSpec& spec) {
 // a stylize job's views and novel ring together, a render job's views or a
 // group of 8 ring cameras.
 u64 inscatterFields(const JobSpec& spec) {
-  if (spec.medium.anisotropy == 0.0) return 1;
+  if (spec.medium.anisotropy == 0.0 && !spec.volume.anisotropyGrid) return 1;
   const u64 views = spec.views.size();
   const u64 novel = spec.outputs.wants(RenderKind::Novel) ? u64(std::max(spec.outputs.novelViews.count, 0)) : 0;
   if (spec.task == Task::Stylize) return std::max<u64>(1, views + novel);

@@ -96,6 +96,7 @@ VdbReadOptions vdbReadOptionsFor(const JobSpec& spec) {
   o.albedoGrid = spec.volume.albedoGrid;
   o.emissionGrid = spec.volume.emissionGrid;
   o.refractiveIndexGrid = spec.volume.refractiveIndexGrid;
+  o.anisotropyGrid = spec.volume.anisotropyGrid;
   o.defaultAlbedo = glm::vec3(spec.medium.albedo[0], spec.medium.albedo[1], spec.medium.albedo[2]);
   o.defaultEmission = glm::vec3(spec.medium.emission[0], spec.medium.emission[1], spec.medium.emission[2]);
   return o;

@@ -315,9 +315,21 @@ LoadedScene loadScene(JobRun& run) {
   Medium medium = readVdb(spec.volume.file, vdbReadOptionsFor(spec));
   medium.anisotropy = spec.medium.anisotropy;
   // What the light transport models, in the report whatever it is.
-  report["phase"] = {{"function", medium.anisotropy == 0.0 ? "isotropic" : "henyey-greenstein"},
+  report["phase"] = {{"function", medium.anisotropic() ? "henyey-greenstein" : "isotropic"},
                      {"anisotropy", medium.anisotropy}};
-  if (medium.anisotropy != 0.0)
+  if (spec.volume.anisotropyGrid) {
+    float lo = 1.0f, hi = -1.0f;  // over the voxels with extinction (the rest scatters nothing)
+    for (uint32_t s = 0; s < medium.grid.slotCount(); ++s)
+      if (medium.sigmaT.at(s) > 0.0f) {
+        lo = std::min(lo, medium.anisotropyField.at(s));
+        hi = std::max(hi, medium.anisotropyField.at(s));
+      }
+    report["phase"]["anisotropy_grid"] = *spec.volume.anisotropyGrid;
+    report["phase"]["anisotropy_range"] = {lo, hi};
+    spdlog::info("job {}: phase Henyey-Greenstein, g per voxel from grid '{}' ({} .. {} where there is extinction; "
+                 "it replaces medium.anisotropy): each rendered camera gets its own in-scatter field",
+                 spec.jobId, *spec.volume.anisotropyGrid, lo, hi);
+  } else if (medium.anisotropy != 0.0)
     spdlog::info("job {}: phase Henyey-Greenstein g = {}: the in-scattered light depends on the camera, so each "
                  "rendered camera gets its own in-scatter field",
                  spec.jobId, medium.anisotropy);

@@ -660,6 +660,7 @@ class Checker {
       if (auto g = member(*v, "albedo_grid"); g && g->is_string()) vol.albedoGrid = g->get<std::string>();
       if (auto g = member(*v, "emission_grid"); g && g->is_string()) vol.emissionGrid = g->get<std::string>();
       if (auto g = member(*v, "refractive_index_grid"); g && g->is_string()) vol.refractiveIndexGrid = g->get<std::string>();
+      if (auto g = member(*v, "anisotropy_grid"); g && g->is_string()) vol.anisotropyGrid = g->get<std::string>();
       readNumber(*v, "density_scale", vol.densityScale);
       readEnum(*v, "up_axis", vol.upAxis, kAxes);
       const std::string ext = lower(vol.file.extension().string());
@@ -1212,6 +1213,7 @@ json toJson(const JobSpec& s) {
   if (s.volume.albedoGrid) vol["albedo_grid"] = *s.volume.albedoGrid;
   if (s.volume.emissionGrid) vol["emission_grid"] = *s.volume.emissionGrid;
   if (s.volume.refractiveIndexGrid) vol["refractive_index_grid"] = *s.volume.refractiveIndexGrid;
+  if (s.volume.anisotropyGrid) vol["anisotropy_grid"] = *s.volume.anisotropyGrid;
   j["volume"] = vol;
 
   j["medium"] = {{"albedo", vec(s.medium.albedo)}, {"emission", vec(s.medium.emission)}, {"anisotropy", s.medium.anisotropy}};

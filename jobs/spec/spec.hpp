@@ -63,6 +63,7 @@ struct VolumeSpec {
   std::optional<std::string> albedoGrid;
   std::optional<std::string> emissionGrid;
   std::optional<std::string> refractiveIndexGrid;  ///< scalar grid with the refractive index n: camera rays bend (march only)
+  std::optional<std::string> anisotropyGrid;  ///< scalar grid with the phase's g per voxel, replacing medium.anisotropy
   double densityScale = 1.0;
   UpAxis upAxis = UpAxis::Y;
 

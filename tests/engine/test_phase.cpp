@@ -9,8 +9,14 @@
 #include "operators/ray_operator.hpp"
 #include "scene/phase.hpp"
 #include "volume/generate.hpp"
+#include "volume/resample.hpp"
+#include "volume/vdb_io.hpp"
+#include "vdb_read_error.hpp"
+
+#include <openvdb/openvdb.h>
 
 #include <cmath>
+#include <filesystem>
 #include <numbers>
 
 namespace volstyle::test {
@@ -168,6 +174,93 @@ TEST_F(DeviceTest, AnisotropyChangesTheAlbedoOperator) {
   const double change = relativeRms(wOfOnes(iso), wOfOnes(aniso));
   std::cout << "W(albedo = 1): g = 0.7 vs isotropic, relative RMS " << change << "\n";
   EXPECT_GT(change, 0.05);
+}
+
+
+// volume.anisotropy_grid: g per voxel. Device and twin agree on a field that
+// varies from -0.6 to 0.8 across the cloud; a constant field is the scalar g;
+// the solve grids' resampling keeps it.
+TEST_F(DeviceTest, AnisotropyGridMatchesTheTwinAndAConstantGridIsTheScalar) {
+  Medium m = proceduralCloud(24, 5.0);
+  m.anisotropyField = VoxelField(m.grid, 1, 0.0f);
+  for (uint32_t s = 0; s < m.grid.slotCount(); ++s)
+    m.anisotropyField.at(s) = float(0.1 + 0.7 * std::sin(0.4 * m.grid.voxelOfSlot(s).x));
+  ASSERT_TRUE(m.anisotropic());
+  const EnvironmentMap env = EnvironmentMap::constant(glm::vec3(0.4f, 0.5f, 0.7f));
+  const auto dirs = sampleLightDirections(env, {{{1, 1, 0}, {2, 2, 2}}}, 24, 5);
+  const std::vector<Camera> viewers = ring(m, 3, 8);
+  MarchSettings settings;
+  DeviceScene scene(context(), m, env, settings.storage);
+  scene.computeInscatter(dirs, settings, viewers);
+  ASSERT_EQ(scene.inscatterFieldCount(), viewers.size());
+  CpuTwin twin(m, env, viewers, settings);
+  const auto ref = twin.computeInscatter(dirs);
+  const double err = relativeRms(ref, toDouble(scene.downloadInscatter()));
+  // The same medium with one g everywhere (the field's mean): how much the grid matters.
+  Medium uniform = m;
+  double mean = 0;
+  for (float g : m.anisotropyField.values) mean += g / double(m.anisotropyField.values.size());
+  uniform.anisotropyField = {};
+  uniform.anisotropy = mean;
+  const double fromMean = relativeRms(ref, CpuTwin(uniform, env, viewers, settings).computeInscatter(dirs));
+  std::cout << "anisotropy grid (g " << -0.6 << " .. " << 0.8 << "): relative RMS device vs twin " << err
+            << "; vs one g = " << mean << " everywhere " << fromMean << "\n";
+  EXPECT_LE(err, 1e-5);
+  EXPECT_GT(fromMean, 0.02);
+
+  Medium constant = m, scalar = m;
+  constant.anisotropyField.values.assign(m.grid.slotCount(), 0.7f);
+  scalar.anisotropyField = {};
+  scalar.anisotropy = 0.7f;  // the float the field holds
+  DeviceScene a(context(), constant, env, settings.storage), b(context(), scalar, env, settings.storage);
+  a.computeInscatter(dirs, settings, viewers);
+  b.computeInscatter(dirs, settings, viewers);
+  EXPECT_EQ(a.downloadInscatter(), b.downloadInscatter());
+
+  for (const Medium& r : {coarsenMedium(constant, 2), refineMedium(constant, 2)}) {
+    ASSERT_EQ(r.anisotropyField.values.size(), r.grid.slotCount());
+    for (uint32_t s = 0; s < r.grid.slotCount(); ++s)
+      if (r.sigmaT.at(s) > 0) ASSERT_NEAR(r.anisotropyField.at(s), 0.7f, 1e-6f);
+  }
+  const Medium coarse = coarsenMedium(m, 2);
+  const auto [lo, hi] = std::minmax_element(coarse.anisotropyField.values.begin(), coarse.anisotropyField.values.end());
+  EXPECT_GE(*lo, -0.6f - 1e-6f);
+  EXPECT_LE(*hi, 0.8f + 1e-6f);
+}
+
+// The grid written with the result reads back as the same g; a grid of the
+// wrong type, a g outside (-1, 1) and a missing grid are refused naming the grid.
+TEST(AnisotropyGrid, RoundTripsThroughVdbAndBadGridsAreRefused) {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / ("volstyle_phase_" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  Medium m = proceduralCloud(16, 5.0);
+  m.anisotropyField = VoxelField(m.grid, 1, 0.0f);
+  for (uint32_t s = 0; s < m.grid.slotCount(); ++s) m.anisotropyField.at(s) = 0.05f * float(s % 13);
+  const fs::path file = dir / "phase.vdb";
+  writeVdb(file, m);
+  const Medium back = readVdb(file, {.anisotropyGrid = "anisotropy"});
+  size_t compared = 0;
+  for (uint32_t s = 0; s < m.grid.slotCount(); ++s) {
+    if (!(m.sigmaT.at(s) > 0)) continue;
+    const uint32_t t = back.grid.slot(m.grid.voxelOfSlot(s) + m.grid.indexOrigin() - back.grid.indexOrigin());
+    ASSERT_NE(t, kInvalidSlot);
+    ASSERT_EQ(back.anisotropyField.at(t), m.anisotropyField.at(s));
+    ++compared;
+  }
+  EXPECT_GT(compared, 100u);
+
+  const std::string wrongType = readVdbError(file, {.anisotropyGrid = "albedo"});
+  EXPECT_NE(wrongType.find("grid 'albedo' (vec3s) for the anisotropy must be a float, double or half scalar grid"),
+            std::string::npos)
+      << wrongType;
+  const std::string outOfRange = readVdbError(file, {.densityScale = 1.0, .anisotropyGrid = "density"});
+  EXPECT_NE(outOfRange.find("grid 'density' (anisotropy) is"), std::string::npos) << outOfRange;
+  EXPECT_NE(outOfRange.find("must be finite and in (-1, 1)"), std::string::npos) << outOfRange;
+  const std::string missing = readVdbError(file, {.anisotropyGrid = "phase"});
+  EXPECT_NE(missing.find("no grid named 'phase'"), std::string::npos) << missing;
+  std::cout << wrongType << "\n" << outOfRange << "\n" << missing << "\n";
+  fs::remove_all(dir);
 }
 
 }  // namespace

@@ -369,6 +369,58 @@ TEST(EndToEnd, AutoScatteringModelsWhatTheSceneShows) {
   EXPECT_LT(ratio, 3.0);
 }
 
+// volume.anisotropy_grid through the real binary: a g grid read, reported and
+// modelled (the render differs from the isotropic one); a grid of the wrong
+// type exits 3 naming the grid and the file. (Written back with a stylized
+// volume: AnisotropyGrid.RoundTripsThroughVdbAndBadGridsAreRefused.)
+TEST(EndToEnd, AnisotropyGridIsReadReportedAndRefusedWhenItIsNotScalar) {
+  fs::path base = freshDir("anisotropy_grid");
+  ASSERT_EQ(run("demo --job " + (kRepo / "jobs/examples/render_cloud.json").string() + " --base " + base.string() +
+                " --resolution 16 >/dev/null"),
+            0);
+  volstyle::Medium m = volstyle::readVdb(base / "demo/cloud.vdb");
+  m.anisotropyField = volstyle::VoxelField(m.grid, 1, 0.0f);
+  for (uint32_t s = 0; s < m.grid.slotCount(); ++s) m.anisotropyField.at(s) = m.grid.voxelOfSlot(s).x % 2 ? 0.8f : 0.2f;
+  volstyle::writeVdb(base / "phase.vdb", m);
+  auto job = [&](const std::string& id, const std::string& grid) {
+    nlohmann::json j = readJson(kRepo / "jobs/examples/render_cloud.json");
+    j["job_id"] = id;
+    j["volume"]["file"] = "phase.vdb";
+    if (!grid.empty()) j["volume"]["anisotropy_grid"] = grid;
+    j["render"] = {{"scattering", "single"}};
+    j["views"][0]["camera"]["resolution"] = {24, 24};
+    j["outputs"] = {{"directory", "out/" + id}, {"renders", {"targets", "volume"}}};
+    std::ofstream(base / (id + ".json")) << j.dump(2);
+    return run("run " + (base / (id + ".json")).string() + " --base " + base.string() + " >" +
+               (base / (id + ".log")).string() + " 2>&1");
+  };
+  ASSERT_EQ(job("graded", "anisotropy"), 0);
+  ASSERT_EQ(job("isotropic", ""), 0);
+  const nlohmann::json phase = readJson(base / "out/graded/report.json")["phase"];
+  std::cout << "[ PHASE    ] " << phase.dump() << "\n";
+  EXPECT_EQ(phase["function"], "henyey-greenstein");
+  EXPECT_EQ(phase["anisotropy_grid"], "anisotropy");
+  EXPECT_NEAR(phase["anisotropy_range"][0].get<double>(), 0.2, 1e-6);
+  EXPECT_NEAR(phase["anisotropy_range"][1].get<double>(), 0.8, 1e-6);
+  const volstyle::ImageRGBA graded = volstyle::readImage(base / "out/graded/views/front.exr");
+  const volstyle::ImageRGBA iso = volstyle::readImage(base / "out/isotropic/views/front.exr");
+  double d2 = 0, n2 = 0;
+  for (size_t i = 0; i < graded.rgba.size(); ++i) {
+    d2 += (graded.rgba[i] - iso.rgba[i]) * (graded.rgba[i] - iso.rgba[i]);
+    n2 += iso.rgba[i] * iso.rgba[i];
+  }
+  std::cout << "[ PHASE    ] graded g vs isotropic: relative RMS " << std::sqrt(d2 / n2) << "\n";
+  EXPECT_GT(std::sqrt(d2 / n2), 0.01);
+
+  EXPECT_EQ(job("wrong_type", "albedo"), 3);
+  std::ifstream in(base / "wrong_type.log");
+  const std::string text((std::istreambuf_iterator<char>(in)), {});
+  std::cout << text.substr(text.size() > 600 ? text.size() - 600 : 0);
+  EXPECT_NE(text.find("grid 'albedo' (vec3s) for the anisotropy must be a float, double or half scalar grid"),
+            std::string::npos);
+  EXPECT_NE(text.find("phase.vdb"), std::string::npos);
+}
+
 // The engine-backed semantic checks of validate: image size vs camera
 // resolution, and a camera that faces away from the volume.
 TEST(EndToEnd, ValidateChecksImageSizesAndCamerasAgainstTheVolume) {

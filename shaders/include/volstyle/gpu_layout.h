@@ -214,7 +214,7 @@ struct InscatterParams {
   uint pad1;
   vec4 worldFromIndex[3];  // rows of the grid's linear part: the phase's angle is measured in world space
   VS_ADDR source;       // float[slot*3]: the radiance J the medium sends out (VS_INSCATTER_GATHER only)
-  VS_ADDR pad2;
+  VS_ADDR anisotropyField;  // float[slot]: g per voxel (volume.anisotropy_grid); 0: `anisotropy` everywhere
 };
 // inscatter.comp's mode (specialization constant VS_SC_MODE):
 #define VS_INSCATTER_LIGHTS 0  // Lscat from the light samples' transmittance
