@@ -207,10 +207,17 @@ void DeviceScene::runInscatterKernel(const std::vector<gpu::LightSample>& sample
   // Texel loads of sigma_t, the brick table and occupancy on the fast path, as in
   // RayOperator (texel_views.hpp); the sums are the same.
   TexelViews* texels = settings.texelLoads && !settings.naive ? texelViews() : nullptr;
-  vk::Kernel kernel(ctx_, texels ? "inscatter_texels" : "inscatter",
-                    {mode, int32_t(settings.basis), settings.naive ? 0 : 1, int32_t(settings.traversal),
-                     int32_t(storage_.halfMask())},
-                    sizeof(gpu::InscatterPush), texels ? VS_TEXEL_BINDINGS : 0);
+  // One pipeline per specialisation, kept: building it is a shader compile
+  // (on lavapipe an LLVM JIT), and the orders of scattering dispatch the
+  // same one order after order.
+  const std::vector<int32_t> spec{mode, int32_t(settings.basis), settings.naive ? 0 : 1, int32_t(settings.traversal),
+                                  int32_t(storage_.halfMask()), texels ? 1 : 0};
+  std::unique_ptr<vk::Kernel>& cached = inscatterKernels_[spec];
+  if (!cached)
+    cached = std::make_unique<vk::Kernel>(ctx_, texels ? "inscatter_texels" : "inscatter",
+                                          std::vector<int32_t>(spec.begin(), spec.end() - 1), sizeof(gpu::InscatterPush),
+                                          texels ? VS_TEXEL_BINDINGS : 0);
+  const vk::Kernel& kernel = *cached;
   const std::vector<::vk::BufferView> views = texels ? texels->forDispatch(nullptr) : std::vector<::vk::BufferView>{};
   // Chunks of lights per dispatch keep each invocation short (GPU watchdogs; and
   // lavapipe was seen to return too small sums for one dispatch with thousands of

@@ -12,6 +12,7 @@
 
 #include <volstyle/gpu_layout.h>
 
+#include <map>
 #include <memory>
 #include <vector>
 
@@ -122,6 +123,7 @@ class DeviceScene {
   size_t findViewer(const Camera& cam) const;  // SIZE_MAX: none at its position
   double anisotropy_ = 0.0;
   vk::DeviceBuffer anisotropyField_;  // g per slot (Medium::anisotropyField), or none
+  std::map<std::vector<int32_t>, std::unique_ptr<vk::Kernel>> inscatterKernels_;  // runInscatterKernel's pipelines
   std::vector<LightDirection> lastLights_;  // what the fields were computed from (ensureInscatterFor)
   MarchSettings lastSettings_;
   std::vector<glm::dvec3> viewerPositions_;  // world, one per field; empty when isotropic
