@@ -3,7 +3,7 @@
 namespace volstyle {
 
 Medium dampedStart(const Medium& start, const Medium& answer, double multipleShare) {
-  const double omega = 1.0 / (1.0 + multipleShare);
+  const double omega = dampingStep(multipleShare);
   Medium next = answer;
   for (size_t i = 0; i < next.albedo.values.size(); ++i)
     next.albedo.values[i] = float((1.0 - omega) * start.albedo.values[i] + omega * answer.albedo.values[i]);

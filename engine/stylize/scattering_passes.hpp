@@ -3,7 +3,8 @@
 // emission it solves for); after each pass it renders the answer with its own
 // orders, and when that moves the target residual by more than `tolerance` of
 // it, solves again from a damped start in the same scene (the in-scatter
-// field, the operator, the coverage and the preconditioner are kept).
+// field, the operator, the coverage and the preconditioner are kept), holding
+// the same step between the held orders and the answer's.
 #pragma once
 
 #include "volume/medium.hpp"
@@ -35,5 +36,6 @@ struct ScatteringPassSettings {
 // (a Newton step of that model). k = `multipleShare`, the held orders' share
 // of what the medium sends out.
 Medium dampedStart(const Medium& start, const Medium& answer, double multipleShare);
+inline double dampingStep(double multipleShare) { return 1.0 / (1.0 + multipleShare); }  // ω
 
 }  // namespace volstyle

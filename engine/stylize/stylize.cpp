@@ -437,13 +437,17 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   const std::vector<LightDirection> lightSamples =
       sampleLightDirections(env, lights, settings.lightDirections, settings.lightSeed);
   scene.computeInscatter(lightSamples, settings.march, viewers);
+  std::vector<double> heldOrders;  // multiple scattering: the orders the current pass holds (Σ_{k≥2} L_k)
+  double heldShare = 0.0;          // and their share of what the medium sends out
   if (settings.multipleScattering) {
     if (lin == Linearisation::Extinction)
       throw SettingError("multiple scattering is not modelled for extinction solves (the orders depend on σt)");
     ScatteringOrders orders =
         multipleScattering(ctx, medium, env, lightSamples, settings.march, *settings.multipleScattering);
     scene.setMultipleScattering(orders.beyondSingle);
+    heldOrders = std::move(orders.beyondSingle);
     orders.beyondSingle.clear();
+    heldShare = orders.multipleShare;
     result.scattering = std::move(orders);
   }
   result.inscatterSeconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -785,10 +789,11 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
       ScatteringPass record;
       record.iterations = result.report.solution.iteration;
       record.heldResidual = targetResidual(viewSums(renderViews(scene, cams, settings.march)));
-      const double heldShare = result.scattering->multipleShare;
       ScatteringOrders own = multipleScattering(ctx, answer, env, lightSamples, settings.march, *settings.multipleScattering);
       scene.setMultipleScattering(own.beyondSingle);
+      const std::vector<double> ownOrders = std::move(own.beyondSingle);
       own.beyondSingle.clear();
+      const double ownShare = own.multipleShare;
       result.scattering = std::move(own);
       record.ownResidual = targetResidual(viewSums(renderViews(scene, cams, settings.march)));
       const auto now = std::chrono::steady_clock::now();
@@ -797,12 +802,16 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
       result.scatteringPasses.push_back(record);
       if (settings.onScatteringPass) settings.onScatteringPass(record);
       if (settings.scatteringPasses.converged(record) || pass >= settings.scatteringPasses.maxPasses) break;
+      // The next start and its orders, the same step between the held ones and
+      // the answer's: first order in the step (the orders are smooth in ρ and
+      // Le), and one orders computation per pass instead of two. The answer's
+      // own orders, which every reported residual and render uses, are always
+      // computed exactly.
+      const double omega = dampingStep(heldShare);
       start = dampedStart(start, answer, heldShare);
-      ScatteringOrders held =
-          multipleScattering(ctx, start, env, lightSamples, settings.march, *settings.multipleScattering);
-      scene.setMultipleScattering(held.beyondSingle);
-      held.beyondSingle.clear();
-      result.scattering = std::move(held);
+      for (size_t i = 0; i < heldOrders.size(); ++i) heldOrders[i] = (1.0 - omega) * heldOrders[i] + omega * ownOrders[i];
+      heldShare = (1.0 - omega) * heldShare + omega * ownShare;
+      scene.setMultipleScattering(heldOrders);
       scene.uploadEmission(start.emission);
       scene.uploadAlbedo(start.albedo);
       if (lin == Linearisation::Emission || lin == Linearisation::Joint)
