@@ -146,9 +146,9 @@ Terms hostTerms(const JobSpec& spec, const VolumeFootprint& v) {
   if (const u64 fields = inscatterFields(spec); fields > 1)
     t.add("per-view in-scatter fields", mul(mul(slots, fields), 7 * kFloat));
   // Orders of scattering (operators/multiple_scattering.cpp): the sum, the
-  // source and the order in double, the upsampled sum, and the float copies
-  // added to the fields (at most the input grid: the orders run coarser).
-  if (spec.render.scattering != Scattering::Single) t.add("orders of scattering", mul(slots, 3 * (4 * 8 + 2 * kFloat)));
+  // source and the order in double, the upsampled sum, the float copies added
+  // to the fields, and a stylize's held and own orders between passes (double).
+  if (spec.render.scattering != Scattering::Single) t.add("orders of scattering", mul(slots, 3 * (6 * 8 + 2 * kFloat)));
   // refractive index: dense over the whole box (engine/volume/refractive_index.hpp).
   if (spec.volume.refractiveIndexGrid) t.add("refractive index", mul(v.boxBricks, kBrickVoxels * kFloat));
   if (stylize) {

@@ -178,7 +178,11 @@ std::optional<ScatteringOrderSettings> scatteringFor(const JobSpec& spec, const 
   const int side = std::min({dims.x, dims.y, dims.z});
   ScatteringOrderSettings settings;
   settings.tolerance = spec.render.accuracy / 4;  // a quarter of the render's error budget left in the tail
-  settings.coarsening = side >= 32 ? 2 : 1;       // >= 16 coarse voxels a side
+  // The input grid: on a coarser one the orders miss the light a cloud's thin
+  // edges scatter (2x: Cycles with bounces 5.7 % brighter in red and 7.6 %
+  // systematic RMS on the stylized demo cloud; input grid: within Cycles'
+  // noise; jobs/recipes/check_blender_scattering.py). Directions: 32 met it too.
+  settings.coarsening = 1;
   nlohmann::json r = {{"mode", toString(spec.render.scattering)}};
   bool multiple = spec.render.scattering == Scattering::Multiple;
   const bool extinctionSolve = spec.task == Task::Stylize && spec.solve && spec.solve->unknowns == Unknowns::Extinction;
