@@ -110,6 +110,21 @@ def stats(ref, img, mask):
     return math.sqrt(num / den), [sums_i[c] / sums_r[c] for c in range(3)]
 
 
+def systematic_part(n1, e1, n2, e2):
+    """The RMS left after removing 1/N noise, from the RMS e1, e2 at n1 < n2 samples (None: none measurable)."""
+    c = (e1 * e1 - e2 * e2) / (1.0 / n1 - 1.0 / n2)
+    bias2 = e2 * e2 - c / n2
+    return math.sqrt(bias2) if bias2 >= 0 else None
+
+
+def sun_and_sky_args(lighting):
+    """The recipe's --constant / --sun arguments for a job's constant sky and directional lights."""
+    out = ["--constant", ",".join(map(str, lighting["constant_radiance"]))]
+    for d in lighting.get("directional", []):
+        out += ["--sun", ",".join(map(str, d["direction"] + d["irradiance"]))]
+    return out
+
+
 # --- the check ---------------------------------------------------------------
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -163,10 +178,7 @@ def main():
         lighting = dict(job["lighting"])
         blender_light = []
         if case == "stylized":
-            c = lighting["constant_radiance"]
-            blender_light += ["--constant", ",".join(map(str, c))]
-            for d in lighting.get("directional", []):
-                blender_light += ["--sun", ",".join(map(str, d["direction"] + d["irradiance"]))]
+            blender_light += sun_and_sky_args(lighting)
         else:
             lighting = {"environment": {"file": os.path.abspath(hdr), "intensity": 1.5, "rotation_deg": 30}}
             blender_light += ["--env", os.path.abspath(hdr), "--env-intensity", "1.5", "--env-rotation", "30"]
@@ -229,10 +241,9 @@ def main():
             print(line)
         if len(rows) >= 2:
             (n1, e1), (n2, e2) = rows[0], rows[-1]
-            c = (e1 * e1 - e2 * e2) / (1.0 / n1 - 1.0 / n2)
-            bias2 = e2 * e2 - c / n2
+            bias = systematic_part(n1, e1, n2, e2)
             print(f"RESULT case={case} rms_ratio_{n1}_over_{n2}={e1 / e2:.3f} (pure noise: {math.sqrt(n2 / n1):.3f}) "
-                  f"systematic_part={math.sqrt(max(bias2, 0.0)):.4f}{' (negative estimate: none measurable)' if bias2 < 0 else ''}")
+                  f"systematic_part={bias or 0.0:.4f}{' (negative estimate: none measurable)' if bias is None else ''}")
             if noise0 is not None:
                 print(f"RESULT case={case} predicted_noise_at_{n2}={noise0 * math.sqrt(n1 / n2):.4f} measured_rel_rms={e2:.4f}")
 

@@ -38,7 +38,8 @@ import os
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from check_blender_match import HERE, REPO, camera_to_world, read_rgba, run, stats  # noqa: E402
+from check_blender_match import (HERE, REPO, camera_to_world, read_rgba, run, stats,  # noqa: E402
+                                 sun_and_sky_args, systematic_part)
 
 
 def main():
@@ -90,9 +91,7 @@ def main():
     with open(cam_file, "w") as f:
         json.dump(camera_json, f, indent=1)
     lighting = dict(job["lighting"], light_directions=args.light_directions)
-    blender_light = ["--constant", ",".join(map(str, lighting["constant_radiance"]))]
-    for d in lighting.get("directional", []):
-        blender_light += ["--sun", ",".join(map(str, d["direction"] + d["irradiance"]))]
+    blender_light = sun_and_sky_args(lighting)
 
     def volstyle_render(name, scattering, g):
         exr = os.path.join(work, name, "views", "front.exr")
@@ -147,10 +146,9 @@ def main():
                   f"{verdict} 1.5 x seed-to-seed + 1% = {1.5 * noise + 0.01:.4f}")
         if len(rows) >= 2:
             (n1, e1), (n2, e2) = rows[0], rows[-1]
-            c = (e1 * e1 - e2 * e2) / (1.0 / n1 - 1.0 / n2)
-            bias2 = e2 * e2 - c / n2
-            print(f"RESULT g={g} systematic_part={math.sqrt(max(bias2, 0.0)):.4f}"
-                  f"{' (negative estimate: none measurable)' if bias2 < 0 else ''}")
+            bias = systematic_part(n1, e1, n2, e2)
+            print(f"RESULT g={g} systematic_part={bias or 0.0:.4f}"
+                  f"{' (negative estimate: none measurable)' if bias is None else ''}")
         if g == 0.0:
             single_exr, _ = volstyle_render("volstyle_single_g0", "single", 0.0)
             single = read_rgba(single_exr)[0]
@@ -186,9 +184,7 @@ def painted_case(args, work):
     reported = {v["view"]: v["weighted_relative_rms"] for v in report["views"]}
     with open(job_path) as f:
         job = json.load(f)
-    blender_light = ["--constant", ",".join(map(str, job["lighting"]["constant_radiance"]))]
-    for d in job["lighting"].get("directional", []):
-        blender_light += ["--sun", ",".join(map(str, d["direction"] + d["irradiance"]))]
+    blender_light = sun_and_sky_args(job["lighting"])
     for view in args.painted_views.split(","):
         target_file = next(v["target"]["file"] for v in job["views"] if v["name"] == view)
         target, weight, w, h = read_rgba(os.path.join(work, target_file))
