@@ -88,6 +88,9 @@ def parse_args():
                         "trilinear(sigma)*trilinear(Le) between voxels); none: no emission")
     p.add_argument("--scatter", choices=["albedo", "none"], default="albedo",
                    help="none: Color black (absorption only), to check emission on its own")
+    p.add_argument("--albedo-constant", default=None,
+                   help="r,g,b: Color = this constant instead of the attribute albedo (a VDB with density only, "
+                        "as volstyle's medium.albedo)")
     p.add_argument("--step-rate", type=float, default=0.25, help="Cycles volume step rate (x voxel size)")
     p.add_argument("--no-half-voxel-shift", action="store_true", help="for checking the shift only")
     args = p.parse_args(argv)
@@ -151,7 +154,7 @@ def add_volume(args, scene):
     if not vol.grids.load():
         raise SystemExit(f"{args.vdb}: Blender cannot load the VDB ({vol.grids.error_message})")
     names = [g.name for g in vol.grids]
-    needed = ["density", "albedo"] + {"sigma": ["emission_sigma"], "density_times_le": ["emission"], "none": []}[args.emission]
+    needed = ["density"] + ([] if args.albedo_constant else ["albedo"]) + {"sigma": ["emission_sigma"], "density_times_le": ["emission"], "none": []}[args.emission]
     missing = [n for n in needed if n not in names]
     if missing:
         raise SystemExit(f"{args.vdb}: missing grid(s) {', '.join(missing)} (grids: {', '.join(names)})")
@@ -182,8 +185,12 @@ def add_volume(args, scene):
     nodes.clear()
     out = nodes.new("ShaderNodeOutputMaterial")
     pv = nodes.new("ShaderNodeVolumePrincipled")
-    pv.inputs["Color"].default_value = (1, 1, 1, 1) if args.scatter == "albedo" else (0, 0, 0, 1)
-    pv.inputs["Color Attribute"].default_value = "albedo" if args.scatter == "albedo" else ""
+    if args.scatter == "albedo" and args.albedo_constant:
+        pv.inputs["Color"].default_value = (*floats(args.albedo_constant, 3, "--albedo-constant"), 1)
+        pv.inputs["Color Attribute"].default_value = ""
+    else:
+        pv.inputs["Color"].default_value = (1, 1, 1, 1) if args.scatter == "albedo" else (0, 0, 0, 1)
+        pv.inputs["Color Attribute"].default_value = "albedo" if args.scatter == "albedo" else ""
     pv.inputs["Density"].default_value = args.density_scale
     pv.inputs["Density Attribute"].default_value = "density"
     pv.inputs["Anisotropy"].default_value = args.anisotropy

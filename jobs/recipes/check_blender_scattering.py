@@ -6,12 +6,16 @@ Not part of CI (Blender is not a CI dependency; minutes on two cores).
 
     python3 jobs/recipes/check_blender_scattering.py [--volstyle build/cli/volstyle]
         [--work /tmp/volstyle_blender_scattering] [--anisotropy 0,0.5,0.8] [--samples 8,32]
-        [--resolution 64] [--case transport|painted|both] [--painted-samples 8]
+        [--resolution 64] [--case transport|painted|both] [--scene cloud|smoke|both]
+        [--painted-samples 8]
 
-What it does, in --work:
-  1. `volstyle demo` and the example stylize job (jobs/examples/stylize_cloud.json,
-     single scattering, a few iterations): a cloud with non-trivial albedo and
-     emission in stylized/volume.vdb, the grids the recipe wires;
+What it does, in --work, for each scene of the transport case:
+  1. the volume: for "cloud", `volstyle demo` and the example stylize job
+     (jobs/examples/stylize_cloud.json, single scattering, a few iterations): a
+     cloud with non-trivial albedo and emission in stylized/volume.vdb, the
+     grids the recipe wires; for "smoke", real smoke (OpenUSD's test plume,
+     tests/data/usd_smoke_000002.vdb, density only) with density x 4 and a
+     constant albedo (medium.albedo; the recipe's --albedo-constant);
   2. for each g: a volstyle render job of that VDB, front view, with
      render.scattering "multiple" and medium.anisotropy g; and, for g = 0, the
      same with "single" (what leaving the bounces out costs);
@@ -55,6 +59,8 @@ def main():
     ap.add_argument("--threads", type=int, default=0)
     ap.add_argument("--reuse", action="store_true", help="keep renders already in --work")
     ap.add_argument("--case", choices=["transport", "painted", "both"], default="both")
+    ap.add_argument("--scene", choices=["cloud", "smoke", "both"], default="both",
+                    help="transport case: the stylized demo cloud, real smoke (tests/data/usd_smoke_000002.vdb), or both")
     ap.add_argument("--painted-views", default="front", help="comma-separated views of the example job")
     ap.add_argument("--painted-samples", type=int, default=8)
     args = ap.parse_args()
@@ -70,6 +76,17 @@ def main():
         painted_case(args, work)
     if args.case == "painted":
         return
+    scenes = []
+    if args.scene in ("cloud", "both"):
+        scenes.append(cloud_scene(args, work, job))
+    if args.scene in ("smoke", "both"):
+        scenes.append(smoke_scene(args))
+    for scene in scenes:
+        transport_case(args, work, scene, gs, samples)
+
+
+def cloud_scene(args, work, job):
+    """The stylized demo cloud (albedo and emission grids), the example's sky and sun, its front view."""
     vdb = os.path.join(work, "stylized", "volume.vdb")
     if not (args.reuse and os.path.exists(vdb)):
         stylize = dict(job)
@@ -82,43 +99,67 @@ def main():
         run([args.volstyle, "demo", "--job", os.path.join(REPO, "jobs", "examples", "stylize_cloud.json"),
              "--base", work])
         run([args.volstyle, "run", sj, "--base", work, "--progress", "none"], cwd=work)
+    cam = next(v for v in job["views"] if v["name"] == "front")["camera"]
+    return {"name": "cloud", "vdb": vdb, "up": "y",
+            "camera_to_world": camera_to_world(cam["position"], cam["look_at"], [0.0, 1.0, 0.0]),
+            "fov_y_deg": cam["fov_y_deg"], "lighting": job["lighting"],
+            "volume": {"albedo_grid": "albedo", "emission_grid": "emission"}, "medium": {}, "blender": []}
 
-    view = next(v for v in job["views"] if v["name"] == "front")
-    cam = view["camera"]
-    camera_json = {"camera_to_world": camera_to_world(cam["position"], cam["look_at"], [0.0, 1.0, 0.0]),
-                   "fov_y_deg": cam["fov_y_deg"], "width": args.resolution, "height": args.resolution}
-    cam_file = os.path.join(work, "front_camera.json")
+
+def smoke_scene(args):
+    """Real smoke: OpenUSD's test plume (tests/data/usd_smoke_000002.vdb, density only, Z up), density x 4
+    (optical depth up to about 20 through the core), a constant smoke albedo, a sky and a sun from above."""
+    albedo = [0.9, 0.88, 0.85]
+    scale = 4.0
+    # World box x [-3.3, 3.3], y [-3.2, 3.2], z [-1.2, 9.2] (vdb_print -l): seen from -y.
+    return {"name": "smoke", "vdb": os.path.join(REPO, "tests", "data", "usd_smoke_000002.vdb"), "up": "z",
+            "camera_to_world": camera_to_world([0.0, -19.0, 4.5], [0.0, 0.0, 4.0], [0.0, 0.0, 1.0]),
+            "fov_y_deg": 40.0,
+            "lighting": {"constant_radiance": [0.35, 0.45, 0.65],
+                         "directional": [{"direction": [0.4, -0.3, 1.0], "irradiance": [6.0, 5.6, 5.0]}]},
+            "volume": {"density_scale": scale}, "medium": {"albedo": albedo},
+            "blender": ["--emission", "none", "--density-scale", str(scale),
+                        "--albedo-constant", ",".join(map(str, albedo))]}
+
+
+def transport_case(args, work, scene, gs, samples):
+    """For each g: volstyle "multiple" against Cycles with 64 volume bounces, beside Cycles' seed-to-seed noise."""
+    name, vdb = scene["name"], scene["vdb"]
+    camera_json = {"camera_to_world": scene["camera_to_world"], "fov_y_deg": scene["fov_y_deg"],
+                   "width": args.resolution, "height": args.resolution}
+    cam_file = os.path.join(work, f"{name}_front_camera.json")
     with open(cam_file, "w") as f:
         json.dump(camera_json, f, indent=1)
-    lighting = dict(job["lighting"], light_directions=args.light_directions)
+    lighting = dict(scene["lighting"], light_directions=args.light_directions)
     blender_light = sun_and_sky_args(lighting)
+    prefix = "" if name == "cloud" else name + "_"  # the cloud's file names as before
 
-    def volstyle_render(name, scattering, g):
-        exr = os.path.join(work, name, "views", "front.exr")
+    def volstyle_render(tag, scattering, g):
+        exr = os.path.join(work, prefix + tag, "views", "front.exr")
         if args.reuse and os.path.exists(exr):
             return exr, 0.0
-        rj = {"schema_version": "1.1", "job_id": name, "task": "render",
-              "volume": {"file": vdb, "up_axis": "y", "albedo_grid": "albedo", "emission_grid": "emission"},
-              "medium": {"anisotropy": g}, "lighting": lighting,
+        rj = {"schema_version": "1.1", "job_id": prefix + tag, "task": "render",
+              "volume": dict({"file": vdb, "up_axis": scene["up"]}, **scene["volume"]),
+              "medium": dict(scene["medium"], anisotropy=g), "lighting": lighting,
               "views": [{"name": "front", "camera": {"camera_to_world": camera_json["camera_to_world"],
-                                                     "fov_y_deg": cam["fov_y_deg"],
+                                                     "fov_y_deg": scene["fov_y_deg"],
                                                      "resolution": [args.resolution, args.resolution]}}],
               "render": {"steps_per_voxel": args.steps_per_voxel, "basis": "trilinear", "scattering": scattering},
-              "outputs": {"directory": os.path.join(work, name), "renders": ["targets"]}}
-        path = os.path.join(work, name + ".json")
+              "outputs": {"directory": os.path.join(work, prefix + tag), "renders": ["targets"]}}
+        path = os.path.join(work, prefix + tag + ".json")
         with open(path, "w") as f:
             json.dump(rj, f, indent=1)
         _, t = run([args.volstyle, "run", path, "--progress", "none"], cwd=work)
         return exr, t
 
     def blender_render(g, n, seed):
-        exr = os.path.join(work, f"cycles_g{g}_{n}spp_seed{seed}.exr")
+        exr = os.path.join(work, f"{prefix}cycles_g{g}_{n}spp_seed{seed}.exr")
         if args.reuse and os.path.exists(exr):
             return exr, 0.0
         cmd = [args.blender, "--background", "--factory-startup", "--python",
                os.path.join(HERE, "blender_principled_volume.py"), "--", "--vdb", vdb, "--camera", cam_file,
-               "--out", exr, "--up", "y", "--samples", str(n), "--seed", str(seed), "--threads", str(args.threads),
-               "--scattering", "multiple", "--anisotropy", str(g)] + blender_light
+               "--out", exr, "--up", scene["up"], "--samples", str(n), "--seed", str(seed), "--threads",
+               str(args.threads), "--scattering", "multiple", "--anisotropy", str(g)] + blender_light + scene["blender"]
         _, t = run(cmd)
         return exr, t
 
@@ -126,13 +167,13 @@ def main():
         ref_exr, t_vs = volstyle_render(f"volstyle_multiple_g{g}", "multiple", g)
         ref, alpha, w, h = read_rgba(ref_exr)
         mask = [a > 0.01 for a in alpha]
-        print(f"g {g}: volstyle multiple {w}x{h} in {t_vs:.1f} s, {sum(mask)} pixels with alpha > 0.01")
+        print(f"{name} g {g}: volstyle multiple {w}x{h} in {t_vs:.1f} s, {sum(mask)} pixels with alpha > 0.01")
         renders = {}
         for n in samples:
             for seed in ([0, 1] if n == samples[0] else [0]):
                 exr, t = blender_render(g, n, seed)
                 renders[(n, seed)] = read_rgba(exr)[0]
-                print(f"g {g}: cycles {n} spp seed {seed} in {t:.1f} s")
+                print(f"{name} g {g}: cycles {n} spp seed {seed} in {t:.1f} s")
         seed_to_seed, _ = stats(renders[(samples[0], 1)], renders[(samples[0], 0)], mask)
         rows = []
         for n in samples:
@@ -140,20 +181,20 @@ def main():
             noise = seed_to_seed * math.sqrt(samples[0] / n)  # seed-to-seed RMS at n samples (1/N variance)
             verdict = "within" if rel <= 1.5 * noise + 0.01 else "OUTSIDE"
             rows.append((n, rel))
-            print(f"RESULT g={g} samples={n} volstyle_vs_cycles_rel_rms={rel:.4f} cycles_seed_to_seed={noise:.4f}"
+            print(f"RESULT {name} g={g} samples={n} volstyle_vs_cycles_rel_rms={rel:.4f} cycles_seed_to_seed={noise:.4f}"
                   f"{'' if n == samples[0] else ' (scaled from ' + str(samples[0]) + ' spp)'} "
                   f"mean_ratio_cycles_over_volstyle=({ratio[0]:.4f}, {ratio[1]:.4f}, {ratio[2]:.4f}) "
                   f"{verdict} 1.5 x seed-to-seed + 1% = {1.5 * noise + 0.01:.4f}")
         if len(rows) >= 2:
             (n1, e1), (n2, e2) = rows[0], rows[-1]
             bias = systematic_part(n1, e1, n2, e2)
-            print(f"RESULT g={g} systematic_part={bias or 0.0:.4f}"
+            print(f"RESULT {name} g={g} systematic_part={bias or 0.0:.4f}"
                   f"{' (negative estimate: none measurable)' if bias is None else ''}")
         if g == 0.0:
             single_exr, _ = volstyle_render("volstyle_single_g0", "single", 0.0)
             single = read_rgba(single_exr)[0]
             rel, ratio = stats(single, renders[(samples[-1], 0)], mask)
-            print(f"RESULT g=0 volstyle_single_vs_cycles_bounces_rel_rms={rel:.4f} "
+            print(f"RESULT {name} g=0 volstyle_single_vs_cycles_bounces_rel_rms={rel:.4f} "
                   f"mean_ratio_cycles_over_volstyle_single=({ratio[0]:.4f}, {ratio[1]:.4f}, {ratio[2]:.4f})")
 
 
