@@ -66,6 +66,7 @@ class DeviceScene {
   bool viewDependent() const { return anisotropy_ != 0.0 || anisotropyField_.valid(); }
   double anisotropy() const { return anisotropy_; }
   size_t inscatterFieldCount() const { return viewerPositions_.empty() ? 1 : viewerPositions_.size(); }
+  bool holdsMultipleScattering() const { return !beyondSingle_.empty(); }
   // The field a camera reads: 0 when isotropic (or not computed yet), else the
   // viewer at the camera's position (std::logic_error when computeInscatter was
   // not given that camera).

@@ -61,9 +61,14 @@ ScatteringOrders ordersOfScattering(const Medium& medium, const std::vector<doub
   for (size_t i = 0; i < n; ++i) j[i] += double(medium.emission.values[i]);
   std::vector<double> sent = {sentOut(medium, j)};
   double total = sent[0];
+  double predictedBefore = 0.0;  // the last order's extrapolated total
+  double changeBefore = std::numeric_limits<double>::infinity();  // and what it said it may be off by
   out.orders = 1;
   out.converged = true;
-  for (int k = 2; k <= settings.maxOrders; ++k) {
+  std::vector<double> lBefore;  // L_{k-1}, for each voxel's ratio
+  const bool fixed = settings.fixedOrders > 0;
+  const int last = fixed ? settings.fixedOrders : settings.maxOrders;
+  for (int k = 2; k <= last; ++k) {
     const std::vector<double> lk = gather(dirs, j);
     for (size_t i = 0; i < n; ++i) out.beyondSingle[i] += lk[i];
     j = timesAlbedo(medium, lk);
@@ -77,15 +82,63 @@ ScatteringOrders ordersOfScattering(const Medium& medium, const std::vector<doub
       out.converged = true;
       break;
     }
+    const bool atEnd = fixed && k == last;
     // The orders fall off geometrically once the light has spread (ratio r < 1
     // where anything is absorbed or escapes): what is left is about m r / (1 - r).
     const double r = m / previous;
-    out.tailEstimate = r < 1.0 ? m * r / (1.0 - r) / total : std::numeric_limits<double>::infinity();
+    if (!(r < 1.0)) {
+      out.tailEstimate = std::numeric_limits<double>::infinity();
+      out.converged = false;
+      predictedBefore = 0.0;
+      changeBefore = std::numeric_limits<double>::infinity();
+      lBefore = lk;
+      continue;
+    }
+    const double left = m * r / (1.0 - r);
+    out.tailEstimate = left / total;
     out.converged = out.tailEstimate <= settings.tolerance;
-    if (out.converged) break;
+    if (out.converged && (!fixed || (atEnd && !settings.extrapolate))) break;
+    // Extrapolated: the total with the orders left out added as that series.
+    // Its change from one order to the next falls off like the orders do, so
+    // what it may still be off by is about that change x r / (1 - r); once
+    // that is within the tolerance (twice running), the orders left out are
+    // added as the last order's field x r / (1 - r) (docs/DESIGN.md "Multiple
+    // scattering").
+    const double predicted = total + left;
+    // Two such changes in a row must agree: one alone, in the first orders,
+    // can be small by chance (3 orders and 12 % of the light extrapolated on
+    // EndToEnd.AGroundTruthStartStaysAtTheTruthWithAutoOn moved its start's
+    // residual from 0.0084 to 0.011).
+    const double change = predictedBefore > 0.0 ? std::abs(predicted - predictedBefore) / predicted * r / (1.0 - r)
+                                                 : std::numeric_limits<double>::infinity();
+    const bool stable = settings.extrapolate && k >= 4 && std::isfinite(changeBefore) && r <= settings.extrapolationRatioCap;
+    const double uncertainty = stable ? std::max(change, changeBefore) : 0.0;
+    predictedBefore = predicted;
+    changeBefore = change;
+    if (fixed && !atEnd) {
+      lBefore = lk;
+      continue;
+    }
+    if (stable && (atEnd || uncertainty <= settings.tolerance)) {
+      // Per voxel with its own ratio: where the light is still spreading (the
+      // boundary) the orders fall off at another rate than the total's
+      // (ExtrapolatedTailMatchesTheLongSum: field error 0.0051 with the
+      // total's r for every voxel, 0.0024 with each voxel's).
+      for (size_t i = 0; i < n; ++i) {
+        const double ri = lBefore[i] > 0.0 ? std::clamp(lk[i] / lBefore[i], 0.0, settings.extrapolationRatioCap) : r;
+        out.beyondSingle[i] += ri / (1.0 - ri) * lk[i];
+      }
+      out.extrapolatedShare = left / predicted;
+      total = predicted;
+      out.tailEstimate = uncertainty;
+      out.converged = uncertainty <= settings.tolerance;
+      break;
+    }
+    lBefore = lk;
   }
   for (double m : sent) out.orderShares.push_back(total > 0.0 ? m / total : 0.0);
-  // Le counts in order 1 (the total), its scattering ρ·gather(Le) in order 2.
+  // Le counts in order 1 (the total), its scattering ρ·gather(Le) in order 2;
+  // an extrapolated tail counts in the total, not in orderShares.
   out.multipleShare = total > 0.0 ? 1.0 - sent[0] / total : 0.0;
   return out;
 }
@@ -94,44 +147,80 @@ namespace {
 std::vector<double> toDouble(const std::vector<float>& v) { return {v.begin(), v.end()}; }
 std::vector<float> toFloat(const std::vector<double>& v) { return {v.begin(), v.end()}; }
 
+}  // namespace
+
 // The medium on the orders' grid (isotropic phase) in its own fp32 scene, with
 // its single-scattering field computed.
 struct OrdersScene {
   Medium medium;
   MarchSettings march;
   std::unique_ptr<DeviceScene> scene;
+  std::vector<double> single;  // L_1 on the orders' grid
   OrdersScene(const vk::Context& ctx, const Medium& input, const EnvironmentMap& env,
-              const std::vector<LightDirection>& lights, const MarchSettings& m, int factor)
+              const std::vector<LightDirection>& lights, const MarchSettings& m, int factor,
+              const DeviceScene* computed = nullptr)
       : medium(factor > 1 ? coarsenMedium(input, factor) : input), march(m) {
     medium.anisotropy = 0.0;  // orders ≥ 2: isotropic
     medium.anisotropyField = {};
     march.storage = {};       // fp32: the sums of many orders
     scene = std::make_unique<DeviceScene>(ctx, medium, env, march.storage);
-    scene->computeInscatter(lights, march);
+    if (computed) {
+      single = toDouble(computed->downloadInscatter());
+    } else {
+      scene->computeInscatter(lights, march);
+      single = toDouble(scene->downloadInscatter());
+    }
   }
   ScatteringOrders orders(const ScatteringOrderSettings& settings) {
-    return ordersOfScattering(medium, toDouble(scene->downloadInscatter()), settings,
+    return ordersOfScattering(medium, single, settings,
                               [&](const std::vector<LightDirection>& dirs, const std::vector<double>& source) {
                                 return toDouble(scene->gatherScattered(dirs, toFloat(source), march));
                               });
   }
 };
-}  // namespace
+
+ScatteringTransport::ScatteringTransport(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
+                                         const std::vector<LightDirection>& lights, const MarchSettings& march,
+                                         int coarsening, const DeviceScene* computed)
+    : factor_(std::max(1, coarsening)), fineGrid_(medium.grid), basis_(march.basis) {
+  const auto t0 = std::chrono::steady_clock::now();
+  reused_ = computed && factor_ == 1 && !medium.anisotropic() && computed->inscatterFieldCount() == 1 &&
+            !computed->holdsMultipleScattering() && computed->grid().slotCount() == medium.grid.slotCount();
+  scene_ = std::make_unique<OrdersScene>(ctx, medium, env, lights, march, factor_, reused_ ? computed : nullptr);
+  setupSeconds_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+ScatteringTransport::~ScatteringTransport() = default;
+
+ScatteringOrders ScatteringTransport::orders(const Medium& current, const ScatteringOrderSettings& settings) {
+  const auto t0 = std::chrono::steady_clock::now();
+  if (current.grid.slotCount() != fineGrid_.slotCount())
+    throw std::logic_error("ScatteringTransport::orders: the medium is not on the grid the transport was made for");
+  Medium& m = scene_->medium;
+  if (factor_ > 1) {
+    Medium coarse = coarsenMedium(current, factor_);
+    m.albedo = std::move(coarse.albedo);
+    m.emission = std::move(coarse.emission);
+  } else {
+    m.albedo = current.albedo;
+    m.emission = current.emission;
+  }
+  ScatteringOrders out = scene_->orders(settings);
+  if (factor_ > 1) {
+    VoxelField coarse(m.grid, 3);
+    for (size_t i = 0; i < coarse.values.size(); ++i) coarse.values[i] = float(out.beyondSingle[i]);
+    out.beyondSingle = toDouble(upsampleField(m.grid, coarse, fineGrid_, factor_, basis_).values);
+  }
+  out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return out;
+}
 
 ScatteringOrders multipleScattering(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
                                     const std::vector<LightDirection>& lights, const MarchSettings& march,
-                                    const ScatteringOrderSettings& settings) {
-  const auto t0 = std::chrono::steady_clock::now();
-  const int factor = std::max(1, settings.coarsening);
-  OrdersScene os(ctx, medium, env, lights, march, factor);
-  ScatteringOrders out = os.orders(settings);
-  const Medium& m = os.medium;
-  if (factor > 1) {
-    VoxelField coarse(m.grid, 3);
-    for (size_t i = 0; i < coarse.values.size(); ++i) coarse.values[i] = float(out.beyondSingle[i]);
-    out.beyondSingle = toDouble(upsampleField(m.grid, coarse, medium.grid, factor, march.basis).values);
-  }
-  out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+                                    const ScatteringOrderSettings& settings, const DeviceScene* computed) {
+  ScatteringTransport transport(ctx, medium, env, lights, march, settings.coarsening, computed);
+  ScatteringOrders out = transport.orders(medium, settings);
+  out.seconds += transport.setupSeconds();
   return out;
 }
 
@@ -189,10 +278,14 @@ ScatteringEstimate estimateMultipleScattering(const vk::Context& ctx, const Medi
 }
 
 std::string describe(const ScatteringOrders& o) {
-  return fmt::format("{} orders of scattering ({}; estimated tail {:.2g}): multiple scattering is {:.1f}% of the light "
-                     "the medium sends out, {:.1f} s",
-                     o.orders, o.converged ? "converged" : "stopped at the order cap", o.tailEstimate,
-                     100.0 * o.multipleShare, o.seconds);
+  return fmt::format("{} orders of scattering{} ({}; estimated error left {:.2g}): multiple scattering is {:.1f}% of "
+                     "the light the medium sends out, {:.1f} s",
+                     o.orders,
+                     o.extrapolatedShare > 0.0
+                         ? fmt::format(" and the rest extrapolated ({:.1f}% of the light)", 100.0 * o.extrapolatedShare)
+                         : "",
+                     o.converged ? "converged" : "stopped at the order cap", o.tailEstimate, 100.0 * o.multipleShare,
+                     o.seconds);
 }
 
 }  // namespace volstyle

@@ -11,8 +11,11 @@
 //   L_{k+1}(x) = (1/N) Σ_n Σ_j T_j α_j J_k(x_j)  along N directions over the sphere
 // (isotropic phase for orders ≥ 2), with the shadow rays' traversal and step
 // (DeviceScene::gatherScattered / CpuTwin::gatherScattered). The sum over
-// k ≥ 2 stops once a geometric extrapolation of the orders left out is below
-// `tolerance` of everything the medium sends out.
+// k ≥ 2 stops once a geometric estimate of the orders left out is below
+// `tolerance` of everything the medium sends out, or, sooner in a bright thick
+// medium, once that geometric tail is itself known within `tolerance`: then it
+// is added (the last order's field × r / (1 − r), with each voxel's ratio r of
+// its last two orders).
 //
 // For a fixed medium the added field is a constant of the render: W and Wᵀ
 // stay exact transposes. It depends on ρ and Le, so a solve of them holds it
@@ -25,6 +28,7 @@
 #include "volume/medium.hpp"
 
 #include <functional>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -33,12 +37,21 @@ namespace volstyle {
 namespace vk {
 class Context;
 }
+class DeviceScene;
 
 struct ScatteringOrderSettings {
   int directions = 32;      // per order, one stratified set for every order
   int maxOrders = 64;       // highest order k (k = 1: single scattering)
   double tolerance = 1e-3;  // estimated tail, relative to all the medium sends out
   int coarsening = 1;       // orders ≥ 2 on a grid this many times coarser per axis
+  bool extrapolate = true;  // add the geometric tail once it is known within `tolerance`
+  double extrapolationRatioCap = 0.95;  // no extrapolation while the orders fall off slower than this
+  // > 0: exactly this many orders (and the tail extrapolated after them when
+  // `extrapolate`), whatever the stop rule says (it is still reported): the
+  // passes of a solve hold the length of their first series, so that the
+  // orders they iterate on are a smooth function of the albedo (a stop that
+  // moves by one order between passes left a floor of ~2x the tolerance).
+  int fixedOrders = 0;
   uint64_t seed = 7;
 };
 
@@ -46,7 +59,9 @@ struct ScatteringOrders {
   std::vector<double> beyondSingle;  // Σ_{k ≥ 2} L_k, RGB per slot of the medium's grid
   std::vector<double> orderShares;   // per order k = 1, 2, ...: σt-weighted luminance of ρ L_k (k = 1 also Le), of the total
   int orders = 1;                    // highest order included
-  double tailEstimate = 0.0;         // the orders left out, estimated, relative to the total
+  double tailEstimate = 0.0;         // the error left, relative to the total: the orders left out, or, with an
+                                     // extrapolated tail, what that tail may be off by
+  double extrapolatedShare = 0.0;    // the extrapolated tail's share of the total (0: none)
   bool converged = false;            // tail below tolerance before maxOrders
   double multipleShare = 0.0;        // share of orders ≥ 2 (and scattered emission) in what the medium sends out
   double seconds = 0.0;
@@ -64,12 +79,49 @@ using OrderGatherer = std::function<std::vector<double>(const std::vector<LightD
 ScatteringOrders ordersOfScattering(const Medium& medium, const std::vector<double>& singleScattering,
                                     const ScatteringOrderSettings& settings, const OrderGatherer& gather);
 
-// On the device: the medium (coarsened by settings.coarsening, isotropic phase)
-// in its own scene, L_1 from `lights`, the orders, and Σ_{k≥2} L_k upsampled
-// onto `medium`'s grid with `march.basis`.
+struct OrdersScene;
+
+// The orders' transport for one extinction and one set of lights, made once:
+// the medium's σt on the orders' grid (coarsened by `coarsening`) in its own
+// fp32 scene and its single-scattering field L_1 (isotropic phase). L_1 and
+// every gather depend on σt and the lights only, so orders() runs the series
+// for any albedo and emission on the same grid: the passes of an albedo or
+// emission solve share one (stylize.hpp).
+class ScatteringTransport {
+ public:
+  // `computed`: a scene of this medium whose in-scatter field holds single
+  // scattering from these lights with this march. Where it is one isotropic
+  // field on the orders' grid (coarsening 1), L_1 is read from it instead of
+  // computed again, at its storage precision (fp16 there moved a job's
+  // residual by 4e-6 of 0.0178: docs/DESIGN.md "Multiple scattering").
+  ScatteringTransport(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
+                      const std::vector<LightDirection>& lights, const MarchSettings& march, int coarsening,
+                      const DeviceScene* computed = nullptr);
+  ~ScatteringTransport();
+  ScatteringTransport(const ScatteringTransport&) = delete;
+  ScatteringTransport& operator=(const ScatteringTransport&) = delete;
+
+  // The orders for `current`'s albedo and emission (its σt must be the one
+  // given above), Σ_{k≥2} L_k upsampled onto its grid with `march.basis`.
+  // `seconds`: this series only.
+  ScatteringOrders orders(const Medium& current, const ScatteringOrderSettings& settings);
+  double setupSeconds() const { return setupSeconds_; }  // the scene and L_1
+  bool reusedSingleScattering() const { return reused_; }
+
+ private:
+  int factor_;
+  SparseGrid fineGrid_;
+  Basis basis_;
+  std::unique_ptr<OrdersScene> scene_;
+  double setupSeconds_ = 0.0;
+  bool reused_ = false;
+};
+
+// On the device, once: ScatteringTransport(medium, ...).orders(medium) (its
+// `seconds` include the set-up).
 ScatteringOrders multipleScattering(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
                                     const std::vector<LightDirection>& lights, const MarchSettings& march,
-                                    const ScatteringOrderSettings& settings);
+                                    const ScatteringOrderSettings& settings, const DeviceScene* computed = nullptr);
 
 // A bound, before any transport, on what the orders beyond single scattering
 // add, relative to the light the medium emits and scatters once: a scattered

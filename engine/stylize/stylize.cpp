@@ -439,11 +439,20 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   scene.computeInscatter(lightSamples, settings.march, viewers);
   std::vector<double> heldOrders;  // multiple scattering: the orders the current pass holds (Σ_{k≥2} L_k)
   double heldShare = 0.0;          // and their share of what the medium sends out
+  // The orders' transport (σt and the lights, which the solve does not change), made once for every pass.
+  std::unique_ptr<ScatteringTransport> transport;
+  ScatteringOrderSettings passOrders;
   if (settings.multipleScattering) {
     if (lin == Linearisation::Extinction)
       throw SettingError("multiple scattering is not modelled for extinction solves (the orders depend on σt)");
-    ScatteringOrders orders =
-        multipleScattering(ctx, medium, env, lightSamples, settings.march, *settings.multipleScattering);
+    transport = std::make_unique<ScatteringTransport>(ctx, medium, env, lightSamples, settings.march,
+                                                      settings.multipleScattering->coarsening, &scene);
+    ScatteringOrders orders = transport->orders(medium, *settings.multipleScattering);
+    orders.seconds += transport->setupSeconds();
+    // Every pass's orders: the length of this series (ScatteringOrderSettings::fixedOrders).
+    passOrders = *settings.multipleScattering;
+    passOrders.fixedOrders = orders.orders;
+    passOrders.extrapolate = passOrders.extrapolate && orders.extrapolatedShare > 0.0;
     scene.setMultipleScattering(orders.beyondSingle);
     heldOrders = std::move(orders.beyondSingle);
     orders.beyondSingle.clear();
@@ -789,7 +798,7 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
       ScatteringPass record;
       record.iterations = result.report.solution.iteration;
       record.heldResidual = targetResidual(viewSums(renderViews(scene, cams, settings.march)));
-      ScatteringOrders own = multipleScattering(ctx, answer, env, lightSamples, settings.march, *settings.multipleScattering);
+      ScatteringOrders own = transport->orders(answer, passOrders);
       scene.setMultipleScattering(own.beyondSingle);
       const std::vector<double> ownOrders = std::move(own.beyondSingle);
       own.beyondSingle.clear();
@@ -861,7 +870,11 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
   if (result.modelErrorLevel > 0.0 && result.report.solution.residualNorm <= result.modelErrorLevel) {
     // Before any step, whichever rule fired first (an exact match stops on
     // the gradient): the targets already matched within the model's error.
-    result.matchedWithinModelError = result.report.solution.iteration == 0;
+    // With multiple scattering, before any step of any pass (a later pass
+    // that takes none still returns what the earlier ones moved).
+    bool anyStep = result.report.solution.iteration > 0;
+    for (const ScatteringPass& p : result.scatteringPasses) anyStep = anyStep || p.iterations > 0;
+    result.matchedWithinModelError = !anyStep;
     result.stoppedAtModelError = result.matchedWithinModelError ||
                                  (result.report.stopReason == solve::StopReason::Residual &&
                                   result.modelErrorLevel >= result.discrepancyLevel);
@@ -928,7 +941,7 @@ std::vector<ImageRGBA> renderViews(const vk::Context& ctx, const Medium& medium,
   const std::vector<LightDirection> samples = sampleLightDirections(env, lights, lightDirections, lightSeed);
   scene.computeInscatter(samples, march, first);
   if (multiple) {
-    const ScatteringOrders orders = multipleScattering(ctx, medium, env, samples, march, *multiple);
+    const ScatteringOrders orders = multipleScattering(ctx, medium, env, samples, march, *multiple, &scene);
     scene.setMultipleScattering(orders.beyondSingle);
   }
   return renderViews(scene, cameras, march);

@@ -237,6 +237,7 @@ void reportOrders(const JobSpec& spec, const ScatteringOrders& o, nlohmann::json
   report["scattering"]["orders"] = o.orders;
   report["scattering"]["converged"] = o.converged;
   report["scattering"]["tail_estimate"] = o.tailEstimate;
+  report["scattering"]["extrapolated_share"] = o.extrapolatedShare;
   report["scattering"]["multiple_share"] = o.multipleShare;
   report["scattering"]["order_shares"] = o.orderShares;
   report["scattering"]["seconds"] = o.seconds;
@@ -429,7 +430,7 @@ void renderPhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan,
   if (const auto orderSettings =
           scatteringFor(spec, ctx, medium, env, lights, march, lightDirections, viewCams, report)) {
     progress.update(0.08, "multiple scattering");
-    ScatteringOrders orders = multipleScattering(ctx, medium, env, lightSamples, march, *orderSettings);
+    ScatteringOrders orders = multipleScattering(ctx, medium, env, lightSamples, march, *orderSettings, &scene);
     reportOrders(spec, orders, report);
     scene.setMultipleScattering(orders.beyondSingle);
     run.phases.mark("multiple scattering");

@@ -21,6 +21,7 @@
 #include <cmath>
 #include <ctime>
 #include <iostream>
+#include <memory>
 
 using namespace volstyle;
 
@@ -199,35 +200,57 @@ int main(int argc, char** argv) {
                              anisoOp.gathersAdjoint(lin));
   }
 
-  // Multiple scattering: the orders on grids 2x and 4x coarser (a job uses 2x
-  // on grids of >= 32 voxels a side), 32 and 16 directions per order, against
-  // the single-scattering in-scatter of the same lights on the full grid, and
-  // how far each cheaper field lies from the 2x / 32-direction one (relative
-  // RMS over the medium's slots, RGB): the speed/accuracy trade of the orders.
+  // Multiple scattering: the orders as a job computes them (the input grid, 32
+  // directions, the tail extrapolated, tolerance render.accuracy / 4) against
+  // the plain sum to the same tolerance and a grid 2x coarser, each against a
+  // plain sum 10x tighter (relative RMS over the medium's slots, RGB): the
+  // speed/accuracy trade of the orders. The transport's set-up (its scene and
+  // the isotropic L_1) is timed apart; a solve's passes share it.
   if (scatteringOrders) {
     Medium mc = m;
     mc.setConstantAlbedo(glm::vec3(0.85f));
     const double tSingle = meanSeconds(1, [&] { scene.computeInscatter(dirs, march); });
-    std::vector<double> reference;
-    for (auto [factor, directions] : {std::pair{2, 32}, std::pair{2, 16}, std::pair{4, 32}, std::pair{4, 16}}) {
-      ScatteringOrderSettings os;
-      os.coarsening = factor;
-      os.directions = directions;
-      os.tolerance = 0.0025;  // a job's: render.accuracy 0.01 / 4
-      const ScatteringOrders o = multipleScattering(ctx, mc, env, dirs, march, os);
-      if (reference.empty()) reference = o.beyondSingle;
-      double d2 = 0, n2 = 0;
-      for (size_t i = 0; i < reference.size(); ++i) {
-        d2 += (o.beyondSingle[i] - reference[i]) * (o.beyondSingle[i] - reference[i]);
-        n2 += reference[i] * reference[i];
+    struct Row {
+      const char* name;
+      int coarsening;
+      bool extrapolate;
+      double tolerance;
+    };
+    const Row reference{"plain sum, tolerance 2.5e-4", 1, false, 2.5e-4};
+    const Row rows[] = {{"the job's: extrapolated", 1, true, 0.0025},
+                        {"plain sum", 1, false, 0.0025},
+                        {"2x coarser, extrapolated", 2, true, 0.0025}};
+    std::unique_ptr<ScatteringTransport> transports[3];
+    auto run = [&](const Row& r) {
+      auto& t = transports[r.coarsening];
+      if (!t) {
+        t = std::make_unique<ScatteringTransport>(ctx, mc, env, dirs, march, r.coarsening);
+        std::cout << fmt::format("orders of scattering, albedo 0.85: transport set-up on the {} grid {:.3f} s "
+                                 "(single in-scatter of the same lights {:.3f} s)\n",
+                                 r.coarsening > 1 ? "2x coarser" : "input", t->setupSeconds(), tSingle);
       }
-      std::cout << fmt::format("orders of scattering, albedo 0.85, {}x coarser, {:2} directions: {:7.3f} s for {} orders "
-                               "({:.3f} s per order beyond the first), {:.2f}x the single in-scatter ({:.3f} s); "
-                               "vs 2x/32: {:.3g}; share {:.1f}%\n",
-                               factor, directions, o.seconds, o.orders, o.seconds / std::max(1, o.orders - 1),
-                               o.seconds / tSingle, tSingle, std::sqrt(d2 / std::max(n2, 1e-300)),
-                               100.0 * o.multipleShare);
-    }
+      ScatteringOrderSettings os;
+      os.coarsening = r.coarsening;
+      os.extrapolate = r.extrapolate;
+      os.tolerance = r.tolerance;
+      return t->orders(mc, os);
+    };
+    const ScatteringOrders ref = run(reference);
+    auto line = [&](const Row& r, const ScatteringOrders& o) {
+      double d2 = 0, n2 = 0;
+      for (size_t i = 0; i < ref.beyondSingle.size(); ++i) {
+        d2 += (o.beyondSingle[i] - ref.beyondSingle[i]) * (o.beyondSingle[i] - ref.beyondSingle[i]);
+        n2 += ref.beyondSingle[i] * ref.beyondSingle[i];
+      }
+      std::cout << fmt::format("orders of scattering, albedo 0.85, {:28}: {:7.3f} s for {:2} orders ({:.3f} s per order "
+                               "beyond the first, {:.2f}x the single in-scatter), extrapolated tail {:.1f}%; vs the "
+                               "tight plain sum: {:.3g}; share {:.1f}%\n",
+                               r.name, o.seconds, o.orders, o.seconds / std::max(1, o.orders - 1),
+                               o.seconds / std::max(1, o.orders - 1) / tSingle, 100.0 * o.extrapolatedShare,
+                               std::sqrt(d2 / std::max(n2, 1e-300)), 100.0 * o.multipleShare);
+    };
+    line(reference, ref);
+    for (const Row& r : rows) line(r, run(r));
   }
 
   if (operatorsOnly) return 0;

@@ -101,6 +101,68 @@ TEST_F(DeviceTest, OrdersOfScatteringMatchTheTwin) {
   EXPECT_GT(dev.multipleShare, 0.05);
 }
 
+// The extrapolated tail against the long sum (the known answer): a bright
+// thick cloud where the orders fall off slowly. With the tail extrapolated the
+// series stops at far fewer orders, and the field is the long sum's within
+// what the stop rule claims (its estimated error) and the tolerance.
+TEST_F(DeviceTest, ExtrapolatedTailMatchesTheLongSum) {
+  Medium m = proceduralCloud(20, 10.0, 4);
+  m.setConstantAlbedo(glm::vec3(0.97f, 0.95f, 0.93f));
+  const EnvironmentMap env = EnvironmentMap::constant(glm::vec3(0.3f, 0.4f, 0.6f));
+  const auto lights = sampleLightDirections(env, {{{0.4, 1.0, 0.3}, {4.0, 3.8, 3.5}}}, 16, 3);
+  const MarchSettings march{.stepsPerVoxel = 1.5};
+  ScatteringOrderSettings s;
+  s.directions = 16;
+  s.tolerance = 2.5e-3;  // render.accuracy 1 % / 4, the job's default
+  ScatteringOrderSettings longSum = s;
+  longSum.extrapolate = false;
+  longSum.tolerance = 1e-6;
+  longSum.maxOrders = 400;
+  const ScatteringOrders fast = multipleScattering(context(), m, env, lights, march, s);
+  const ScatteringOrders reference = multipleScattering(context(), m, env, lights, march, longSum);
+  s.extrapolate = false;
+  const ScatteringOrders plain = multipleScattering(context(), m, env, lights, march, s);
+  // What a render sees: Σ σt ρ L, relative to the long sum's, and the field's relative RMS.
+  auto seen = [&](const std::vector<double>& f) {
+    double t = 0.0;
+    for (uint32_t i = 0; i < m.grid.slotCount(); ++i)
+      for (int c = 0; c < 3; ++c) t += double(m.sigmaT.at(i)) * m.albedo.at(i, c) * f[size_t(i) * 3 + c];
+    return t;
+  };
+  const double total = seen(reference.beyondSingle);
+  // Per voxel, against all the light there (single scattering and the orders):
+  // what each pixel's in-scatter is off by.
+  DeviceScene scene(context(), m, env);
+  scene.computeInscatter(lights, march);
+  const std::vector<double> single = toDouble(scene.downloadInscatter());
+  auto offPerVoxel = [&](const std::vector<double>& f) {
+    double d2 = 0.0, n2 = 0.0;
+    for (size_t i = 0; i < f.size(); ++i) {
+      d2 += (f[i] - reference.beyondSingle[i]) * (f[i] - reference.beyondSingle[i]);
+      n2 += (single[i] + reference.beyondSingle[i]) * (single[i] + reference.beyondSingle[i]);
+    }
+    return std::sqrt(d2 / n2);
+  };
+  const double errFast = std::abs(seen(fast.beyondSingle) - total) / total;
+  const double errPlain = std::abs(seen(plain.beyondSingle) - total) / total;
+  std::cout << "extrapolated: " << describe(fast) << "\nplain:        " << describe(plain)
+            << "\nlong sum:     " << describe(reference) << "\n  error of what a render sees, against the long sum: "
+            << "extrapolated " << errFast << ", plain " << errPlain << "; field relative RMS extrapolated "
+            << relativeRms(reference.beyondSingle, fast.beyondSingle) << ", plain "
+            << relativeRms(reference.beyondSingle, plain.beyondSingle) << "; per voxel against all the light there "
+            << "extrapolated " << offPerVoxel(fast.beyondSingle) << ", plain " << offPerVoxel(plain.beyondSingle)
+            << "\n";
+  ASSERT_TRUE(reference.converged);
+  EXPECT_TRUE(fast.converged);
+  EXPECT_GT(fast.extrapolatedShare, 0.0);
+  EXPECT_LE(fast.orders * 3, plain.orders * 2);  // at least a third fewer orders
+  // Relative to all the medium sends out (the tolerance's measure) the error is
+  // smaller still; against the orders ≥ 2 alone it must stay within it.
+  EXPECT_LE(errFast, std::max(2.0 * fast.tailEstimate, s.tolerance));
+  EXPECT_LE(errFast, errPlain);
+  EXPECT_LE(offPerVoxel(fast.beyondSingle), s.tolerance);
+}
+
 // Absorption shortens the series: albedo 0.5 needs fewer orders than 0.95, and
 // the orders' shares fall.
 TEST_F(DeviceTest, AbsorptionShortensTheOrdersOfScattering) {
