@@ -69,7 +69,7 @@ ScatteringOrders ordersOfScattering(const Medium& medium, const std::vector<doub
   const bool fixed = settings.fixedOrders > 0;
   const int last = fixed ? settings.fixedOrders : settings.maxOrders;
   for (int k = 2; k <= last; ++k) {
-    const std::vector<double> lk = gather(dirs, j);
+    std::vector<double> lk = gather(dirs, j);
     for (size_t i = 0; i < n; ++i) out.beyondSingle[i] += lk[i];
     j = timesAlbedo(medium, lk);
     const double m = sentOut(medium, j);
@@ -91,7 +91,7 @@ ScatteringOrders ordersOfScattering(const Medium& medium, const std::vector<doub
       out.converged = false;
       predictedBefore = 0.0;
       changeBefore = std::numeric_limits<double>::infinity();
-      lBefore = lk;
+      lBefore = std::move(lk);
       continue;
     }
     const double left = m * r / (1.0 - r);
@@ -106,9 +106,7 @@ ScatteringOrders ordersOfScattering(const Medium& medium, const std::vector<doub
     // scattering").
     const double predicted = total + left;
     // Two such changes in a row must agree: one alone, in the first orders,
-    // can be small by chance (3 orders and 12 % of the light extrapolated on
-    // EndToEnd.AGroundTruthStartStaysAtTheTruthWithAutoOn moved its start's
-    // residual from 0.0084 to 0.011).
+    // can be small by chance (docs/DESIGN.md gives the case).
     const double change = predictedBefore > 0.0 ? std::abs(predicted - predictedBefore) / predicted * r / (1.0 - r)
                                                  : std::numeric_limits<double>::infinity();
     const bool stable = settings.extrapolate && k >= 4 && std::isfinite(changeBefore) && r <= settings.extrapolationRatioCap;
@@ -116,14 +114,12 @@ ScatteringOrders ordersOfScattering(const Medium& medium, const std::vector<doub
     predictedBefore = predicted;
     changeBefore = change;
     if (fixed && !atEnd) {
-      lBefore = lk;
+      lBefore = std::move(lk);
       continue;
     }
     if (stable && (atEnd || uncertainty <= settings.tolerance)) {
       // Per voxel with its own ratio: where the light is still spreading (the
-      // boundary) the orders fall off at another rate than the total's
-      // (ExtrapolatedTailMatchesTheLongSum: field error 0.0051 with the
-      // total's r for every voxel, 0.0024 with each voxel's).
+      // boundary) the orders fall off at another rate than the total's.
       for (size_t i = 0; i < n; ++i) {
         const double ri = lBefore[i] > 0.0 ? std::clamp(lk[i] / lBefore[i], 0.0, settings.extrapolationRatioCap) : r;
         out.beyondSingle[i] += ri / (1.0 - ri) * lk[i];
@@ -134,7 +130,7 @@ ScatteringOrders ordersOfScattering(const Medium& medium, const std::vector<doub
       out.converged = uncertainty <= settings.tolerance;
       break;
     }
-    lBefore = lk;
+    lBefore = std::move(lk);
   }
   for (double m : sent) out.orderShares.push_back(total > 0.0 ? m / total : 0.0);
   // Le counts in order 1 (the total), its scattering ρ·gather(Le) in order 2;
@@ -184,9 +180,9 @@ ScatteringTransport::ScatteringTransport(const vk::Context& ctx, const Medium& m
                                          int coarsening, const DeviceScene* computed)
     : factor_(std::max(1, coarsening)), fineGrid_(medium.grid), basis_(march.basis) {
   const auto t0 = std::chrono::steady_clock::now();
-  reused_ = computed && factor_ == 1 && !medium.anisotropic() && computed->inscatterFieldCount() == 1 &&
+  const bool reuse = computed && factor_ == 1 && !medium.anisotropic() && computed->inscatterFieldCount() == 1 &&
             !computed->holdsMultipleScattering() && computed->grid().slotCount() == medium.grid.slotCount();
-  scene_ = std::make_unique<OrdersScene>(ctx, medium, env, lights, march, factor_, reused_ ? computed : nullptr);
+  scene_ = std::make_unique<OrdersScene>(ctx, medium, env, lights, march, factor_, reuse ? computed : nullptr);
   setupSeconds_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 

@@ -50,7 +50,7 @@ struct ScatteringOrderSettings {
   // `extrapolate`), whatever the stop rule says (it is still reported): the
   // passes of a solve hold the length of their first series, so that the
   // orders they iterate on are a smooth function of the albedo (a stop that
-  // moves by one order between passes left a floor of ~2x the tolerance).
+  // moves between passes stalls them: docs/DESIGN.md).
   int fixedOrders = 0;
   uint64_t seed = 7;
 };
@@ -92,8 +92,8 @@ class ScatteringTransport {
   // `computed`: a scene of this medium whose in-scatter field holds single
   // scattering from these lights with this march. Where it is one isotropic
   // field on the orders' grid (coarsening 1), L_1 is read from it instead of
-  // computed again, at its storage precision (fp16 there moved a job's
-  // residual by 4e-6 of 0.0178: docs/DESIGN.md "Multiple scattering").
+  // computed again, at its storage precision (fp16 there: docs/DESIGN.md
+  // "Multiple scattering").
   ScatteringTransport(const vk::Context& ctx, const Medium& medium, const EnvironmentMap& env,
                       const std::vector<LightDirection>& lights, const MarchSettings& march, int coarsening,
                       const DeviceScene* computed = nullptr);
@@ -106,7 +106,6 @@ class ScatteringTransport {
   // `seconds`: this series only.
   ScatteringOrders orders(const Medium& current, const ScatteringOrderSettings& settings);
   double setupSeconds() const { return setupSeconds_; }  // the scene and L_1
-  bool reusedSingleScattering() const { return reused_; }
 
  private:
   int factor_;
@@ -114,7 +113,6 @@ class ScatteringTransport {
   Basis basis_;
   std::unique_ptr<OrdersScene> scene_;
   double setupSeconds_ = 0.0;
-  bool reused_ = false;
 };
 
 // On the device, once: ScatteringTransport(medium, ...).orders(medium) (its

@@ -872,9 +872,7 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
     // the gradient): the targets already matched within the model's error.
     // With multiple scattering, before any step of any pass (a later pass
     // that takes none still returns what the earlier ones moved).
-    bool anyStep = result.report.solution.iteration > 0;
-    for (const ScatteringPass& p : result.scatteringPasses) anyStep = anyStep || p.iterations > 0;
-    result.matchedWithinModelError = !anyStep;
+    result.matchedWithinModelError = result.iterations() == 0;
     result.stoppedAtModelError = result.matchedWithinModelError ||
                                  (result.report.stopReason == solve::StopReason::Residual &&
                                   result.modelErrorLevel >= result.discrepancyLevel);

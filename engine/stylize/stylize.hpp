@@ -203,6 +203,14 @@ struct StylizeResult {
   // absent with single scattering; and the passes the solve took.
   std::optional<ScatteringOrders> scattering;
   std::vector<ScatteringPass> scatteringPasses;
+  // Solver steps taken, every pass's with multiple scattering (the last
+  // pass's solve is `report`).
+  int iterations() const {
+    if (scatteringPasses.empty()) return report.solution.iteration;
+    int n = 0;
+    for (const ScatteringPass& p : scatteringPasses) n += p.iterations;
+    return n;
+  }
   // The fast Wᵀ's set-up (RayOperator::prepareAdjoint: every camera sample's
   // weight, once per extinction field); 0 where Wᵀ scatters.
   double adjointSetupSeconds = 0.0;

@@ -125,12 +125,18 @@ def sun_and_sky_args(lighting):
     return out
 
 
-# --- the check ---------------------------------------------------------------
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+def common_arguments(description, work):
+    """The arguments both Blender checks take: --volstyle, --blender, --work (default `work`)."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--volstyle", default=os.path.join(REPO, "build", "cli", "volstyle"))
     ap.add_argument("--blender", default="blender")
-    ap.add_argument("--work", default="/tmp/volstyle_blender_check")
+    ap.add_argument("--work", default=work)
+    return ap
+
+
+# --- the check ---------------------------------------------------------------
+def main():
+    ap = common_arguments(__doc__.split("\n")[0], "/tmp/volstyle_blender_check")
     ap.add_argument("--samples", default="64,256", help="comma-separated Cycles sample counts (ascending)")
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--view", default="front", help="which view of the example job")

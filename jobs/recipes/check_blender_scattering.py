@@ -35,22 +35,18 @@ acceptance: within 1.2x).
 Uses check_blender_match.py's helpers (oiiotool for the pixels).
 """
 
-import argparse
 import json
 import math
 import os
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from check_blender_match import (HERE, REPO, camera_to_world, read_rgba, run, stats,  # noqa: E402
-                                 sun_and_sky_args, systematic_part)
+from check_blender_match import (HERE, REPO, camera_to_world, common_arguments, read_rgba, run,  # noqa: E402
+                                 stats, sun_and_sky_args, systematic_part)
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--volstyle", default=os.path.join(REPO, "build", "cli", "volstyle"))
-    ap.add_argument("--blender", default="blender")
-    ap.add_argument("--work", default="/tmp/volstyle_blender_scattering")
+    ap = common_arguments(__doc__.split("\n")[0], "/tmp/volstyle_blender_scattering")
     ap.add_argument("--anisotropy", default="0,0.5,0.8", help="comma-separated g values")
     ap.add_argument("--samples", default="8,32", help="comma-separated Cycles sample counts (ascending)")
     ap.add_argument("--resolution", type=int, default=64)
@@ -132,7 +128,7 @@ def transport_case(args, work, scene, gs, samples):
         json.dump(camera_json, f, indent=1)
     lighting = dict(scene["lighting"], light_directions=args.light_directions)
     blender_light = sun_and_sky_args(lighting)
-    prefix = "" if name == "cloud" else name + "_"  # the cloud's file names as before
+    prefix = name + "_"
 
     def volstyle_render(tag, scattering, g):
         exr = os.path.join(work, prefix + tag, "views", "front.exr")

@@ -631,11 +631,7 @@ void stylizePhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan
   }
   if (spec.outputs.wants(RenderKind::Volume)) out.writeVolume(res.medium, unknowns);
   run.phases.mark("volume");
-  int iterations = res.report.solution.iteration;  // every pass's, with multiple scattering
-  if (!res.scatteringPasses.empty()) {
-    iterations = 0;
-    for (const ScatteringPass& p : res.scatteringPasses) iterations += p.iterations;
-  }
+  const int iterations = res.iterations();  // every pass's, with multiple scattering
   metrics = {{"iterations", iterations},
              {"stop_reason", res.report.stopMessage},
              {"converged", res.report.converged()},
