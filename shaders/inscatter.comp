@@ -11,6 +11,11 @@
 // the "lights" are directions over the sphere with weight 1/N, and each ray sums
 // the radiance J the medium sends out along it, sum_j T_j alpha_j J(x_j), with
 // the camera march's T_j = exp(-tau before j), alpha_j = 1 - exp(-sigma_j ds).
+// With an anisotropic phase J is a Henyey-Greenstein lobe per voxel and colour
+// channel (sourceLobe, its mean-cosine vector), evaluated toward the gathering
+// voxel. Both modes can write the incident light's first moment per channel
+// (momentOut: radiance x direction toward the light), from which the orders'
+// next lobes are made. Both hold one plane of vec3 per slot for R, G and B.
 // Shadow rays use the camera march's traversal (volstyle/traversal.glsl: equal
 // steps <= stepIndex with midpoint samples, or the exact cell walk), from the voxel
 // centre to the exit of the basis support (see ray_march.comp).
@@ -56,6 +61,7 @@ void main() {
     if (v < pc.viewCount)
       rayDir[v] = normalize(worldFromIndex * (x - Vec4Ref(P.viewers).v[pc.firstView + v].xyz));
   }
+  vec3 moment[3] = vec3[3](vec3(0.0), vec3(0.0), vec3(0.0));  // isotropic fields: per channel, sum of lit x towardLight
   for (uint l = pc.firstLight; l < pc.firstLight + pc.lightCount; ++l) {
     LightSample ls = lights.v[l];
     vec3 dir = ls.dirIndex.xyz;
@@ -63,6 +69,7 @@ void main() {
     vec2 span = intersectBox(x, dir, vec3(basisLo(BASIS)), vec3(gridDims) + basisHi(BASIS));
     float tau = 0.0;
     vec3 gathered = vec3(0.0);  // GATHER: sum_j T_j alpha_j J(x_j)
+    vec3 towardLight = normalize(worldFromIndex * dir);
     if (span.y > 0.0) {
       SampleIter it = iterBegin(TRAVERSAL, BASIS, x, dir, 0.0, span.y, indexPerT, P.stepIndex);
       float tChecked = -1.0;
@@ -87,16 +94,28 @@ void main() {
         if (FAST != 0) basisTapsFast(brickTable, gridDims, brickDims, p, BASIS, taps);
         else basisTaps(brickTable, gridDims, brickDims, p, BASIS, taps);
         float sigmaDs = sampleSigma(P.sigmaT, taps, HALF_SIGMA) * ds;
-        if (GATHER && sigmaDs > 0.0) gathered += exp(-tau) * oneMinusExpNeg(sigmaDs) * sampleRGB(FloatRef(P.source), taps, 0u);
+        if (GATHER && sigmaDs > 0.0) {
+          vec3 j = sampleRGB(FloatRef(P.source), taps, 0u);
+          if (P.sourceLobe != 0ul) {
+            // The lobe's light toward x travels along -towardLight: its angle to
+            // the light it scatters is that of a viewer at x looking along dir.
+            for (uint c = 0u; c < 3u; ++c) {
+              vec3 mu = sampleRGB(FloatRef(P.sourceLobe), taps, c * P.fieldStride);
+              float h = length(mu);
+              if (h > 1e-6) j[c] *= hgOverIsotropic(h, dot(mu / h, towardLight));
+            }
+          }
+          gathered += exp(-tau) * oneMinusExpNeg(sigmaDs) * j;
+        }
         tau += sigmaDs;
       }
     }
     vec3 lit = ls.weight.rgb * (GATHER ? gathered : vec3(exp(-tau)));
     if (!perView) {
       L[0] += lit;
+      for (uint c = 0u; c < 3u; ++c) moment[c] += lit[c] * towardLight;
       continue;
     }
-    vec3 towardLight = normalize(worldFromIndex * dir);
     for (uint v = 0u; v < pc.viewCount; ++v) L[v] += lit * hgOverIsotropic(g, dot(towardLight, rayDir[v]));
   }
   FloatRef out3 = FloatRef(P.lscatOut);
@@ -107,5 +126,16 @@ void main() {
     out3.v[i] = sum.x;
     out3.v[i + 1u] = sum.y;
     out3.v[i + 2u] = sum.z;
+  }
+  if (!perView && P.momentOut != 0ul) {
+    FloatRef m3 = FloatRef(P.momentOut);
+    for (uint c = 0u; c < 3u; ++c) {
+      uint i = c * P.fieldStride + slot * 3u;
+      vec3 sum = moment[c];
+      if (pc.accumulate != 0u) sum += vec3(m3.v[i], m3.v[i + 1u], m3.v[i + 2u]);
+      m3.v[i] = sum.x;
+      m3.v[i + 1u] = sum.y;
+      m3.v[i + 2u] = sum.z;
+    }
   }
 }

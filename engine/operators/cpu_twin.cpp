@@ -139,6 +139,7 @@ const std::vector<double>& CpuTwin::computeInscatter(const std::vector<LightDire
   glm::dmat3 gridFromWorldLin(g.gridFromWorld());
   const size_t fieldCount = viewDependent() ? views_.size() : 1;
   lscat_.assign(g.slotCount() * 3 * fieldCount, 0.0);
+  moment_.assign(viewDependent() ? 0 : g.slotCount() * 9, 0.0);
   MarchSettings shadow = settings_;
   shadow.stepsPerVoxel = 1.0 / settings_.shadowStepIndex();
   Taps taps;
@@ -150,6 +151,7 @@ const std::vector<double>& CpuTwin::computeInscatter(const std::vector<LightDire
       L[v] = glm::dvec3(0.0);
       if (viewDependent()) rayDir[v] = glm::normalize(xWorld - glm::dvec3(views_[v].worldFromCamera[3]));
     }
+    glm::dvec3 moment[3] = {};
     for (const auto& light : lights) {
       glm::dvec3 dir = gridFromWorldLin * light.direction;  // world length per t = 1 (unit direction)
       auto [lo, hi] = basisSupport(settings_.basis, g.dims());
@@ -160,34 +162,63 @@ const std::vector<double>& CpuTwin::computeInscatter(const std::vector<LightDire
         tau += sampleScalar(fields().sigmaT, taps) * dt;
       });
       const glm::dvec3 lit = light.weight * std::exp(-tau);
+      const glm::dvec3 towardLight = glm::normalize(light.direction);
       if (!viewDependent()) {
         L[0] += lit;
+        for (int c = 0; c < 3; ++c) moment[c] += lit[c] * towardLight;
         continue;
       }
-      const glm::dvec3 towardLight = glm::normalize(light.direction);
       for (size_t v = 0; v < fieldCount; ++v)
         L[v] += lit * hgOverIsotropic(medium_.anisotropyAt(s), glm::dot(towardLight, rayDir[v]));
     }
     for (size_t v = 0; v < fieldCount; ++v)
       for (int c = 0; c < 3; ++c) lscat_[v * g.slotCount() * 3 + size_t(s) * 3 + c] = L[v][c];
+    if (!viewDependent())
+      for (int c = 0; c < 3; ++c)
+        for (int k = 0; k < 3; ++k) moment_[c * g.slotCount() * 3 + size_t(s) * 3 + k] = moment[c][k];
   }
   roundInscatterToStorage();
   return lscat_;
 }
 
-std::vector<double> CpuTwin::gatherScattered(const std::vector<LightDirection>& directions,
-                                             const std::vector<double>& source) const {
+void CpuTwin::addScatteringOrders(const std::vector<double>& beyond, const std::vector<double>& moment) {
+  const auto& g = medium_.grid;
+  const size_t slots = g.slotCount(), fields = lscat_.size() / (slots * 3);
+  const bool phased = viewDependent() && !moment.empty();
+  for (uint32_t s = 0; s < slots; ++s) {
+    const glm::dvec3 xWorld(g.worldFromGrid() * glm::dvec4(glm::dvec3(g.voxelOfSlot(s)), 1.0));
+    for (size_t c = 0; c < 3; ++c) {
+      const size_t i = size_t(s) * 3 + c, m = c * slots * 3 + size_t(s) * 3;
+      const glm::dvec3 mu =
+          phased ? orderLobe(medium_.anisotropyAt(s), glm::dvec3(moment[m], moment[m + 1], moment[m + 2]), beyond[i])
+                 : glm::dvec3(0.0);
+      const double h = glm::length(mu);
+      for (size_t v = 0; v < fields; ++v) {
+        const double f = h > 1e-6 ? hgOverIsotropic(h, glm::dot(mu / h, glm::normalize(xWorld - glm::dvec3(
+                                                                                         views_[v].worldFromCamera[3]))))
+                                  : 1.0;
+        lscat_[v * slots * 3 + i] += beyond[i] * f;
+      }
+    }
+  }
+}
+
+GatheredOrder CpuTwin::gatherScattered(const std::vector<LightDirection>& directions, const std::vector<double>& source,
+                                       const std::vector<double>& sourceLobe) const {
   const auto& g = medium_.grid;
   glm::dmat3 gridFromWorldLin(g.gridFromWorld());
-  std::vector<double> out(g.slotCount() * 3, 0.0);
+  GatheredOrder out;
+  out.inscatter.assign(g.slotCount() * 3, 0.0);
+  out.moment.assign(g.slotCount() * 9, 0.0);
   MarchSettings shadow = settings_;
   shadow.stepsPerVoxel = 1.0 / settings_.shadowStepIndex();
   Taps taps;
   for (uint32_t s = 0; s < g.slotCount(); ++s) {
     glm::dvec3 x(g.voxelOfSlot(s));
-    glm::dvec3 L(0.0);
+    glm::dvec3 L(0.0), moment[3] = {};
     for (const auto& d : directions) {
       glm::dvec3 dir = gridFromWorldLin * d.direction;  // world length per t = 1 (unit direction)
+      const glm::dvec3 towardLight = glm::normalize(d.direction);
       auto [lo, hi] = basisSupport(settings_.basis, g.dims());
       auto [t0, t1] = intersectBox(x, dir, lo, hi);
       double tau = 0.0;
@@ -196,12 +227,25 @@ std::vector<double> CpuTwin::gatherScattered(const std::vector<LightDirection>& 
         basisTaps(x + dir * t, taps);
         const double sigmaDs = sampleScalar(fields().sigmaT, taps) * dt;
         // The camera march's weights: T_j = exp(-tau before j), alpha_j = 1 - exp(-sigma_j ds).
-        if (sigmaDs > 0.0) gathered += std::exp(-tau) * -std::expm1(-sigmaDs) * sampleRGB(source, 0, taps);
+        if (sigmaDs > 0.0) {
+          glm::dvec3 j = sampleRGB(source, 0, taps);
+          if (!sourceLobe.empty())  // J's lobes toward x (inscatter.comp says why this angle)
+            for (int c = 0; c < 3; ++c) {
+              const glm::dvec3 mu = sampleRGB(sourceLobe, size_t(c) * g.slotCount() * 3, taps);
+              const double h = glm::length(mu);
+              if (h > 1e-6) j[c] *= hgOverIsotropic(h, glm::dot(mu / h, towardLight));
+            }
+          gathered += std::exp(-tau) * -std::expm1(-sigmaDs) * j;
+        }
         tau += sigmaDs;
       });
       L += d.weight * gathered;
+      for (int c = 0; c < 3; ++c) moment[c] += d.weight[c] * gathered[c] * towardLight;
     }
-    for (int c = 0; c < 3; ++c) out[size_t(s) * 3 + c] = L[c];
+    for (int c = 0; c < 3; ++c) {
+      out.inscatter[size_t(s) * 3 + c] = L[c];
+      for (int k = 0; k < 3; ++k) out.moment[c * g.slotCount() * 3 + size_t(s) * 3 + k] = moment[c][k];
+    }
   }
   return out;
 }

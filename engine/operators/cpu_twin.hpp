@@ -8,6 +8,7 @@
 #pragma once
 
 #include "operators/march_settings.hpp"
+#include "operators/multiple_scattering.hpp"
 #include "operators/refraction.hpp"
 #include "scene/camera.hpp"
 #include "scene/lighting.hpp"
@@ -39,12 +40,20 @@ class CpuTwin {
   // With an anisotropic phase (medium.anisotropy != 0) one field per view, view
   // after view, each for the direction from the view's centre through the voxel
   // (as DeviceScene::computeInscatter with these views as its viewers).
+  // Isotropic media also keep the incident light's first moment (inscatterMoment,
+  // as DeviceScene::computeInscatter's `moment`).
   const std::vector<double>& computeInscatter(const std::vector<LightDirection>& lights);
+  const std::vector<double>& inscatterMoment() const { return moment_; }
   void setInscatter(std::vector<double> lscat);  // every field, as computeInscatter lays them out
+  // Adds the orders of scattering beyond the first to every field, as
+  // DeviceScene::setMultipleScattering adds them to a scene without orders.
+  void addScatteringOrders(const std::vector<double>& beyondSingle, const std::vector<double>& moment);
   // One order of scattering, as DeviceScene::gatherScattered: per slot, the sum
-  // over directions of weight * sum_j T_j alpha_j J(x_j), J = `source` (RGB per slot).
-  std::vector<double> gatherScattered(const std::vector<LightDirection>& directions,
-                                      const std::vector<double>& source) const;
+  // over directions of weight * sum_j T_j alpha_j J(x_j), J = `source` (RGB per
+  // slot) through its lobe `sourceLobe` (or isotropic when empty), and the
+  // gathered light's first moment.
+  GatheredOrder gatherScattered(const std::vector<LightDirection>& directions, const std::vector<double>& source,
+                                const std::vector<double>& sourceLobe = {}) const;
   const std::vector<double>& inscatter() const { return lscat_; }
   bool viewDependent() const { return medium_.anisotropic(); }
 
@@ -88,6 +97,7 @@ class CpuTwin {
   size_t pixelCount_ = 0;
   MarchSettings settings_;
   std::vector<double> lscat_;
+  std::vector<double> moment_;  // isotropic media: the incident light's first moment per slot (world)
   std::optional<RefractionGeometry> refraction_;  // curved camera rays (refraction.hpp) when the medium has an index field
 };
 

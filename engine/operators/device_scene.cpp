@@ -51,6 +51,7 @@ DeviceScene::DeviceScene(const vk::Context& ctx, const Medium& medium, const Env
     for (float g : medium.anisotropyField.values)
       if (!validAnisotropy(g)) throw std::invalid_argument(fmt::format("medium anisotropy {} is outside (-1, 1)", g));
     anisotropyField_ = makeBuffer(ctx, medium.anisotropyField.values, "anisotropy");
+    anisotropyHost_ = medium.anisotropyField.values;
   }
   allocateInscatter(1);
   std::vector<gpu::vec4> texels;
@@ -170,6 +171,7 @@ void DeviceScene::uploadSigmaT(const VoxelField& s) {
   sigmaHost_ = s.values;
   ++extinctionVersion_;
   beyondSingle_.clear();  // the orders of scattering were those of the old extinction
+  beyondMoment_.clear();
   packSigmaLscat(downloadInscatter());
 }
 
@@ -263,9 +265,11 @@ void DeviceScene::runInscatterKernel(const std::vector<gpu::LightSample>& sample
 }
 
 void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, const MarchSettings& settings,
-                                   const std::vector<Camera>& viewers) {
+                                   const std::vector<Camera>& viewers, std::vector<float>* moment) {
   if (viewDependent() && viewers.empty())
     throw std::logic_error("DeviceScene::computeInscatter: an anisotropic phase needs the viewers");
+  if (viewDependent() && moment)
+    throw std::logic_error("DeviceScene::computeInscatter: the first moment is computed for isotropic scenes only");
   lastLights_ = lights;
   lastSettings_ = settings;
   viewerPositions_.clear();
@@ -289,48 +293,98 @@ void DeviceScene::computeInscatter(const std::vector<LightDirection>& lights, co
   p.anisotropy = float(anisotropy_);
   if (anisotropyField_.valid()) p.anisotropyField = anisotropyField_.address();
   p.viewers = viewerBuf.address();
+  vk::DeviceBuffer momentBuf;
+  if (moment) {
+    momentBuf = vk::DeviceBuffer(ctx_, grid_.slotCount() * 9 * sizeof(float), "in-scatter first moment");
+    momentBuf.fillZero();  // written only where lights are (none: zero)
+    p.momentOut = momentBuf.address();
+  }
   runInscatterKernel(lightSamples(lights), p, VS_INSCATTER_LIGHTS, settings, uint32_t(viewerPositions_.size()));
+  if (moment) {
+    moment->resize(grid_.slotCount() * 9);
+    momentBuf.download(moment->data(), moment->size() * sizeof(float));
+  }
   if (half)
     ctx_.submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
       vk::Recorder r(cmd);
       packer_->record(r, accum, lscat, grid_.slotCount() * 3 * fields);
       r.finish();
     });
-  if (!beyondSingle_.empty()) addToInscatter(beyondSingle_);  // packs sigma_t + Lscat too
+  if (!beyondSingle_.empty()) addToInscatter(ordersAddition(beyondSingle_, beyondMoment_));  // packs sigma_t + Lscat too
   else packSigmaLscat(downloadInscatter());
 }
 
 std::vector<float> DeviceScene::gatherScattered(const std::vector<LightDirection>& directions,
-                                                const std::vector<float>& source, const MarchSettings& settings) {
-  if (source.size() != grid_.slotCount() * 3)
-    throw std::logic_error("DeviceScene::gatherScattered: the source must hold 3 floats per slot");
+                                                const std::vector<float>& source, const std::vector<float>& sourceLobe,
+                                                const MarchSettings& settings, std::vector<float>* moment) {
+  if (source.size() != grid_.slotCount() * 3 || (!sourceLobe.empty() && sourceLobe.size() != source.size() * 3))
+    throw std::logic_error("DeviceScene::gatherScattered: the source must hold 3 floats per slot, its lobes 9");
   vk::DeviceBuffer sourceBuf = makeBuffer(ctx_, source, "scattered source");
+  vk::DeviceBuffer lobeBuf;
+  if (!sourceLobe.empty()) lobeBuf = makeBuffer(ctx_, sourceLobe, "scattered source's lobe");
   vk::DeviceBuffer out(ctx_, source.size() * sizeof(float), "gathered order");
+  vk::DeviceBuffer momentBuf;
   gpu::InscatterParams p{};
   p.lscatOut = out.address();
   p.source = sourceBuf.address();
+  if (!sourceLobe.empty()) p.sourceLobe = lobeBuf.address();
+  if (moment) {
+    momentBuf = vk::DeviceBuffer(ctx_, source.size() * 3 * sizeof(float), "gathered order's first moment");
+    p.momentOut = momentBuf.address();
+  }
   runInscatterKernel(lightSamples(directions), p, VS_INSCATTER_GATHER, settings, 0);
   std::vector<float> values(source.size());
   out.download(values.data(), values.size() * sizeof(float));
+  if (moment) {
+    moment->resize(source.size() * 3);
+    momentBuf.download(moment->data(), moment->size() * sizeof(float));
+  }
   return values;
 }
 
-void DeviceScene::setMultipleScattering(const std::vector<double>& beyondSingle) {
-  if (beyondSingle.size() != grid_.slotCount() * 3)
-    throw std::logic_error("DeviceScene::setMultipleScattering: 3 values per slot");
+std::vector<float> DeviceScene::ordersAddition(const std::vector<float>& beyond, const std::vector<float>& moment) const {
+  if (beyond.empty() || moment.empty() || viewerPositions_.empty()) return beyond;
+  // Per viewer: the orders' light toward it through the lobe their first moment
+  // gives (engine/operators/multiple_scattering.hpp), evaluated as the in-scatter
+  // kernel evaluates the single-scattering phase.
+  const size_t slots = grid_.slotCount();
+  std::vector<float> out(slots * 3 * viewerPositions_.size());
+  const glm::dmat4 worldFromGrid = grid_.worldFromGrid();
+  for (uint32_t s = 0; s < slots; ++s) {
+    const double g = anisotropyHost_.empty() ? anisotropy_ : double(anisotropyHost_[s]);
+    const glm::dvec3 xWorld(worldFromGrid * glm::dvec4(glm::dvec3(grid_.voxelOfSlot(s)), 1.0));
+    for (int c = 0; c < 3; ++c) {
+      const size_t i = size_t(s) * 3 + c, m = size_t(c) * slots * 3 + size_t(s) * 3;
+      const glm::dvec3 mu = orderLobe(g, glm::dvec3(moment[m], moment[m + 1], moment[m + 2]), beyond[i]);
+      const double h = glm::length(mu);
+      for (size_t v = 0; v < viewerPositions_.size(); ++v) {
+        const double f = h > 1e-6 ? hgOverIsotropic(h, glm::dot(mu / h, glm::normalize(xWorld - viewerPositions_[v]))) : 1.0;
+        out[v * slots * 3 + i] = float(beyond[i] * f);
+      }
+    }
+  }
+  return out;
+}
+
+void DeviceScene::setMultipleScattering(const std::vector<double>& beyondSingle, const std::vector<double>& moment) {
+  if (beyondSingle.size() != grid_.slotCount() * 3 || (!moment.empty() && moment.size() != beyondSingle.size() * 3))
+    throw std::logic_error("DeviceScene::setMultipleScattering: 3 values per slot, and 9 of the moment");
   // Replaces the orders set before (a later pass of a solve sets its own):
   // the field gains the difference, so the single-scattering part is kept.
-  std::vector<float> change(beyondSingle.size());
-  for (size_t i = 0; i < change.size(); ++i)
-    change[i] = float(beyondSingle[i] - (beyondSingle_.empty() ? 0.0 : double(beyondSingle_[i])));
+  const std::vector<float> before = ordersAddition(beyondSingle_, beyondMoment_);
   beyondSingle_.assign(beyondSingle.begin(), beyondSingle.end());
+  beyondMoment_.assign(moment.begin(), moment.end());
+  const std::vector<float> after = ordersAddition(beyondSingle_, beyondMoment_);
+  // Either is one field for every viewer or one per viewer.
+  std::vector<float> change(std::max(before.size(), after.size()));
+  for (size_t i = 0; i < change.size(); ++i)
+    change[i] = after[i % after.size()] - (before.empty() ? 0.0f : before[i % before.size()]);
   addToInscatter(change);
 }
 
 void DeviceScene::addToInscatter(const std::vector<float>& add) {
-  if (add.size() != grid_.slotCount() * 3)
-    throw std::logic_error("DeviceScene::addToInscatter: 3 floats per slot");
   std::vector<float> all = downloadInscatter();
+  if (all.size() % add.size() != 0) throw std::logic_error("DeviceScene::addToInscatter: one field or one per viewer");
   for (size_t i = 0; i < all.size(); ++i) all[i] += add[i % add.size()];
   uploadField(lscat, storage_.lscat, all);
   packSigmaLscat(all);

@@ -44,19 +44,31 @@ class DeviceScene {
   // Henyey-Greenstein phase the light a voxel sends toward a camera depends on
   // where the camera is, so there is one field per viewer, evaluated for the
   // direction from the viewer's centre through the voxel (docs/DESIGN.md "Phase").
+  // `moment` (isotropic scenes only): receives the incident light's first moment
+  // per colour channel (Σ radiance × unit world direction toward the light): a
+  // plane of 3 floats per slot for R, then G, then B; from it the orders of
+  // scattering make the next order's phase lobes.
   void computeInscatter(const std::vector<LightDirection>& lights, const MarchSettings& settings,
-                        const std::vector<Camera>& viewers = {});
+                        const std::vector<Camera>& viewers = {}, std::vector<float>* moment = nullptr);
   // One order of scattering (engine/operators/multiple_scattering.hpp): for every
   // slot x, sum over `directions` k of weight_k * sum_j T_j alpha_j J(x_j) along
   // the ray from x, J = `source` (3 floats per slot, the radiance the medium
-  // sends out), with the shadow rays' step. Returned, not stored.
+  // sends out), with the shadow rays' step. `sourceLobe` (planes as the moment's,
+  // or empty: isotropic) is J's Henyey-Greenstein lobe per channel as its
+  // mean-cosine vector (world, toward where J's light came from). Returned, not
+  // stored; `moment` receives the gathered light's first moment as computeInscatter's.
   std::vector<float> gatherScattered(const std::vector<LightDirection>& directions, const std::vector<float>& source,
-                                     const MarchSettings& settings);
-  // The orders of scattering beyond the first (3 floats per slot, view-
-  // independent): added to every in-scatter field now and by every later
-  // computeInscatter, replacing those set before. uploadSigmaT drops them
-  // (they depend on the extinction).
-  void setMultipleScattering(const std::vector<double>& beyondSingle);  // ScatteringOrders::beyondSingle
+                                     const std::vector<float>& sourceLobe, const MarchSettings& settings,
+                                     std::vector<float>* moment = nullptr);
+  // The orders of scattering beyond the first (ScatteringOrders::beyondSingle,
+  // 3 per slot, and beyondSingleMoment, 9 per slot or empty): added to every
+  // in-scatter field now and by every later computeInscatter, replacing those
+  // set before. With an anisotropic phase and a moment, each viewer's field
+  // gains each channel through the phase lobe of mean cosine g × moment /
+  // radiance toward that viewer (docs/DESIGN.md "Multiple scattering"), else
+  // as they are.
+  // uploadSigmaT drops them (they depend on the extinction).
+  void setMultipleScattering(const std::vector<double>& beyondSingle, const std::vector<double>& moment = {});
   // Lscat as the march reads it (widened from halves when stored as fp16): every
   // field, viewer after viewer (slotCount * 3 floats each).
   std::vector<float> downloadInscatter() const;
@@ -116,6 +128,10 @@ class DeviceScene {
   void allocateInscatter(size_t fields);
   void addToInscatter(const std::vector<float>& add);
   std::vector<float> beyondSingle_;  // setMultipleScattering's field, or empty
+  std::vector<float> beyondMoment_;  // and its first moment, or empty
+  // What the orders add to every in-scatter field (fields × slots × 3, or slots × 3 when the same for all).
+  std::vector<float> ordersAddition(const std::vector<float>& beyond, const std::vector<float>& moment) const;
+  std::vector<float> anisotropyHost_;  // Medium::anisotropyField as uploaded, or empty
   std::vector<gpu::LightSample> lightSamples(const std::vector<LightDirection>& lights) const;
   // shaders/inscatter.comp over every slot, in chunks of lights and submissions;
   // `p` has its outputs (and viewers, source) set, the rest is filled in here.

@@ -2,6 +2,7 @@
 
 #include "operators/device_scene.hpp"
 #include "operators/ray_operator.hpp"
+#include "scene/phase.hpp"
 #include "vk/buffer.hpp"
 #include "volume/resample.hpp"
 
@@ -48,17 +49,43 @@ std::vector<double> timesAlbedo(const Medium& m, const std::vector<double>& l) {
   for (size_t i = 0; i < l.size(); ++i) j[i] = double(m.albedo.values[i]) * l[i];
   return j;
 }
+
+// The lobes of J = Le + ρ ⊙ L per slot and colour channel (scene/phase.hpp
+// orderLobe), given L's first moment (planes R, G, B of 3 per slot): the
+// scattered part's lobe, shortened by the share of J that the isotropic
+// emission is.
+std::vector<double> sourceLobe(const Medium& m, const std::vector<double>& l, const std::vector<double>& moment,
+                               const std::vector<double>& j) {
+  const size_t n = l.size();
+  std::vector<double> lobe(n * 3, 0.0);
+  for (uint32_t s = 0; s < m.grid.slotCount(); ++s)
+    for (size_t c = 0; c < 3; ++c) {
+      const size_t i = size_t(s) * 3 + c, p = c * n + size_t(s) * 3;
+      if (!(j[i] > 0.0)) continue;
+      const double scattered = double(m.albedo.values[i]) * l[i];
+      const glm::dvec3 mu =
+          orderLobe(m.anisotropyAt(s), glm::dvec3(moment[p], moment[p + 1], moment[p + 2]), l[i]) * (scattered / j[i]);
+      for (int k = 0; k < 3; ++k) lobe[p + k] = mu[k];
+    }
+  return lobe;
+}
 }  // namespace
 
 ScatteringOrders ordersOfScattering(const Medium& medium, const std::vector<double>& single,
-                                    const ScatteringOrderSettings& settings, const OrderGatherer& gather) {
+                                    const std::vector<double>& singleMoment, const ScatteringOrderSettings& settings,
+                                    const OrderGatherer& gather) {
   const size_t n = medium.grid.slotCount() * 3;
   if (single.size() != n) throw std::logic_error("ordersOfScattering: the single-scattering field must hold 3 per slot");
+  const bool phased = medium.anisotropic() && !singleMoment.empty();
+  if (phased && singleMoment.size() != 3 * n)
+    throw std::logic_error("ordersOfScattering: the first moment must hold 9 per slot");
   ScatteringOrders out;
   out.beyondSingle.assign(n, 0.0);
+  if (phased) out.beyondSingleMoment.assign(3 * n, 0.0);
   const std::vector<LightDirection> dirs = sphereDirections(settings.directions, settings.seed);
   std::vector<double> j = timesAlbedo(medium, single);  // J_1 = Le + ρ L_1
   for (size_t i = 0; i < n; ++i) j[i] += double(medium.emission.values[i]);
+  std::vector<double> lobe = phased ? sourceLobe(medium, single, singleMoment, j) : std::vector<double>{};
   std::vector<double> sent = {sentOut(medium, j)};
   double total = sent[0];
   double predictedBefore = 0.0;  // the last order's extrapolated total
@@ -69,9 +96,13 @@ ScatteringOrders ordersOfScattering(const Medium& medium, const std::vector<doub
   const bool fixed = settings.fixedOrders > 0;
   const int last = fixed ? settings.fixedOrders : settings.maxOrders;
   for (int k = 2; k <= last; ++k) {
-    std::vector<double> lk = gather(dirs, j);
+    GatheredOrder gathered = gather(dirs, j, lobe);
+    std::vector<double> lk = std::move(gathered.inscatter);
     for (size_t i = 0; i < n; ++i) out.beyondSingle[i] += lk[i];
+    if (phased)
+      for (size_t i = 0; i < 3 * n; ++i) out.beyondSingleMoment[i] += gathered.moment[i];
     j = timesAlbedo(medium, lk);
+    if (phased) lobe = sourceLobe(medium, lk, gathered.moment, j);
     const double m = sentOut(medium, j);
     sent.push_back(m);
     total += m;
@@ -123,6 +154,12 @@ ScatteringOrders ordersOfScattering(const Medium& medium, const std::vector<doub
       for (size_t i = 0; i < n; ++i) {
         const double ri = lBefore[i] > 0.0 ? std::clamp(lk[i] / lBefore[i], 0.0, settings.extrapolationRatioCap) : r;
         out.beyondSingle[i] += ri / (1.0 - ri) * lk[i];
+        // The moment's tail with the same ratio (entry i = slot × 3 + channel c: plane c, slot's 3).
+        if (phased)
+          for (size_t k = 0; k < 3; ++k) {
+            const size_t p = (i % 3) * n + (i / 3) * 3 + k;
+            out.beyondSingleMoment[p] += ri / (1.0 - ri) * gathered.moment[p];
+          }
       }
       out.extrapolatedShare = left / predicted;
       total = predicted;
@@ -143,34 +180,48 @@ namespace {
 std::vector<double> toDouble(const std::vector<float>& v) { return {v.begin(), v.end()}; }
 std::vector<float> toFloat(const std::vector<double>& v) { return {v.begin(), v.end()}; }
 
+Medium isotropic(Medium m) {
+  m.anisotropy = 0.0;
+  m.anisotropyField = {};
+  return m;
+}
+
 }  // namespace
 
-// The medium on the orders' grid (isotropic phase) in its own fp32 scene, with
-// its single-scattering field computed.
+// The medium on the orders' grid in its own fp32 scene of isotropic phase (the
+// orders carry the phase in their lobes), with its single-scattering field
+// computed, and its first moment where the medium's phase is anisotropic.
 struct OrdersScene {
-  Medium medium;
+  Medium medium;  // with its phase: the lobes' g
   MarchSettings march;
   std::unique_ptr<DeviceScene> scene;
-  std::vector<double> single;  // L_1 on the orders' grid
+  std::vector<double> single;        // L_1 on the orders' grid
+  std::vector<double> singleMoment;  // its first moment, or empty (isotropic)
   OrdersScene(const vk::Context& ctx, const Medium& input, const EnvironmentMap& env,
               const std::vector<LightDirection>& lights, const MarchSettings& m, int factor,
               const DeviceScene* computed = nullptr)
       : medium(factor > 1 ? coarsenMedium(input, factor) : input), march(m) {
-    medium.anisotropy = 0.0;  // orders ≥ 2: isotropic
-    medium.anisotropyField = {};
     march.storage = {};       // fp32: the sums of many orders
-    scene = std::make_unique<DeviceScene>(ctx, medium, env, march.storage);
+    scene = std::make_unique<DeviceScene>(ctx, isotropic(medium), env, march.storage);
     if (computed) {
       single = toDouble(computed->downloadInscatter());
     } else {
-      scene->computeInscatter(lights, march);
+      std::vector<float> moment;
+      scene->computeInscatter(lights, march, {}, medium.anisotropic() ? &moment : nullptr);
       single = toDouble(scene->downloadInscatter());
+      singleMoment = toDouble(moment);
     }
   }
   ScatteringOrders orders(const ScatteringOrderSettings& settings) {
-    return ordersOfScattering(medium, single, settings,
-                              [&](const std::vector<LightDirection>& dirs, const std::vector<double>& source) {
-                                return toDouble(scene->gatherScattered(dirs, toFloat(source), march));
+    return ordersOfScattering(medium, single, singleMoment, settings,
+                              [&](const std::vector<LightDirection>& dirs, const std::vector<double>& source,
+                                  const std::vector<double>& lobe) {
+                                std::vector<float> moment;
+                                GatheredOrder g;
+                                g.inscatter = toDouble(scene->gatherScattered(dirs, toFloat(source), toFloat(lobe), march,
+                                                                              singleMoment.empty() ? nullptr : &moment));
+                                g.moment = toDouble(moment);
+                                return g;
                               });
   }
 };
@@ -203,9 +254,22 @@ ScatteringOrders ScatteringTransport::orders(const Medium& current, const Scatte
   }
   ScatteringOrders out = scene_->orders(settings);
   if (factor_ > 1) {
-    VoxelField coarse(m.grid, 3);
-    for (size_t i = 0; i < coarse.values.size(); ++i) coarse.values[i] = float(out.beyondSingle[i]);
-    out.beyondSingle = toDouble(upsampleField(m.grid, coarse, fineGrid_, factor_, basis_).values);
+    auto upsampled = [&](const std::vector<double>& f) {
+      VoxelField coarse(m.grid, 3);
+      for (size_t i = 0; i < coarse.values.size(); ++i) coarse.values[i] = float(f[i]);
+      return toDouble(upsampleField(m.grid, coarse, fineGrid_, factor_, basis_).values);
+    };
+    out.beyondSingle = upsampled(out.beyondSingle);
+    if (!out.beyondSingleMoment.empty()) {  // plane by plane
+      const size_t coarse = out.beyondSingleMoment.size() / 3;
+      std::vector<double> fine;
+      for (size_t c = 0; c < 3; ++c) {
+        const std::vector<double> plane = upsampled(std::vector<double>(out.beyondSingleMoment.begin() + c * coarse,
+                                                                        out.beyondSingleMoment.begin() + (c + 1) * coarse));
+        fine.insert(fine.end(), plane.begin(), plane.end());
+      }
+      out.beyondSingleMoment = std::move(fine);
+    }
   }
   out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return out;
@@ -260,7 +324,7 @@ ScatteringEstimate estimateMultipleScattering(const vk::Context& ctx, const Medi
       return v;
     };
     const std::vector<double> single = rgb();
-    os.scene->setMultipleScattering(e.orders.beyondSingle);
+    os.scene->setMultipleScattering(e.orders.beyondSingle);  // isotropic scene: the estimate's renders leave the phase out
     const std::vector<double> all = rgb();
     double d2 = 0.0, n2 = 0.0;
     for (size_t i = 0; i < all.size(); ++i) {

@@ -8,8 +8,14 @@
 // medium sends out after k - 1 scatterings, J_{k-1}:
 //   J_1 = Le + ρ ⊙ L_1      (L_1: the single-scattering field from the lights)
 //   J_k = ρ ⊙ L_k           (k ≥ 2)
-//   L_{k+1}(x) = (1/N) Σ_n Σ_j T_j α_j J_k(x_j)  along N directions over the sphere
-// (isotropic phase for orders ≥ 2), with the shadow rays' traversal and step
+//   L_{k+1}(x) = (1/N) Σ_n Σ_j T_j α_j J_k(x_j → x)  along N directions over the sphere
+// with the shadow rays' traversal and step. With a Henyey-Greenstein phase each
+// order also carries its incident light's first moment M_k per colour channel
+// (Σ radiance × direction toward the light), and J_k(x_j → x) is, per channel,
+// a phase lobe with the exact first moment of the scattered light: mean cosine
+// g |M_k| / L_k along M_k (scene/phase.hpp orderLobe; isotropic when g = 0). Bands beyond
+// the first are the lobe's, not the field's: docs/DESIGN.md measures what that
+// leaves against Cycles
 // (DeviceScene::gatherScattered / CpuTwin::gatherScattered). The sum over
 // k ≥ 2 stops once a geometric estimate of the orders left out is below
 // `tolerance` of everything the medium sends out, or, sooner in a bright thick
@@ -57,6 +63,10 @@ struct ScatteringOrderSettings {
 
 struct ScatteringOrders {
   std::vector<double> beyondSingle;  // Σ_{k ≥ 2} L_k, RGB per slot of the medium's grid
+  // Σ_{k ≥ 2} M_k per colour channel (world): planes R, G, B of 3 per slot,
+  // with an anisotropic phase; empty when isotropic (DeviceScene::
+  // setMultipleScattering takes both).
+  std::vector<double> beyondSingleMoment;
   std::vector<double> orderShares;   // per order k = 1, 2, ...: σt-weighted luminance of ρ L_k (k = 1 also Le), of the total
   int orders = 1;                    // highest order included
   double tailEstimate = 0.0;         // the error left, relative to the total: the orders left out, or, with an
@@ -71,19 +81,30 @@ struct ScatteringOrders {
 // rotation drawn from `seed`), weight 1/N each (RGB).
 std::vector<LightDirection> sphereDirections(int directions, uint64_t seed);
 
-// The recursion above, given the medium, its single-scattering field L_1 and a
-// gatherer (source J per slot -> in-scatter per slot, along `dirs`). Shared by
-// the device path and the CPU twin so that both run the same orders.
-using OrderGatherer = std::function<std::vector<double>(const std::vector<LightDirection>& dirs,
-                                                        const std::vector<double>& source)>;
+// One order's gather: its in-scatter L_k (RGB per slot) and first moment M_k
+// (planes R, G, B of 3 per slot; DeviceScene::computeInscatter's `moment`).
+struct GatheredOrder {
+  std::vector<double> inscatter, moment;
+};
+
+// The recursion above, given the medium, its single-scattering field L_1 (with
+// its first moment M_1 when the phase is anisotropic; empty: orders ≥ 2
+// isotropic) and a gatherer (source J and its lobe per slot -> the next order,
+// along `dirs`; an empty lobe is isotropic). Shared by the device path and the
+// CPU twin so that both run the same orders.
+using OrderGatherer = std::function<GatheredOrder(const std::vector<LightDirection>& dirs,
+                                                  const std::vector<double>& source,
+                                                  const std::vector<double>& sourceLobe)>;
 ScatteringOrders ordersOfScattering(const Medium& medium, const std::vector<double>& singleScattering,
-                                    const ScatteringOrderSettings& settings, const OrderGatherer& gather);
+                                    const std::vector<double>& singleMoment, const ScatteringOrderSettings& settings,
+                                    const OrderGatherer& gather);
 
 struct OrdersScene;
 
 // The orders' transport for one extinction and one set of lights, made once:
 // the medium's σt on the orders' grid (coarsened by `coarsening`) in its own
-// fp32 scene and its single-scattering field L_1 (isotropic phase). L_1 and
+// fp32 scene and its single-scattering field L_1 (isotropic phase; with its
+// first moment where the medium's phase is not). L_1 and
 // every gather depend on σt and the lights only, so orders() runs the series
 // for any albedo and emission on the same grid: the passes of an albedo or
 // emission solve share one (stylize.hpp).

@@ -5,6 +5,8 @@
 // shaders/include/volstyle/common.glsl has the same formula in float.
 #pragma once
 
+#include <glm/glm.hpp>
+
 #include <cmath>
 
 namespace volstyle {
@@ -15,6 +17,20 @@ namespace volstyle {
 inline double hgOverIsotropic(double g, double cosTheta) {
   const double d = 1.0 + g * g - 2.0 * g * cosTheta;
   return (1.0 - g * g) / (d * std::sqrt(d));
+}
+
+// The phase lobe of light scattered out of an incident field (one colour
+// channel) known by its radiance and first moment (Σ radiance × unit direction
+// toward the light): a Henyey-Greenstein lobe with the scattered light's exact
+// first moment, mean cosine g |moment| / radiance along the moment (the phase's
+// Funk-Hecke factor for band 1 is g). Returned as that mean-cosine vector;
+// exact for one directional light, an approximation where the field spreads
+// (docs/DESIGN.md "Multiple scattering").
+inline glm::dvec3 orderLobe(double g, glm::dvec3 moment, double radiance) {
+  if (!(radiance > 0.0) || g == 0.0) return glm::dvec3(0.0);
+  const glm::dvec3 mu = g * moment / radiance;
+  const double h = glm::length(mu), cap = std::abs(g);  // |moment| <= radiance, up to rounding
+  return h > cap ? mu * (cap / h) : mu;
 }
 
 // Whether g is a usable asymmetry: finite and inside (-1, 1).

@@ -438,6 +438,7 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
       sampleLightDirections(env, lights, settings.lightDirections, settings.lightSeed);
   scene.computeInscatter(lightSamples, settings.march, viewers);
   std::vector<double> heldOrders;  // multiple scattering: the orders the current pass holds (Σ_{k≥2} L_k)
+  std::vector<double> heldMoment;  // and their first moment (anisotropic phase), or empty
   double heldShare = 0.0;          // and their share of what the medium sends out
   // The orders' transport (σt and the lights, which the solve does not change), made once for every pass.
   std::unique_ptr<ScatteringTransport> transport;
@@ -453,9 +454,11 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
     passOrders = *settings.multipleScattering;
     passOrders.fixedOrders = orders.orders;
     passOrders.extrapolate = passOrders.extrapolate && orders.extrapolatedShare > 0.0;
-    scene.setMultipleScattering(orders.beyondSingle);
+    scene.setMultipleScattering(orders.beyondSingle, orders.beyondSingleMoment);
     heldOrders = std::move(orders.beyondSingle);
+    heldMoment = std::move(orders.beyondSingleMoment);
     orders.beyondSingle.clear();
+    orders.beyondSingleMoment.clear();
     heldShare = orders.multipleShare;
     result.scattering = std::move(orders);
   }
@@ -799,9 +802,10 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
       record.iterations = result.report.solution.iteration;
       record.heldResidual = targetResidual(viewSums(renderViews(scene, cams, settings.march)));
       ScatteringOrders own = transport->orders(answer, passOrders);
-      scene.setMultipleScattering(own.beyondSingle);
-      const std::vector<double> ownOrders = std::move(own.beyondSingle);
+      scene.setMultipleScattering(own.beyondSingle, own.beyondSingleMoment);
+      const std::vector<double> ownOrders = std::move(own.beyondSingle), ownMoment = std::move(own.beyondSingleMoment);
       own.beyondSingle.clear();
+      own.beyondSingleMoment.clear();
       const double ownShare = own.multipleShare;
       result.scattering = std::move(own);
       record.ownResidual = targetResidual(viewSums(renderViews(scene, cams, settings.march)));
@@ -819,8 +823,9 @@ StylizeResult stylize(const vk::Context& ctx, const Medium& medium, const Enviro
       const double omega = dampingStep(heldShare);
       start = dampedStart(start, answer, heldShare);
       for (size_t i = 0; i < heldOrders.size(); ++i) heldOrders[i] = (1.0 - omega) * heldOrders[i] + omega * ownOrders[i];
+      for (size_t i = 0; i < heldMoment.size(); ++i) heldMoment[i] = (1.0 - omega) * heldMoment[i] + omega * ownMoment[i];
       heldShare = (1.0 - omega) * heldShare + omega * ownShare;
-      scene.setMultipleScattering(heldOrders);
+      scene.setMultipleScattering(heldOrders, heldMoment);
       scene.uploadEmission(start.emission);
       scene.uploadAlbedo(start.albedo);
       if (lin == Linearisation::Emission || lin == Linearisation::Joint)
@@ -940,7 +945,7 @@ std::vector<ImageRGBA> renderViews(const vk::Context& ctx, const Medium& medium,
   scene.computeInscatter(samples, march, first);
   if (multiple) {
     const ScatteringOrders orders = multipleScattering(ctx, medium, env, samples, march, *multiple, &scene);
-    scene.setMultipleScattering(orders.beyondSingle);
+    scene.setMultipleScattering(orders.beyondSingle, orders.beyondSingleMoment);
   }
   return renderViews(scene, cameras, march);
 }

@@ -432,7 +432,7 @@ void renderPhase(JobRun& run, const LoadedScene& loaded, const JobPlan& jobPlan,
     progress.update(0.08, "multiple scattering");
     ScatteringOrders orders = multipleScattering(ctx, medium, env, lightSamples, march, *orderSettings, &scene);
     reportOrders(spec, orders, report);
-    scene.setMultipleScattering(orders.beyondSingle);
+    scene.setMultipleScattering(orders.beyondSingle, orders.beyondSingleMoment);
     run.phases.mark("multiple scattering");
   }
   auto renderEach = [&](const std::vector<Camera>& cams, double from, double to, const std::string& what) {

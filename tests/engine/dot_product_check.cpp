@@ -37,7 +37,7 @@ DotProductErrors checkDotProduct(const DotProductScene& s, const MarchSettings& 
 
   DeviceScene scene(context(), s.medium, s.environment);
   scene.computeInscatter(sampleLightDirections(s.environment, {}, s.lightDirections, 2), settings, s.views);
-  if (!s.multipleScattering.empty()) scene.setMultipleScattering(s.multipleScattering);
+  if (!s.multipleScattering.empty()) scene.setMultipleScattering(s.multipleScattering, s.multipleScatteringMoment);
   RayOperator op(scene, s.views, settings);
   CpuTwin twin(s.medium, s.environment, s.views, settings);
   twin.setInscatter(toDouble(scene.downloadInscatter()));

@@ -33,6 +33,7 @@ struct DotProductScene {
   std::vector<Camera> views;
   int lightDirections = 16;
   std::vector<double> multipleScattering;  // orders beyond the first, added to the in-scatter (empty: none)
+  std::vector<double> multipleScatteringMoment;  // and their first moment (anisotropic phase; empty: none)
 };
 DotProductScene standardDotProductScene();
 

@@ -18,13 +18,22 @@ namespace {
 
 std::vector<double> toDouble(const std::vector<float>& v) { return {v.begin(), v.end()}; }
 
+Medium isotropic(Medium m) {
+  m.anisotropy = 0.0;
+  m.anisotropyField = {};
+  return m;
+}
+
+// As multipleScattering: the transport in an isotropic scene, the phase in the orders' lobes.
 ScatteringOrders twinOrders(const Medium& m, const EnvironmentMap& env, const std::vector<LightDirection>& lights,
                             const MarchSettings& march, const ScatteringOrderSettings& s) {
-  CpuTwin twin(m, env, {}, march);
+  const Medium iso = isotropic(m);  // CpuTwin holds a reference
+  CpuTwin twin(iso, env, {}, march);
   const std::vector<double> single = twin.computeInscatter(lights);
-  return ordersOfScattering(m, single, s, [&](const std::vector<LightDirection>& dirs, const std::vector<double>& src) {
-    return twin.gatherScattered(dirs, src);
-  });
+  const std::vector<double> moment = m.anisotropic() ? twin.inscatterMoment() : std::vector<double>{};
+  return ordersOfScattering(m, single, moment, s,
+                            [&](const std::vector<LightDirection>& dirs, const std::vector<double>& src,
+                                const std::vector<double>& lobe) { return twin.gatherScattered(dirs, src, lobe); });
 }
 
 // A non-absorbing medium (albedo 1) in uniform light L: every order together
@@ -33,18 +42,29 @@ ScatteringOrders twinOrders(const Medium& m, const EnvironmentMap& env, const st
 // when the light samples are the orders' own directions (then L is its fixed
 // point: Σ_n w_n [T_n L + Σ_j T_j α_j L] = L Σ_n w_n [T_n + 1 − T_n]); the
 // orders are cut where the estimated tail falls below the tolerance.
-TEST_F(DeviceTest, NonAbsorbingMediumInUniformLightKeepsItsLight) {
-  Medium m = homogeneousBox(12, 4.0, 0.1);  // optical depth 4.8 across: ~15 orders per e-fold
-  m.setConstantAlbedo(glm::vec3(1.0f));
-  const glm::dvec3 L(1.0, 0.8, 0.6);
-  const EnvironmentMap env = EnvironmentMap::constant(glm::vec3(L));
+struct UniformLight {
+  Medium m;
+  glm::dvec3 L;
+  EnvironmentMap env;
   ScatteringOrderSettings s;
-  s.directions = 48;
-  s.tolerance = 1e-4;
-  s.maxOrders = 400;
-  std::vector<LightDirection> lights = sphereDirections(s.directions, s.seed);
-  for (auto& l : lights) l.weight *= L;
-  const MarchSettings march{.stepsPerVoxel = 2.0};
+  std::vector<LightDirection> lights;  // the orders' own directions
+  MarchSettings march;
+};
+UniformLight nonAbsorbingBoxInUniformLight(double g) {
+  UniformLight u{homogeneousBox(12, 4.0, 0.1), {1.0, 0.8, 0.6}, EnvironmentMap::constant({1.0f, 0.8f, 0.6f}), {}, {},
+                 {.stepsPerVoxel = 2.0}};  // optical depth 4.8 across: ~15 orders per e-fold
+  u.m.setConstantAlbedo(glm::vec3(1.0f));
+  u.m.anisotropy = g;
+  u.s.directions = 48;
+  u.s.tolerance = 1e-4;
+  u.s.maxOrders = 400;
+  u.lights = sphereDirections(u.s.directions, u.s.seed);
+  for (auto& l : u.lights) l.weight *= u.L;
+  return u;
+}
+
+TEST_F(DeviceTest, NonAbsorbingMediumInUniformLightKeepsItsLight) {
+  const auto [m, L, env, s, lights, march] = nonAbsorbingBoxInUniformLight(0.0);
   const ScatteringOrders orders = multipleScattering(context(), m, env, lights, march, s);
 
   DeviceScene scene(context(), m, env);
@@ -79,26 +99,159 @@ TEST_F(DeviceTest, NonAbsorbingMediumInUniformLightKeepsItsLight) {
   EXPECT_LE(worstPixel, 3 * orders.tailEstimate + 1e-4);
 }
 
+// The same medium with a forward-scattering phase (g 0.6): the exact answer is
+// still L in every direction, so every viewer's field must be L. Single
+// scattering alone is not (the light from outside is directional at the
+// boundary); the orders must bring it back. Orders without a phase (isotropic
+// orders beside the phased single scattering) get the fluence exactly right
+// here (the phase does not matter in uniform light) but not what each viewer
+// sees; the orders' lobes must at least halve that. They keep each order's
+// first moment only, and in this case it shows: ~5 % RMS per viewer and ~4 %
+// in the fluence are left (printed; docs/DESIGN.md "Multiple scattering").
+// This is where the lobes are weakest, not a bound they meet everywhere.
+TEST_F(DeviceTest, NonAbsorbingMediumInUniformLightKeepsItsLightWithAPhase) {
+  const auto [m, L, env, s, lights, march] = nonAbsorbingBoxInUniformLight(0.6);
+  const ScatteringOrders orders = multipleScattering(context(), m, env, lights, march, s);
+  const std::vector<Camera> views = ringCameras({0, 0, 0}, 3.0, 30.0, 3, {0, 1, 0}, 30.0, 8, 8, 10.0);
+  DeviceScene scene(context(), m, env);
+  scene.computeInscatter(lights, march, views);
+  auto offL = [&](const std::vector<float>& f) {
+    double d2 = 0.0, worst = 0.0;
+    size_t n = 0;
+    for (size_t v = 0; v < views.size(); ++v)
+      for (uint32_t i = 0; i < m.grid.slotCount(); ++i) {
+        if (m.sigmaT.at(i) <= 0.0f) continue;
+        for (int c = 0; c < 3; ++c) {
+          const double e = f[(v * m.grid.slotCount() + i) * 3 + c] / L[c] - 1.0;
+          d2 += e * e, worst = std::max(worst, std::abs(e)), ++n;
+        }
+      }
+    return std::pair{std::sqrt(d2 / double(n)), worst};
+  };
+  const auto single = offL(scene.downloadInscatter());
+  scene.setMultipleScattering(orders.beyondSingle);  // orders without their phase
+  const auto noLobes = offL(scene.downloadInscatter());
+  scene.setMultipleScattering(orders.beyondSingle, orders.beyondSingleMoment);
+  const auto lobes = offL(scene.downloadInscatter());
+  {  // the fluence (band 0) and the total first moment, which is 0 in uniform light
+    DeviceScene iso(context(), isotropic(m), env);
+    std::vector<float> m1;
+    iso.computeInscatter(lights, march, {}, &m1);
+    const std::vector<float> e1 = iso.downloadInscatter();
+    double d2 = 0, worst = 0, mm = 0;
+    size_t n = 0;
+    const size_t plane = m.grid.slotCount() * 3;
+    for (uint32_t i = 0; i < m.grid.slotCount(); ++i) {
+      if (m.sigmaT.at(i) <= 0.0f) continue;
+      for (int c = 0; c < 3; ++c) {
+        const double e = e1[i * 3 + c] + orders.beyondSingle[i * 3 + c];
+        glm::dvec3 mt;
+        for (int k = 0; k < 3; ++k) mt[k] = m1[c * plane + i * 3 + k] + orders.beyondSingleMoment[c * plane + i * 3 + k];
+        const double x = e / L[c] - 1.0;
+        d2 += x * x, worst = std::max(worst, std::abs(x)), ++n;
+        mm = std::max(mm, glm::length(mt) / e);
+      }
+    }
+    std::cout << "  fluence (band 0) off RMS " << std::sqrt(d2 / n) << ", largest " << worst
+              << "; largest |total first moment| / radiance " << mm << "\n";
+  }
+  std::cout << describe(orders) << "\n  |Lscat / L - 1| over the medium and 3 viewers, RMS and largest: single scattering "
+            << single.first << ", " << single.second << "; isotropic orders " << noLobes.first << ", "
+            << noLobes.second << "; the orders' lobes " << lobes.first << ", " << lobes.second << "\n";
+  EXPECT_TRUE(orders.converged);
+  EXPECT_GT(single.first, 0.2);
+  EXPECT_LE(lobes.first, 0.5 * noLobes.first);
+}
+
 // The device's orders against the twin's, on a cloud lit by a sky and a sun,
 // with emission (a fire lighting its smoke): the same orders, the same field.
+// With a Henyey-Greenstein phase (g 0.6) the orders' lobes and first moments too.
 TEST_F(DeviceTest, OrdersOfScatteringMatchTheTwin) {
-  Medium m = proceduralCloud(20, 5.0, 5);
-  m.setConstantAlbedo(glm::vec3(0.9f, 0.85f, 0.8f));
-  m.setConstantEmission(glm::vec3(0.2f, 0.08f, 0.02f));
+  for (double g : {0.0, 0.6}) {
+    Medium m = proceduralCloud(20, 5.0, 5);
+    m.setConstantAlbedo(glm::vec3(0.9f, 0.85f, 0.8f));
+    m.setConstantEmission(glm::vec3(0.2f, 0.08f, 0.02f));
+    m.anisotropy = g;
+    const EnvironmentMap env = EnvironmentMap::constant(glm::vec3(0.3f, 0.4f, 0.6f));
+    const auto lights = sampleLightDirections(env, {{{0.4, 1.0, 0.3}, {4.0, 3.8, 3.5}}}, 24, 3);
+    const MarchSettings march{.stepsPerVoxel = 1.5};
+    ScatteringOrderSettings s;
+    s.directions = 16;
+    s.tolerance = 1e-3;
+    const ScatteringOrders dev = multipleScattering(context(), m, env, lights, march, s);
+    const ScatteringOrders twin = twinOrders(m, env, lights, march, s);
+    const double err = relativeRms(twin.beyondSingle, dev.beyondSingle);
+    std::cout << "g " << g << "\ndevice: " << describe(dev) << "\ntwin:   " << describe(twin)
+              << "\n  relative RMS device vs twin " << err;
+    EXPECT_EQ(dev.orders, twin.orders);
+    EXPECT_LE(err, 1e-5);
+    EXPECT_GT(dev.multipleShare, 0.05);
+    if (g == 0.0) {
+      EXPECT_TRUE(dev.beyondSingleMoment.empty());
+    } else {
+      const double errMoment = relativeRms(twin.beyondSingleMoment, dev.beyondSingleMoment);
+      std::cout << ", first moment " << errMoment;
+      EXPECT_LE(errMoment, 1e-5);
+      EXPECT_EQ(dev.beyondSingleMoment.size(), dev.beyondSingle.size() * 3);
+    }
+    std::cout << "\n";
+  }
+}
+
+// The orders' lobe made from one directional light's single scattering is that
+// light's phase: the first moment of L_1 and the lobe evaluated toward each
+// viewer give back the anisotropic single-scattering field itself (the sign
+// conventions of the moment, the lobe and the viewer's angle all meet here).
+TEST_F(DeviceTest, OneSunsLobeIsItsPhase) {
+  Medium m = proceduralCloud(16, 4.0, 2);
+  m.anisotropy = 0.7;
+  const EnvironmentMap env = EnvironmentMap::constant(glm::vec3(0.0f));
+  const std::vector<LightDirection> sun = {{glm::normalize(glm::dvec3(0.4, 1.0, 0.3)), glm::dvec3(1.0, 0.9, 0.8)}};
+  const std::vector<Camera> views = ringCameras({0, 0, 0}, 3.5, 25.0, 3, {0, 1, 0}, 40.0, 8, 8, 0.0);
+  const MarchSettings march{.stepsPerVoxel = 1.5};
+  DeviceScene iso(context(), isotropic(m), env);
+  std::vector<float> moment;
+  iso.computeInscatter(sun, march, {}, &moment);
+  const std::vector<double> single = toDouble(iso.downloadInscatter());
+  DeviceScene phased(context(), m, env);
+  phased.computeInscatter(sun, march, views);
+  const std::vector<double> expected = toDouble(phased.downloadInscatter());
+  DeviceScene fromLobe(context(), m, env);
+  fromLobe.computeInscatter({}, march, views);  // no light: zero fields, one per viewer
+  fromLobe.setMultipleScattering(single, toDouble(moment));
+  const double err = relativeRms(expected, toDouble(fromLobe.downloadInscatter()));
+  std::cout << "per-viewer field from the lobe vs the phase's own: relative RMS " << err << "\n";
+  EXPECT_LE(err, 1e-5);
+  // And not by accident: the isotropic field is far from the phased one.
+  std::vector<double> isoPerView;
+  for (size_t v = 0; v < views.size(); ++v) isoPerView.insert(isoPerView.end(), single.begin(), single.end());
+  EXPECT_GT(relativeRms(expected, isoPerView), 0.1);
+}
+
+// What the device's viewer fields gain from the orders is the twin's
+// (DeviceScene::setMultipleScattering against CpuTwin::addScatteringOrders).
+TEST_F(DeviceTest, PhasedOrdersInViewerFieldsMatchTheTwin) {
+  Medium m = proceduralCloud(16, 5.0, 3);
+  m.setConstantAlbedo(glm::vec3(0.9f));
+  m.anisotropy = 0.6;
   const EnvironmentMap env = EnvironmentMap::constant(glm::vec3(0.3f, 0.4f, 0.6f));
   const auto lights = sampleLightDirections(env, {{{0.4, 1.0, 0.3}, {4.0, 3.8, 3.5}}}, 24, 3);
+  const std::vector<Camera> views = ringCameras({0, 0, 0}, 3.5, 25.0, 2, {0, 1, 0}, 40.0, 8, 8, 0.0);
   const MarchSettings march{.stepsPerVoxel = 1.5};
   ScatteringOrderSettings s;
   s.directions = 16;
-  s.tolerance = 1e-3;
-  const ScatteringOrders dev = multipleScattering(context(), m, env, lights, march, s);
-  const ScatteringOrders twin = twinOrders(m, env, lights, march, s);
-  const double err = relativeRms(twin.beyondSingle, dev.beyondSingle);
-  std::cout << "device: " << describe(dev) << "\ntwin:   " << describe(twin) << "\n  relative RMS device vs twin " << err
-            << "\n";
-  EXPECT_EQ(dev.orders, twin.orders);
+  const ScatteringOrders o = multipleScattering(context(), m, env, lights, march, s);
+  DeviceScene scene(context(), m, env);
+  scene.computeInscatter(lights, march, views);
+  const std::vector<double> single = toDouble(scene.downloadInscatter());
+  scene.setMultipleScattering(o.beyondSingle, o.beyondSingleMoment);
+  CpuTwin twin(m, env, views, march);
+  twin.setInscatter(single);
+  twin.addScatteringOrders(o.beyondSingle, o.beyondSingleMoment);
+  const double err = relativeRms(twin.inscatter(), toDouble(scene.downloadInscatter()));
+  std::cout << describe(o) << "\n  viewer fields with the orders, device vs twin: relative RMS " << err << "\n";
   EXPECT_LE(err, 1e-5);
-  EXPECT_GT(dev.multipleShare, 0.05);
+  EXPECT_GT(relativeRms(single, twin.inscatter()), 0.05);  // the orders are there
 }
 
 // The extrapolated tail against the long sum (the known answer): a bright
@@ -190,22 +343,28 @@ TEST_F(DeviceTest, AbsorptionShortensTheOrdersOfScattering) {
 
 // W and Wᵀ with the orders of scattering in the in-scatter field (fixed):
 // exact transposes on the twin and the device, the device's those of the twin.
+// Also with a Henyey-Greenstein phase, where the orders reach each view through their lobes.
 TEST_F(DeviceTest, AdjointStaysExactTransposeWithMultipleScattering) {
-  DotProductScene s = standardDotProductScene();
-  ScatteringOrderSettings os;
-  os.directions = 16;
-  const ScatteringOrders o =
-      multipleScattering(context(), s.medium, s.environment,
-                         sampleLightDirections(s.environment, {}, s.lightDirections, 2), {.stepsPerVoxel = 1.5}, os);
-  s.multipleScattering = o.beyondSingle;
-  std::cout << describe(o) << "\n";
-  ASSERT_GT(o.multipleShare, 0.05);
-  for (Linearisation lin : {Linearisation::Albedo, Linearisation::Joint}) {
-    const DotProductErrors e = checkDotProduct(s, {.stepsPerVoxel = 1.5}, lin);
-    EXPECT_LE(e.twin, 1e-12);
-    EXPECT_LE(e.device, 1e-5);
-    EXPECT_LE(e.wDeviceVsTwin, 1e-4);
-    EXPECT_LE(e.wtDeviceVsTwin, 1e-4);
+  for (double g : {0.0, 0.6}) {
+    DotProductScene s = standardDotProductScene();
+    s.medium.anisotropy = g;
+    ScatteringOrderSettings os;
+    os.directions = 16;
+    const ScatteringOrders o =
+        multipleScattering(context(), s.medium, s.environment,
+                           sampleLightDirections(s.environment, {}, s.lightDirections, 2), {.stepsPerVoxel = 1.5}, os);
+    s.multipleScattering = o.beyondSingle;
+    s.multipleScatteringMoment = o.beyondSingleMoment;
+    std::cout << "g " << g << ": " << describe(o) << "\n";
+    ASSERT_GT(o.multipleShare, 0.05);
+    ASSERT_EQ(o.beyondSingleMoment.empty(), g == 0.0);
+    for (Linearisation lin : {Linearisation::Albedo, Linearisation::Joint}) {
+      const DotProductErrors e = checkDotProduct(s, {.stepsPerVoxel = 1.5}, lin);
+      EXPECT_LE(e.twin, 1e-12);
+      EXPECT_LE(e.device, 1e-5);
+      EXPECT_LE(e.wDeviceVsTwin, 1e-4);
+      EXPECT_LE(e.wtDeviceVsTwin, 1e-4);
+    }
   }
 }
 
