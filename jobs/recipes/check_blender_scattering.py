@@ -24,8 +24,8 @@ What it does, in --work, for each scene of the transport case:
      --anisotropy g, at each sample count, two seeds at the first;
   4. prints, over the pixels the volume covers (volstyle alpha > 0.01): volstyle
      vs Cycles relative RMS, Cycles' seed-to-seed relative RMS, the mean ratio
-     Cycles / volstyle per channel, the systematic part left after removing the
-     1/N noise (two sample counts), and whether volstyle is within 1.5x the
+     Cycles / volstyle per channel and per 4x4 image block, the systematic part
+     left after removing the 1/N noise (two sample counts), and whether volstyle is within 1.5x the
      seed-to-seed noise plus 1 % (the light-transport issue's acceptance).
 Case "painted": the example stylize job as a TD runs it (render.scattering
 auto), its result rendered in Cycles from the painted views (cameras.json,
@@ -181,6 +181,8 @@ def transport_case(args, work, scene, gs, samples):
                   f"{'' if n == samples[0] else ' (scaled from ' + str(samples[0]) + ' spp)'} "
                   f"mean_ratio_cycles_over_volstyle=({ratio[0]:.4f}, {ratio[1]:.4f}, {ratio[2]:.4f}) "
                   f"{verdict} 1.5 x seed-to-seed + 1% = {1.5 * noise + 0.01:.4f}")
+        print(f"RESULT {name} g={g} blocks_cycles_over_volstyle_at_{samples[-1]}spp="
+              + block_ratios(renders[(samples[-1], 0)], ref, mask, w, h))
         if len(rows) >= 2:
             (n1, e1), (n2, e2) = rows[0], rows[-1]
             bias = systematic_part(n1, e1, n2, e2)
@@ -192,6 +194,26 @@ def transport_case(args, work, scene, gs, samples):
             rel, ratio = stats(single, renders[(samples[-1], 0)], mask)
             print(f"RESULT {name} g=0 volstyle_single_vs_cycles_bounces_rel_rms={rel:.4f} "
                   f"mean_ratio_cycles_over_volstyle_single=({ratio[0]:.4f}, {ratio[1]:.4f}, {ratio[2]:.4f})")
+
+
+def block_ratios(cycles, volstyle, mask, w, h, blocks=4):
+    """Cycles / volstyle (sum of RGB) over the masked pixels of each of blocks x
+    blocks image blocks, rows top first: where in the image a systematic part
+    lies ('-': no pixel of the volume)."""
+    rows = []
+    for by in range(blocks):
+        row = []
+        for bx in range(blocks):
+            sc = sv = 0.0
+            for y in range(by * h // blocks, (by + 1) * h // blocks):
+                for x in range(bx * w // blocks, (bx + 1) * w // blocks):
+                    p = y * w + x
+                    if mask[p]:
+                        sc += sum(cycles[p * 3:p * 3 + 3])
+                        sv += sum(volstyle[p * 3:p * 3 + 3])
+            row.append(f"{sc / sv:.2f}" if sv > 0 else "-")
+        rows.append(" ".join(row))
+    return " / ".join(rows)
 
 
 def weighted_residual(render, target, weight):

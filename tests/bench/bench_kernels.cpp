@@ -66,6 +66,10 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   bool scatteringOrders = true;
   app.add_option("--orders", scatteringOrders, "time the orders of scattering (multiple scattering)")->capture_default_str();
+  double ordersAnisotropy = 0.8;
+  app.add_option("--orders-anisotropy", ordersAnisotropy,
+                 "g of the orders' phase-lobe row, against the job's isotropic row (0: skip it)")
+      ->capture_default_str();
   bool operatorsOnly = false;
   app.add_flag("--operators-only", operatorsOnly, "W, Wt and render only (skip the vector-op, dot and Laplacian timings)");
   CLI11_PARSE(app, argc, argv);
@@ -250,7 +254,29 @@ int main(int argc, char** argv) {
                                std::sqrt(d2 / std::max(n2, 1e-300)), 100.0 * o.multipleShare);
     };
     line(reference, ref);
-    for (const Row& r : rows) line(r, run(r));
+    double isotropicPerOrder = 0.0;  // the job's row
+    for (const Row& r : rows) {
+      const ScatteringOrders o = run(r);
+      if (&r == &rows[0]) isotropicPerOrder = o.seconds / std::max(1, o.orders - 1);
+      line(r, o);
+    }
+    // The same job's orders with a Henyey-Greenstein phase: the first moments
+    // and lobes (multiple_scattering.hpp) on top of each gather, and L_1 with
+    // its moment computed in the set-up.
+    if (ordersAnisotropy != 0.0) {
+      Medium mp = mc;
+      mp.anisotropy = ordersAnisotropy;
+      ScatteringTransport phased(ctx, mp, env, dirs, march, 1);
+      ScatteringOrderSettings os;
+      os.tolerance = 0.0025;
+      const ScatteringOrders o = phased.orders(mp, os);
+      const double perOrder = o.seconds / std::max(1, o.orders - 1);
+      std::cout << fmt::format("orders of scattering, albedo 0.85, the job's with g = {} (lobes): set-up {:.3f} s (L_1 and "
+                               "its first moment), {:.3f} s for {} orders ({:.3f} s per order beyond the first, {:.2f}x "
+                               "the isotropic job's per order), extrapolated tail {:.1f}%; share {:.1f}%\n",
+                               ordersAnisotropy, phased.setupSeconds(), o.seconds, o.orders, perOrder,
+                               perOrder / isotropicPerOrder, 100.0 * o.extrapolatedShare, 100.0 * o.multipleShare);
+    }
   }
 
   if (operatorsOnly) return 0;
