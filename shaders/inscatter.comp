@@ -11,11 +11,12 @@
 // the "lights" are directions over the sphere with weight 1/N, and each ray sums
 // the radiance J the medium sends out along it, sum_j T_j alpha_j J(x_j), with
 // the camera march's T_j = exp(-tau before j), alpha_j = 1 - exp(-sigma_j ds).
-// With an anisotropic phase J is a Henyey-Greenstein lobe per voxel and colour
-// channel (sourceLobe, its mean-cosine vector), evaluated toward the gathering
-// voxel. Both modes can write the incident light's first moment per channel
-// (momentOut: radiance x direction toward the light), from which the orders'
-// next lobes are made. Both hold one plane of vec3 per slot for R, G and B.
+// With an anisotropic phase J depends on the direction it is sent in; the host
+// then dispatches one direction at a time with J evaluated for it
+// (DeviceScene::gatherScattered). Both modes can write the incident light's
+// first moment per channel (momentOut: radiance x direction toward the light,
+// one plane of vec3 per slot for R, G and B), from which the orders' lobes are
+// made.
 // Shadow rays use the camera march's traversal (volstyle/traversal.glsl: equal
 // steps <= stepIndex with midpoint samples, or the exact cell walk), from the voxel
 // centre to the exit of the basis support (see ray_march.comp).
@@ -94,19 +95,7 @@ void main() {
         if (FAST != 0) basisTapsFast(brickTable, gridDims, brickDims, p, BASIS, taps);
         else basisTaps(brickTable, gridDims, brickDims, p, BASIS, taps);
         float sigmaDs = sampleSigma(P.sigmaT, taps, HALF_SIGMA) * ds;
-        if (GATHER && sigmaDs > 0.0) {
-          vec3 j = sampleRGB(FloatRef(P.source), taps, 0u);
-          if (P.sourceLobe != 0ul) {
-            // The lobe's light toward x travels along -towardLight: its angle to
-            // the light it scatters is that of a viewer at x looking along dir.
-            for (uint c = 0u; c < 3u; ++c) {
-              vec3 mu = sampleRGB(FloatRef(P.sourceLobe), taps, c * P.fieldStride);
-              float h = length(mu);
-              if (h > 1e-6) j[c] *= hgOverIsotropic(h, dot(mu / h, towardLight));
-            }
-          }
-          gathered += exp(-tau) * oneMinusExpNeg(sigmaDs) * j;
-        }
+        if (GATHER && sigmaDs > 0.0) gathered += exp(-tau) * oneMinusExpNeg(sigmaDs) * sampleRGB(FloatRef(P.source), taps, 0u);
         tau += sigmaDs;
       }
     }

@@ -210,13 +210,18 @@ GatheredOrder CpuTwin::gatherScattered(const std::vector<LightDirection>& direct
   GatheredOrder out;
   out.inscatter.assign(g.slotCount() * 3, 0.0);
   out.moment.assign(g.slotCount() * 9, 0.0);
+  // With lobes, J as sent toward each direction (DeviceScene::gatherScattered's order of evaluation).
+  std::vector<std::vector<double>> sent(sourceLobe.empty() ? 0 : directions.size());
+  for (size_t n = 0; n < sent.size(); ++n)
+    sendThroughLobes(source, sourceLobe, glm::normalize(directions[n].direction), sent[n]);
   MarchSettings shadow = settings_;
   shadow.stepsPerVoxel = 1.0 / settings_.shadowStepIndex();
   Taps taps;
   for (uint32_t s = 0; s < g.slotCount(); ++s) {
     glm::dvec3 x(g.voxelOfSlot(s));
     glm::dvec3 L(0.0), moment[3] = {};
-    for (const auto& d : directions) {
+    for (size_t n = 0; n < directions.size(); ++n) {
+      const LightDirection& d = directions[n];
       glm::dvec3 dir = gridFromWorldLin * d.direction;  // world length per t = 1 (unit direction)
       const glm::dvec3 towardLight = glm::normalize(d.direction);
       auto [lo, hi] = basisSupport(settings_.basis, g.dims());
@@ -228,14 +233,8 @@ GatheredOrder CpuTwin::gatherScattered(const std::vector<LightDirection>& direct
         const double sigmaDs = sampleScalar(fields().sigmaT, taps) * dt;
         // The camera march's weights: T_j = exp(-tau before j), alpha_j = 1 - exp(-sigma_j ds).
         if (sigmaDs > 0.0) {
-          glm::dvec3 j = sampleRGB(source, 0, taps);
-          if (!sourceLobe.empty())  // J's lobes toward x (inscatter.comp says why this angle)
-            for (int c = 0; c < 3; ++c) {
-              const glm::dvec3 mu = sampleRGB(sourceLobe, size_t(c) * g.slotCount() * 3, taps);
-              const double h = glm::length(mu);
-              if (h > 1e-6) j[c] *= hgOverIsotropic(h, glm::dot(mu / h, towardLight));
-            }
-          gathered += std::exp(-tau) * -std::expm1(-sigmaDs) * j;
+          const std::vector<double>& j = sourceLobe.empty() ? source : sent[n];
+          gathered += std::exp(-tau) * -std::expm1(-sigmaDs) * sampleRGB(j, 0, taps);
         }
         tau += sigmaDs;
       });

@@ -187,7 +187,7 @@ std::vector<gpu::LightSample> DeviceScene::lightSamples(const std::vector<LightD
 }
 
 void DeviceScene::runInscatterKernel(const std::vector<gpu::LightSample>& samples, gpu::InscatterParams p, int mode,
-                                     const MarchSettings& settings, uint32_t viewerCount) {
+                                     const MarchSettings& settings, uint32_t viewerCount, bool accumulate) {
   vk::DeviceBuffer lightBuf = makeBuffer(ctx_, samples.empty() ? std::vector<gpu::LightSample>(1) : samples, "light samples");
   p.brickTable = brickTable.address();
   p.brickCoords = brickCoords.address();
@@ -253,8 +253,8 @@ void DeviceScene::runInscatterKernel(const std::vector<gpu::LightSample>& sample
         const uint64_t n = std::min<uint64_t>(slotsPerSubmission, slots - slot0);
         ctx_.submitAndWait([&](const ::vk::raii::CommandBuffer& cmd) {
           vk::Recorder r(cmd);
-          gpu::InscatterPush push{paramBuf.address(), first, count, first > 0 ? 1u : 0u, uint32_t(slot0),
-                                  firstView, viewCount};
+          gpu::InscatterPush push{paramBuf.address(), first, count, first > 0 || accumulate ? 1u : 0u,
+                                  uint32_t(slot0), firstView, viewCount};
           r.dispatch1D(kernel, push, n, 64, views);
           r.finish();
         });
@@ -320,19 +320,29 @@ std::vector<float> DeviceScene::gatherScattered(const std::vector<LightDirection
   if (source.size() != grid_.slotCount() * 3 || (!sourceLobe.empty() && sourceLobe.size() != source.size() * 3))
     throw std::logic_error("DeviceScene::gatherScattered: the source must hold 3 floats per slot, its lobes 9");
   vk::DeviceBuffer sourceBuf = makeBuffer(ctx_, source, "scattered source");
-  vk::DeviceBuffer lobeBuf;
-  if (!sourceLobe.empty()) lobeBuf = makeBuffer(ctx_, sourceLobe, "scattered source's lobe");
   vk::DeviceBuffer out(ctx_, source.size() * sizeof(float), "gathered order");
   vk::DeviceBuffer momentBuf;
   gpu::InscatterParams p{};
   p.lscatOut = out.address();
   p.source = sourceBuf.address();
-  if (!sourceLobe.empty()) p.sourceLobe = lobeBuf.address();
   if (moment) {
     momentBuf = vk::DeviceBuffer(ctx_, source.size() * 3 * sizeof(float), "gathered order's first moment");
     p.momentOut = momentBuf.address();
   }
-  runInscatterKernel(lightSamples(directions), p, VS_INSCATTER_GATHER, settings, 0);
+  const std::vector<gpu::LightSample> samples = lightSamples(directions);
+  if (sourceLobe.empty()) {
+    runInscatterKernel(samples, p, VS_INSCATTER_GATHER, settings, 0);
+  } else {
+    // J through its lobes, one direction at a time: each sample then reads one
+    // interpolated source, as the isotropic gather does (interpolating the
+    // lobes instead cost 1.66x an isotropic order: docs/PERFORMANCE.md).
+    std::vector<float> sent;
+    for (size_t n = 0; n < directions.size(); ++n) {
+      sendThroughLobes(source, sourceLobe, glm::normalize(directions[n].direction), sent);
+      sourceBuf.upload(sent.data(), sent.size() * sizeof(float));
+      runInscatterKernel({samples[n]}, p, VS_INSCATTER_GATHER, settings, 0, n > 0);
+    }
+  }
   std::vector<float> values(source.size());
   out.download(values.data(), values.size() * sizeof(float));
   if (moment) {

@@ -55,8 +55,10 @@ class DeviceScene {
   // the ray from x, J = `source` (3 floats per slot, the radiance the medium
   // sends out), with the shadow rays' step. `sourceLobe` (planes as the moment's,
   // or empty: isotropic) is J's Henyey-Greenstein lobe per channel as its
-  // mean-cosine vector (world, toward where J's light came from). Returned, not
-  // stored; `moment` receives the gathered light's first moment as computeInscatter's.
+  // mean-cosine vector (world, toward where J's light came from): then J is
+  // sent through it toward each direction on the host (sendThroughLobes) and
+  // gathered one direction per dispatch. Returned, not stored; `moment`
+  // receives the gathered light's first moment as computeInscatter's.
   std::vector<float> gatherScattered(const std::vector<LightDirection>& directions, const std::vector<float>& source,
                                      const std::vector<float>& sourceLobe, const MarchSettings& settings,
                                      std::vector<float>* moment = nullptr);
@@ -135,8 +137,9 @@ class DeviceScene {
   std::vector<gpu::LightSample> lightSamples(const std::vector<LightDirection>& lights) const;
   // shaders/inscatter.comp over every slot, in chunks of lights and submissions;
   // `p` has its outputs (and viewers, source) set, the rest is filled in here.
+  // `accumulate`: add to what the outputs hold (else the first light chunk overwrites them).
   void runInscatterKernel(const std::vector<gpu::LightSample>& samples, gpu::InscatterParams p, int mode,
-                          const MarchSettings& settings, uint32_t viewerCount);
+                          const MarchSettings& settings, uint32_t viewerCount, bool accumulate = false);
   size_t findViewer(const Camera& cam) const;  // SIZE_MAX: none at its position
   double anisotropy_ = 0.0;
   vk::DeviceBuffer anisotropyField_;  // g per slot (Medium::anisotropyField), or none

@@ -8,6 +8,7 @@
 #include <glm/glm.hpp>
 
 #include <cmath>
+#include <vector>
 
 namespace volstyle {
 
@@ -31,6 +32,25 @@ inline glm::dvec3 orderLobe(double g, glm::dvec3 moment, double radiance) {
   const glm::dvec3 mu = g * moment / radiance;
   const double h = glm::length(mu), cap = std::abs(g);  // |moment| <= radiance, up to rounding
   return h > cap ? mu * (cap / h) : mu;
+}
+
+// A source sent through its lobes toward one direction: per slot and channel
+// J × 4π p_HG(|μ|, μ̂ · towardLight), where towardLight (world, unit) points
+// from the receiving voxel to the source, μ = `lobe` (planes R, G, B of 3 per
+// slot). The orders' gather evaluates it per direction (DeviceScene::
+// gatherScattered, CpuTwin::gatherScattered), so that each sample reads one
+// interpolated source as an isotropic gather does.
+template <class In, class Out>
+void sendThroughLobes(const std::vector<In>& source, const std::vector<In>& lobe, glm::dvec3 towardLight,
+                      std::vector<Out>& out) {
+  const size_t n = source.size();
+  out.resize(n);
+  for (size_t i = 0; i < n; ++i) {
+    const size_t p = (i % 3) * n + (i / 3) * 3;  // entry i = slot × 3 + channel: plane channel, the slot's 3
+    const glm::dvec3 mu(lobe[p], lobe[p + 1], lobe[p + 2]);
+    const double h = glm::length(mu);
+    out[i] = Out(h > 1e-6 ? double(source[i]) * hgOverIsotropic(h, glm::dot(mu / h, towardLight)) : double(source[i]));
+  }
 }
 
 // Whether g is a usable asymmetry: finite and inside (-1, 1).

@@ -215,14 +215,11 @@ struct InscatterParams {
   vec4 worldFromIndex[3];  // rows of the grid's linear part: the phase's angle is measured in world space
   VS_ADDR source;       // float[slot*3]: the radiance J the medium sends out (VS_INSCATTER_GATHER only)
   VS_ADDR anisotropyField;  // float[slot]: g per voxel (volume.anisotropy_grid); 0: `anisotropy` everywhere
-  // GATHER: float[3][slot*3], per colour channel the source's Henyey-Greenstein
-  // lobe as its mean-cosine vector (world, toward where its light came from;
-  // |.| < 1); 0: isotropic source.
-  VS_ADDR sourceLobe;
   // float[3][slot*3]: per colour channel the incident light's first moment, sum
   // of radiance x unit direction toward the light (world), isotropic fields
   // only; 0: not written.
   VS_ADDR momentOut;
+  VS_ADDR pad2;
 };
 // inscatter.comp's mode (specialization constant VS_SC_MODE):
 #define VS_INSCATTER_LIGHTS 0  // Lscat from the light samples' transmittance
