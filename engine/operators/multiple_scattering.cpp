@@ -156,8 +156,8 @@ ScatteringOrders ordersOfScattering(const Medium& medium, const std::vector<doub
         out.beyondSingle[i] += ri / (1.0 - ri) * lk[i];
         // The moment's tail with the same ratio (entry i = slot × 3 + channel c: plane c, slot's 3).
         if (phased)
-          for (size_t k = 0; k < 3; ++k) {
-            const size_t p = (i % 3) * n + (i / 3) * 3 + k;
+          for (size_t axis = 0; axis < 3; ++axis) {
+            const size_t p = (i % 3) * n + (i / 3) * 3 + axis;
             out.beyondSingleMoment[p] += ri / (1.0 - ri) * gathered.moment[p];
           }
       }

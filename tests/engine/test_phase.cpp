@@ -220,7 +220,9 @@ TEST_F(DeviceTest, AnisotropyGridMatchesTheTwinAndAConstantGridIsTheScalar) {
   for (const Medium& r : {coarsenMedium(constant, 2), refineMedium(constant, 2)}) {
     ASSERT_EQ(r.anisotropyField.values.size(), r.grid.slotCount());
     for (uint32_t s = 0; s < r.grid.slotCount(); ++s)
-      if (r.sigmaT.at(s) > 0) ASSERT_NEAR(r.anisotropyField.at(s), 0.7f, 1e-6f);
+      if (r.sigmaT.at(s) > 0) {
+        ASSERT_NEAR(r.anisotropyField.at(s), 0.7f, 1e-6f);
+      }
   }
   const Medium coarse = coarsenMedium(m, 2);
   const auto [lo, hi] = std::minmax_element(coarse.anisotropyField.values.begin(), coarse.anisotropyField.values.end());
