@@ -102,7 +102,8 @@ void main() {
     vec3 lit = ls.weight.rgb * (GATHER ? gathered : vec3(exp(-tau)));
     if (!perView) {
       L[0] += lit;
-      for (uint c = 0u; c < 3u; ++c) moment[c] += lit[c] * towardLight;
+      if (P.momentOut != 0ul)  // only the orders' transport asks for it: every job's in-scatter runs here
+        for (uint c = 0u; c < 3u; ++c) moment[c] += lit[c] * towardLight;
       continue;
     }
     for (uint v = 0u; v < pc.viewCount; ++v) L[v] += lit * hgOverIsotropic(g, dot(towardLight, rayDir[v]));

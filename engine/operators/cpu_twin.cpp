@@ -192,13 +192,9 @@ void CpuTwin::addScatteringOrders(const std::vector<double>& beyond, const std::
       const glm::dvec3 mu =
           phased ? orderLobe(medium_.anisotropyAt(s), glm::dvec3(moment[m], moment[m + 1], moment[m + 2]), beyond[i])
                  : glm::dvec3(0.0);
-      const double h = glm::length(mu);
-      for (size_t v = 0; v < fields; ++v) {
-        const double f = h > 1e-6 ? hgOverIsotropic(h, glm::dot(mu / h, glm::normalize(xWorld - glm::dvec3(
-                                                                                         views_[v].worldFromCamera[3]))))
-                                  : 1.0;
-        lscat_[v * slots * 3 + i] += beyond[i] * f;
-      }
+      for (size_t v = 0; v < fields; ++v)
+        lscat_[v * slots * 3 + i] +=
+            beyond[i] * (phased ? lobeFactor(mu, glm::normalize(xWorld - glm::dvec3(views_[v].worldFromCamera[3]))) : 1.0);
     }
   }
 }

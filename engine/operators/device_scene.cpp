@@ -366,11 +366,8 @@ std::vector<float> DeviceScene::ordersAddition(const std::vector<float>& beyond,
     for (int c = 0; c < 3; ++c) {
       const size_t i = size_t(s) * 3 + c, m = size_t(c) * slots * 3 + size_t(s) * 3;
       const glm::dvec3 mu = orderLobe(g, glm::dvec3(moment[m], moment[m + 1], moment[m + 2]), beyond[i]);
-      const double h = glm::length(mu);
-      for (size_t v = 0; v < viewerPositions_.size(); ++v) {
-        const double f = h > 1e-6 ? hgOverIsotropic(h, glm::dot(mu / h, glm::normalize(xWorld - viewerPositions_[v]))) : 1.0;
-        out[v * slots * 3 + i] = float(beyond[i] * f);
-      }
+      for (size_t v = 0; v < viewerPositions_.size(); ++v)
+        out[v * slots * 3 + i] = float(beyond[i] * lobeFactor(mu, glm::normalize(xWorld - viewerPositions_[v])));
     }
   }
   return out;

@@ -34,6 +34,14 @@ inline glm::dvec3 orderLobe(double g, glm::dvec3 moment, double radiance) {
   return h > cap ? mu * (cap / h) : mu;
 }
 
+// What a lobe of mean-cosine vector mu sends toward a receiver seen along
+// `direction` (unit, world: as the in-scatter kernel's towardLight · rayDir),
+// relative to isotropic: 1 for a lobe of no length.
+inline double lobeFactor(glm::dvec3 mu, glm::dvec3 direction) {
+  const double h = glm::length(mu);
+  return h > 1e-6 ? hgOverIsotropic(h, glm::dot(mu / h, direction)) : 1.0;
+}
+
 // A source sent through its lobes toward one direction: per slot and channel
 // J × 4π p_HG(|μ|, μ̂ · towardLight), where towardLight (world, unit) points
 // from the receiving voxel to the source, μ = `lobe` (planes R, G, B of 3 per
@@ -47,9 +55,7 @@ void sendThroughLobes(const std::vector<In>& source, const std::vector<In>& lobe
   out.resize(n);
   for (size_t i = 0; i < n; ++i) {
     const size_t p = (i % 3) * n + (i / 3) * 3;  // entry i = slot × 3 + channel: plane channel, the slot's 3
-    const glm::dvec3 mu(lobe[p], lobe[p + 1], lobe[p + 2]);
-    const double h = glm::length(mu);
-    out[i] = Out(h > 1e-6 ? double(source[i]) * hgOverIsotropic(h, glm::dot(mu / h, towardLight)) : double(source[i]));
+    out[i] = Out(double(source[i]) * lobeFactor(glm::dvec3(lobe[p], lobe[p + 1], lobe[p + 2]), towardLight));
   }
 }
 
